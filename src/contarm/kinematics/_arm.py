@@ -344,6 +344,10 @@ class Arm:
             raise ValueError(f"Expected n >= 2 backbone points, got {n}")
         return self.position(q, np.linspace(0.0, self.n_sections, n))
 
+    def positions_unchecked(self, q: FloatArray, s: FloatArray) -> FloatArray:
+        """:meth:`position` for a valid float ``q (dof,)`` and ``s (m,)`` in range, without checks (core use)."""
+        return self._evaluate(q, s, jacobian=False).T[:, :3, 3]
+
     def _check(self, q, s):
         q = check_vector(q, self.dof, "q")
         s, scalar = check_arc(s, self.n_sections)

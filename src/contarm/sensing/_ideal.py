@@ -1,0 +1,76 @@
+"""Ideal sensing (paper eq. 6): the continuous closest points of the arm to each obstacle.
+
+For each obstacle, the signed distance ``f(s)`` from the neutral axis to its
+surface is sampled at ``samples_per_section`` points per section; every local
+minimum of the samples below the range ``r_0`` is refined over its two
+neighbouring intervals (:func:`contarm.world.grid_refine`, to 1/256 of an
+interval).
+Each refined minimum is one detection: its ``s_k``, ``d_k``, the unit direction
+away from the obstacle at the closest point, and the obstacle's velocity.  An
+obstacle touching the arm at several places (a tube's wall) thus gives several
+closest points, one per local minimum.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..world._clearance import grid_refine
+from ._base import Detections
+
+
+def local_minima(f: np.ndarray) -> np.ndarray:
+    """Indices of the local minima of samples ``f`` (end points included; plateaus
+    reported once, at their first sample)."""
+    n = len(f)
+    if n == 1:
+        return np.array([0])
+    left = np.concatenate([[np.inf], f[:-1]])
+    right = np.concatenate([f[1:], [np.inf]])
+    return np.flatnonzero((f < left) & (f <= right))
+
+
+class IdealSensing:
+    """Closest points of the continuous arm to every obstacle within ``range``."""
+
+    def __init__(self, range: float = 0.05, samples_per_section: int = 32):
+        if not range > 0:
+            raise ValueError(f"Expected range > 0, got {range}")
+        self.range = float(range)
+        self.samples_per_section = int(samples_per_section)
+
+    def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
+        n = arm.n_sections
+        s = np.linspace(0.0, n, n * self.samples_per_section + 1)
+        ds = s[1] - s[0]
+        # a local minimum between samples lies at most half a sample spacing below them
+        ds_len = 0.5 * float(np.max(arm.rest_length + arm.extension[:, 1])) / self.samples_per_section
+        p = arm.positions_unchecked(q, s)
+        out_s, out_d, out_u, out_v = [], [], [], []
+        for ob in obstacles:
+            f = ob.distance(p, t)[0]
+            idx = local_minima(f)
+            idx = idx[f[idx] <= self.range + ds_len]
+            if len(idx) == 0:
+                continue
+            lo, hi = np.maximum(0.0, s[idx] - ds), np.minimum(float(n), s[idx] + ds)
+            x, v = grid_refine(lambda x, ob=ob: ob.distance(arm.positions_unchecked(q, x), t)[0], lo, hi)
+            keep = v <= self.range
+            if not keep.any():
+                continue
+            x = x[keep]
+            d, u = ob.distance(arm.positions_unchecked(q, x), t)
+            out_s.append(x)
+            out_d.append(d)
+            out_u.append(u)
+            out_v.append(np.tile(ob.velocity(t), (len(x), 1)))
+        if not out_s:
+            return Detections.empty()
+        s_all = np.concatenate(out_s)
+        return Detections(
+            s_all,
+            np.concatenate(out_d),
+            np.concatenate(out_u),
+            np.concatenate(out_v),
+            np.full(len(s_all), -1, dtype=np.int64),
+        )

@@ -1,0 +1,389 @@
+"""Obstacles: point sets, (moving) spheres and tubes, behind one small protocol.
+
+Array layout: query points ``x`` are ``(m, 3)``; every query returns
+
+* ``d`` -- ``(m,)`` distance to the obstacle's surface (m), signed for solids:
+  negative inside a sphere; a tube's wall is a surface, its distance unsigned
+  (a backbone that crosses it touches it, so the whole-body clearance of such a
+  pose is 0); every such distance is continuous and 1-Lipschitz in space;
+* ``n`` -- ``(m, 3)`` unit direction in which ``d`` grows fastest, i.e. away
+  from the obstacle; the closest surface point is ``x - d * n``.
+
+Sensors do not see surfaces: they see :meth:`Obstacle.sensed_points`, the
+obstacle as a point set (a tube's wall rings, the paper's model; a sphere's
+sampled surface; a cloud itself).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from .._checks import check_points, check_positive
+
+FloatArray = NDArray[np.float64]
+
+
+def _unit(v: FloatArray, fallback: FloatArray | None = None) -> FloatArray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    out = v / np.where(n > 0, n, 1.0)
+    if fallback is not None:
+        out = np.where(n > 0, out, fallback)
+    return out
+
+
+@runtime_checkable
+class Obstacle(Protocol):
+    """What the planner, the sensing and the clearance need of an obstacle."""
+
+    kind: str
+    moving: bool
+
+    def distance(self, x: FloatArray, t: float = 0.0) -> tuple[FloatArray, FloatArray]:
+        """Signed distances ``(m,)`` and away-directions ``(m, 3)`` of query points ``(m, 3)``."""
+        ...
+
+    def velocity(self, t: float = 0.0) -> FloatArray:
+        """Velocity ``(3,)`` of the obstacle (rigid translation), m/s."""
+        ...
+
+    def sensed_points(self, t: float = 0.0) -> FloatArray:
+        """The obstacle as the sensors see it, ``(k, 3)``."""
+        ...
+
+    def sensed_tree(self, t: float = 0.0) -> cKDTree | None:
+        """A spatial index of :meth:`sensed_points` when it does not change with time."""
+        ...
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+
+class Points:
+    """A static set of obstacle points (a scan, a depth image, a segmented volume).
+
+    Parameters
+    ----------
+    points : array-like, shape (k, 3)
+    source : str, optional
+        File the points came from (kept for :meth:`to_dict`).
+    """
+
+    kind = "points"
+    moving = False
+
+    def __init__(self, points, source: str | None = None) -> None:
+        self.points = check_points(points, "points")
+        if len(self.points) == 0:
+            raise ValueError("Expected at least one point in points, got none")
+        self.source = source
+        self._tree = cKDTree(self.points)
+
+    def distance(self, x, t: float = 0.0):
+        x = np.asarray(x, dtype=float)
+        d, i = self._tree.query(x)
+        n = _unit(x - self.points[i], fallback=np.array([0.0, 0.0, 1.0]))
+        return d, n
+
+    def velocity(self, t: float = 0.0):
+        return np.zeros(3)
+
+    def sensed_points(self, t: float = 0.0):
+        return self.points
+
+    def sensed_tree(self, t: float = 0.0):
+        return self._tree
+
+    def to_dict(self) -> dict[str, Any]:
+        if self.source is not None:
+            return {"type": "points", "file": self.source}
+        return {"type": "points", "points": self.points.tolist()}
+
+
+def fibonacci_sphere(n: int) -> FloatArray:
+    """``n`` nearly uniform unit vectors, shape (n, 3)."""
+    k = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * k / n
+    rho = np.sqrt(1.0 - z * z)
+    ang = np.pi * (3.0 - np.sqrt(5.0)) * k
+    return np.stack([rho * np.cos(ang), rho * np.sin(ang), z], axis=1)
+
+
+class Sphere:
+    """A solid sphere, static or moving along a timed piecewise-linear path.
+
+    Parameters
+    ----------
+    radius : float
+        Radius (m), > 0.
+    center : array-like, shape (3,), optional
+        Static centre.
+    times, centers : array-like, shapes (k,), (k, 3), optional
+        Timed path (s, m), piecewise linear, held at its ends; ``times``
+        strictly increasing.  Give either ``center`` or ``times`` + ``centers``.
+    sample_spacing : float
+        Spacing (m) of the surface points the sensors see.
+    """
+
+    kind = "sphere"
+
+    def __init__(self, radius, center=None, times=None, centers=None, sample_spacing: float = 0.002) -> None:
+        self.radius = check_positive(radius, "radius")
+        if (center is None) == (times is None):
+            raise ValueError("Expected either center or path (times and centers) for a sphere, got both or neither")
+        if center is not None:
+            self.times = np.array([0.0])
+            self.centers = check_points(np.asarray(center, dtype=float).reshape(1, -1), "center")
+        else:
+            self.times = np.asarray(times, dtype=float).ravel()
+            self.centers = check_points(centers, "path.centers")
+            if len(self.times) != len(self.centers) or len(self.times) == 0:
+                raise ValueError(
+                    f"Expected path.times and path.centers of equal length, got {len(self.times)} and "
+                    f"{len(self.centers)}"
+                )
+            if not np.all(np.isfinite(self.times)) or np.any(np.diff(self.times) <= 0):
+                raise ValueError(f"Expected path.times finite and strictly increasing, got {self.times.tolist()}")
+        self.moving = len(self.times) > 1
+        n = max(64, int(np.ceil(4 * np.pi * self.radius**2 / sample_spacing**2)))
+        self._surface = self.radius * fibonacci_sphere(n)
+        self._static_tree = None if self.moving else cKDTree(self._surface + self.centers[0])
+
+    def center(self, t: float = 0.0) -> FloatArray:
+        if not self.moving:
+            return self.centers[0]
+        return np.array([np.interp(t, self.times, self.centers[:, k]) for k in range(3)])
+
+    def velocity(self, t: float = 0.0) -> FloatArray:
+        if not self.moving or t < self.times[0] or t >= self.times[-1]:
+            return np.zeros(3)
+        i = int(np.searchsorted(self.times, t, side="right")) - 1
+        return (self.centers[i + 1] - self.centers[i]) / (self.times[i + 1] - self.times[i])
+
+    def distance(self, x, t: float = 0.0):
+        v = np.asarray(x, dtype=float) - self.center(t)
+        r = np.linalg.norm(v, axis=-1)
+        return r - self.radius, _unit(v, fallback=np.array([0.0, 0.0, 1.0]))
+
+    def sensed_points(self, t: float = 0.0):
+        return self._surface + self.center(t)
+
+    def sensed_tree(self, t: float = 0.0):
+        return self._static_tree
+
+    def to_dict(self) -> dict[str, Any]:
+        if not self.moving:
+            return {"type": "sphere", "radius": self.radius, "center": self.centers[0].tolist()}
+        return {
+            "type": "sphere",
+            "radius": self.radius,
+            "path": {"times": self.times.tolist(), "centers": self.centers.tolist()},
+        }
+
+
+def _perpendicular(t: FloatArray) -> FloatArray:
+    """A unit vector perpendicular to unit ``t``."""
+    a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = a - np.dot(a, t) * t
+    return u / np.linalg.norm(u)
+
+
+class Tube:
+    """A tube: a centerline polyline and an inner radius.
+
+    The exact wall is the surface swept by a circle of ``radius`` along the
+    centerline; it is what clearance and collision use.  The sensors see the
+    paper's wall model: rings of ``ring_points`` points every ``ring_spacing``
+    of arc length along the centerline, from the entrance (the first vertex),
+    plus one ring at the far end.  The ring frames are transported along the
+    centerline without twist (the first ring has a point in the direction
+    of ``ring_phase`` from a fixed perpendicular of the entrance tangent).
+
+    Beyond its open ends the tube is free space: there the distance is to the
+    rim circle.  The distance to the wall is unsigned (see the module docstring).
+
+    Parameters
+    ----------
+    centerline : array-like, shape (k, 3), k >= 2
+    radius : float
+    ring_spacing : float
+    ring_points : int
+    """
+
+    kind = "tube"
+    moving = False
+
+    def __init__(self, centerline, radius, ring_spacing: float = 0.03927, ring_points: int = 8) -> None:
+        c = check_points(centerline, "centerline")
+        if len(c) < 2:
+            raise ValueError(f"Expected centerline with at least 2 points, got {len(c)}")
+        seg = np.diff(c, axis=0)
+        seg_len = np.linalg.norm(seg, axis=1)
+        if np.any(seg_len <= 0):
+            raise ValueError("Expected centerline without repeated consecutive points")
+        self.centerline = c
+        self.radius = check_positive(radius, "radius")
+        self.ring_spacing = check_positive(ring_spacing, "ring_spacing")
+        if isinstance(ring_points, bool) or int(ring_points) != ring_points or ring_points < 1:
+            raise ValueError(f"Expected ring_points as an integer >= 1, got {ring_points!r}")
+        self.ring_points = int(ring_points)
+        self._a = c[:-1]
+        self._seg = seg
+        self._seg_len2 = seg_len**2
+        self._cum = np.concatenate([[0.0], np.cumsum(seg_len)])
+        self.length = float(self._cum[-1])
+        self._tan = seg / seg_len[:, None]
+        self._rings = self._make_rings()
+        self._ring_tree = cKDTree(self._rings)
+        # dense resampling of the centerline to find the nearest segment quickly
+        step = min(self.radius / 4, 0.002)
+        self._dense_s = np.linspace(0.0, self.length, max(2, int(np.ceil(self.length / step)) + 1))
+        self._dense_seg = np.clip(np.searchsorted(self._cum, self._dense_s, side="right") - 1, 0, len(seg) - 1)
+        self._dense_tree = cKDTree(self.point_at(self._dense_s))
+
+    # -------------------------------------------------------------- geometry
+    @classmethod
+    def bend(
+        cls,
+        radius: float = 0.06,
+        bend_radius: float = 0.2,
+        bend_angle: float = np.pi / 2,
+        straight: float = 0.05,
+        entrance=(0.0, 0.0, 0.45),
+        direction=(0.0, 0.0, 1.0),
+        toward=(1.0, 0.0, 0.0),
+        arc_step: float = np.pi / 128,
+        **kw,
+    ) -> Tube:
+        """A straight run of length ``straight`` from ``entrance`` along ``direction``,
+        then a circular arc of ``bend_radius`` turning ``bend_angle`` toward
+        ``toward``; the arc as a polyline of vertices every ``arc_step`` rad."""
+        e = np.asarray(entrance, dtype=float)
+        t = np.asarray(direction, dtype=float)
+        t = t / np.linalg.norm(t)
+        u = np.asarray(toward, dtype=float)
+        u = u - np.dot(u, t) * t
+        u = u / np.linalg.norm(u)
+        pts = [e] if straight <= 0 else [e, e + straight * t]
+        start = pts[-1]
+        n = max(1, int(np.ceil(bend_angle / arc_step)))
+        ang = np.linspace(0.0, bend_angle, n + 1)[1:]
+        for g in ang:
+            pts.append(start + bend_radius * (np.sin(g) * t + (1 - np.cos(g)) * u))
+        return cls(np.array(pts), radius, **kw)
+
+    def point_at(self, s) -> FloatArray:
+        """Centerline points at arc lengths ``s`` (m), shape (m, 3)."""
+        s = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
+        i = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
+        return self._a[i] + (s - self._cum[i])[:, None] * self._tan[i]
+
+    def _make_rings(self) -> FloatArray:
+        s = np.arange(0.0, self.length + 1e-12, self.ring_spacing)
+        if self.length - s[-1] > 1e-9:
+            s = np.append(s, self.length)
+        # parallel transport of a normal along the polyline
+        u = _perpendicular(self._tan[0])
+        normals = [u]
+        for k in range(1, len(self._tan)):
+            t0, t1 = self._tan[k - 1], self._tan[k]
+            ax = np.cross(t0, t1)
+            sn, cs = np.linalg.norm(ax), np.dot(t0, t1)
+            if sn > 1e-15:
+                ax = ax / sn
+                ang = np.arctan2(sn, cs)
+                u = u * np.cos(ang) + np.cross(ax, u) * np.sin(ang) + ax * np.dot(ax, u) * (1 - np.cos(ang))
+            u = u - np.dot(u, t1) * t1
+            u = u / np.linalg.norm(u)
+            normals.append(u)
+        normals = np.array(normals)
+        seg = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
+        centers = self.point_at(s)
+        ang = 2 * np.pi * np.arange(self.ring_points) / self.ring_points
+        rings = []
+        for c, k in zip(centers, seg):
+            t, n1 = self._tan[k], normals[k]
+            n2 = np.cross(t, n1)
+            rings.append(c + self.radius * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))
+        return np.concatenate(rings)
+
+    @property
+    def rings(self) -> FloatArray:
+        """The wall-ring points the sensors see, shape (n_rings * ring_points, 3)."""
+        return self._rings
+
+    def nearest_on_centerline(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Nearest centerline points ``(m, 3)``, their arc lengths ``(m,)`` and, for
+        points beyond an open end, the signed axial overshoot ``(m,)`` (0 inside)."""
+        x = np.asarray(x, dtype=float)
+        _, j = self._dense_tree.query(x)
+        k0 = self._dense_seg[j]
+        best_d = np.full(len(x), np.inf)
+        best_p = np.zeros_like(x)
+        best_s = np.zeros(len(x))
+        best_raw = np.zeros(len(x))
+        best_k = np.zeros(len(x), dtype=int)
+        for dk in (-1, 0, 1):
+            k = np.clip(k0 + dk, 0, len(self._seg) - 1)
+            raw = np.einsum("ij,ij->i", x - self._a[k], self._seg[k]) / self._seg_len2[k]
+            w = np.clip(raw, 0.0, 1.0)
+            p = self._a[k] + w[:, None] * self._seg[k]
+            d = np.linalg.norm(x - p, axis=1)
+            better = d < best_d
+            best_d = np.where(better, d, best_d)
+            best_p[better] = p[better]
+            best_s = np.where(better, self._cum[k] + w * np.sqrt(self._seg_len2[k]), best_s)
+            best_raw = np.where(better, raw, best_raw)
+            best_k = np.where(better, k, best_k)
+        last = len(self._seg) - 1
+        seg_len = np.sqrt(self._seg_len2[best_k])
+        over = np.where(
+            (best_k == 0) & (best_raw < 0),
+            best_raw * seg_len,
+            np.where((best_k == last) & (best_raw > 1), (best_raw - 1) * seg_len, 0.0),
+        )
+        return best_p, best_s, over
+
+    def distance(self, x, t: float = 0.0):
+        x = np.asarray(x, dtype=float)
+        c, s, over = self.nearest_on_centerline(x)
+        v = x - c
+        rho = np.linalg.norm(v, axis=1)
+        k = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
+        tan = self._tan[k]
+        radial = v - np.einsum("ij,ij->i", v, tan)[:, None] * tan
+        rr = np.linalg.norm(radial, axis=1)
+        e_r = _unit(radial, fallback=_perpendicular(tan[0]))
+        # along the tube's length: distance to the wall surface rho = radius (unsigned:
+        # the wall is a surface, so a backbone that crosses it touches it somewhere)
+        d_in = np.abs(self.radius - rho)
+        n_in = -np.sign(self.radius - rho + 0.0)[:, None] * _unit(v, fallback=e_r)
+        n_in = np.where((self.radius - rho == 0)[:, None], -_unit(v, fallback=e_r), n_in)
+        # beyond an open end: distance to the rim circle, free space
+        ax = over
+        rim = np.hypot(ax, rr - self.radius)
+        n_rim = _unit(ax[:, None] * tan + (rr - self.radius)[:, None] * e_r, fallback=tan)
+        beyond = over != 0.0
+        d = np.where(beyond, rim, d_in)
+        n = np.where(beyond[:, None], n_rim, n_in)
+        return d, n
+
+    def velocity(self, t: float = 0.0):
+        return np.zeros(3)
+
+    def sensed_points(self, t: float = 0.0):
+        return self._rings
+
+    def sensed_tree(self, t: float = 0.0):
+        return self._ring_tree
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "type": "tube",
+            "centerline": self.centerline.tolist(),
+            "radius": self.radius,
+            "ring_spacing": self.ring_spacing,
+            "ring_points": self.ring_points,
+        }
