@@ -21,6 +21,16 @@ direction is opposite the (normalised) mean of the run's centre lines, so it is
 normal to the neutral axis (object A: one sensor; object B: several), and its
 distance is the smallest reading in the run.  When every sensor of a band
 detects, the ring has no gap to split it by and each sensor is its own object.
+
+Approach speed.  The sensors give no velocity, but successive readings do:
+with ``estimate_velocity=True`` (default) an object is matched to the object of
+the same band at the previous call whose direction is closest (within 60
+degrees), and the obstacle's speed toward the arm along the repelling
+direction ``u`` is estimated as ``u . (p_b - p_b_prev)/dt - (d - d_prev)/dt``
+(the band's own motion taken off the change of the reading), smoothed over
+calls (factor 0.5), clipped to ``[0, 1]`` m/s, and reported as the velocity
+``speed * u``.  The model then holds state between calls: :meth:`reset` it
+before a new run (the planner does).
 """
 
 from __future__ import annotations
@@ -59,7 +69,10 @@ class BandSensing:
         Add a band at the tip.
     """
 
-    def __init__(self, arm, bands: int = 7, sensors_per_band: int = 8, range: float = 0.05, fov=None, tip=True):
+    def __init__(
+        self, arm, bands: int = 7, sensors_per_band: int = 8, range: float = 0.05, fov=None, tip=True,
+        estimate_velocity: bool = True,
+    ):
         if bands < 1 or sensors_per_band < 1:
             raise ValueError(f"Expected bands >= 1 and sensors_per_band >= 1, got {bands} and {sensors_per_band}")
         if not range > 0:
@@ -74,6 +87,12 @@ class BandSensing:
         self.s = band_arc_parameters(arm, self.bands, self.tip)
         self.psi = 2 * np.pi * np.arange(self.sensors) / self.sensors
         self._centre_lines = np.stack([np.cos(self.psi), np.sin(self.psi), np.zeros(self.sensors)], axis=1)
+        self.estimate_velocity = bool(estimate_velocity)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the previous readings (the approach-speed estimate starts afresh)."""
+        self._prev = None  # (t, band positions, {band: [(u, d, speed)]})
 
     def readings(self, arm, q, t: float, obstacles, frames=None) -> np.ndarray:
         """Sensor readings, shape (bands, S): distance to the nearest sensed point in
@@ -140,9 +159,34 @@ class BandSensing:
                 d_out.append(dist)
                 u_out.append(u)
                 b_out.append(b)
+        vel = self._approach(t, T[:, :3, 3], b_out, u_out, d_out)
         if not s_out:
             return Detections.empty()
-        k = len(s_out)
         return Detections(
-            np.array(s_out), np.array(d_out), np.array(u_out), np.zeros((k, 3)), np.array(b_out, dtype=np.int64)
+            np.array(s_out), np.array(d_out), np.array(u_out), vel, np.array(b_out, dtype=np.int64)
         )
+
+    def _approach(self, t, p, bands, dirs, dists) -> np.ndarray:
+        """Approach-speed estimates from successive readings (see the module docstring)."""
+        k = len(bands)
+        vel = np.zeros((k, 3))
+        if not self.estimate_velocity:
+            return vel
+        prev = self._prev
+        now: dict[int, list] = {}
+        for i in range(k):
+            b, u, d = bands[i], dirs[i], dists[i]
+            speed = 0.0
+            if prev is not None and t > prev[0]:
+                dt = t - prev[0]
+                cands = prev[2].get(b, [])
+                if cands:
+                    j = int(np.argmax([np.dot(u, c[0]) for c in cands]))
+                    u0, d0, s0 = cands[j]
+                    if np.dot(u, u0) > 0.5:
+                        raw = float(np.dot(u, p[b] - prev[1][b]) / dt - (d - d0) / dt)
+                        speed = float(np.clip(0.5 * s0 + 0.5 * raw, 0.0, 1.0))
+            now.setdefault(b, []).append((u, d, speed))
+            vel[i] = speed * u
+        self._prev = (t, p.copy(), now)
+        return vel

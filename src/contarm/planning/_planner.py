@@ -1,0 +1,342 @@
+"""The reactive planner: track the targets in order with the tip, avoid obstacles
+with the body, hold the joint limits, recover from stalls (paper sections III-V).
+
+One control step at time ``t`` and pose ``q``:
+
+1. tip task ``v_e = eta (p_goal - p_e)``, its norm limited to ``max_tip_speed``;
+2. sensing (bands or ideal) gives detections ``(s_k, d_k, u_k)``; each becomes a
+   secondary task of weight ``alpha_n(d_k)`` (eq. 8) and desired velocity
+   ``alpha_o(d_k) repel_speed u_k`` (eq. 9), plus, when the obstacle's velocity is
+   sensed and ``obstacle_velocity`` is on, its approach speed along ``u_k``;
+   attractors add tasks that pull the arm point nearest to them;
+3. the law (:mod:`._laws`) gives joint velocities; joints that would leave
+   their box over the step are saturated and the tasks re-solved with the
+   others (:func:`._laws.saturate_limits`);
+4. ``q <- q + qdot dt`` (never outside the box), ``t <- t + dt``; moving
+   obstacles move with ``t``; the whole-body clearance of the new pose is recorded.
+
+A target is reached when the tip is within ``tolerance``.  Recovery: when the
+distance to the current goal has not shrunk by ``stall_progress`` over the last
+``stall_window`` steps, the attempt has stalled; the next attempt starts from a
+new pose derived from the stalled one: the tip is first driven to a detour
+point ``detour_distance * (1 + r/2)`` away from the stalled tip, perpendicular
+to the target direction, on the side away from the obstacle sensed nearest
+the tip (restart ``r`` turns that side by ``r * 90`` degrees about the target
+direction), and from the pose reached there the target is tracked again.  After
+``max_restarts`` restarts, or ``max_steps_per_target`` steps, the target is
+given up: the run ends at the pose closest to it and reports that distance.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..sensing import BandSensing, Detections, IdealSensing, alpha_n, alpha_o
+from ..world import clearance
+from ..world._clearance import grid_refine
+from ._laws import saturate_limits, solve_tasks
+
+BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
+
+
+def default_weights(arm) -> np.ndarray:
+    """The paper's W: 1 for every actuator variable, 70, 70, 10 for alpha, beta, z."""
+    return np.concatenate([np.ones(3 * arm.n_sections), [BASE_WEIGHTS[j] for j in arm.base_joints]])
+
+
+@dataclass
+class PlanResult:
+    """The outcome of :func:`plan`.  One row per control step, the start pose first.
+
+    Attributes
+    ----------
+    t : (K,)  q : (K, dof)  tip : (K, 3)  target : (K,) int  clearance : (K,)
+    active : (K,) int
+        Number of sensed obstacle tasks acting at each step.
+    saturated : (K,) int
+        Number of joints held at a limit at each step.
+    events : list of dict
+        ``{"step", "t", "kind": "reached" | "restart" | "failed", "target", ...}``.
+    """
+
+    scenario: str
+    joint_names: list[str]
+    t: np.ndarray
+    q: np.ndarray
+    tip: np.ndarray
+    target: np.ndarray
+    clearance: np.ndarray
+    active: np.ndarray
+    saturated: np.ndarray
+    events: list[dict[str, Any]]
+    targets: np.ndarray
+    reached: int
+    restarts: int
+    collided: bool
+    closest_distance: float
+    wall_time: float
+    message: str
+    settings: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.reached == len(self.targets) and not self.collided
+
+    @property
+    def steps(self) -> int:
+        return len(self.t) - 1
+
+    @property
+    def min_clearance(self) -> float:
+        return float(np.min(self.clearance)) if len(self.clearance) else float("inf")
+
+    def summary(self) -> dict[str, Any]:
+        """The dict written as ``summary.json`` (SPEC section 6)."""
+        mc = self.min_clearance
+        return {
+            "scenario": self.scenario,
+            "success": bool(self.success),
+            "reached": int(self.reached),
+            "targets": int(len(self.targets)),
+            "collided": bool(self.collided),
+            "min_clearance": mc if np.isfinite(mc) else None,
+            "steps": int(self.steps),
+            "sim_time": float(self.t[-1]),
+            "wall_time": float(self.wall_time),
+            "restarts": int(self.restarts),
+            "message": self.message,
+            "closest_distance": float(self.closest_distance),
+            **self.settings,
+        }
+
+
+class Planner:
+    """Runs one scenario; holds the per-run state that the steps share."""
+
+    def __init__(self, scenario) -> None:
+        self.sc = scenario
+        self.arm = arm = scenario.arm
+        c, s = scenario.controller, scenario.sensing
+        self.c = c
+        w = default_weights(arm) if c["weights"] is None else np.asarray(c["weights"], dtype=float)
+        self.winv = 1.0 / w
+        if s["mode"] == "bands":
+            self.sensing = BandSensing(
+                arm, s["bands"], s["sensors_per_band"], s["range"], fov=s["fov"], tip=s["tip_band"],
+                estimate_velocity=s["estimate_velocity"],
+            )
+        else:
+            self.sensing = IdealSensing(s["range"], s["samples_per_section"])
+        self.r0 = float(s["range"])
+        if hasattr(self.sensing, "reset"):
+            self.sensing.reset()
+        self.obstacles = list(scenario.obstacles)
+        self.attractors = list(scenario.attractors)
+        self.lower, self.upper = arm.lower, arm.upper
+
+    # ------------------------------------------------------------------ step
+    def _attractor_tasks(self, q):
+        n = self.arm.n_sections
+        s = np.linspace(0.0, n, 16 * n + 1)
+        p = self.arm.positions_unchecked(q, s)
+        out = []
+        for a in self.attractors:
+            f = np.linalg.norm(p - a.center, axis=1) - a.radius
+            i = int(np.argmin(f))
+            lo, hi = np.array([max(0.0, s[i] - s[1])]), np.array([min(float(n), s[i] + s[1])])
+            x, v = grid_refine(lambda x, a=a: np.linalg.norm(self.arm.positions_unchecked(q, x) - a.center, axis=1), lo, hi)
+            d = float(v[0]) - a.radius
+            if d <= 0:
+                continue
+            pt = self.arm.positions_unchecked(q, x)[0]
+            toward = (a.center - pt) / max(np.linalg.norm(a.center - pt), 1e-12)
+            speed = min(a.gain * d, a.max_speed)
+            out.append((float(x[0]), -toward, speed))
+        return out
+
+    def step(self, q: np.ndarray, t: float, goal: np.ndarray):
+        """One control step; returns ``(q_new, detections, n_saturated)``."""
+        arm, c = self.arm, self.c
+        n = arm.n_sections
+        det = (
+            self.sensing.sense(arm, q, t, self.obstacles)
+            if (c["avoidance"] and self.obstacles)
+            else Detections.empty()
+        )
+        att = self._attractor_tasks(q) if self.attractors else []
+        s_tasks = np.concatenate([[float(n)], det.s, [a[0] for a in att]])
+        T, J6 = arm.kinematics(q, s_tasks)
+        p_e, J_e = T[0, :3, 3], J6[0, :3]
+        A = J6[1:, :3]
+
+        v_e = c["tip_gain"] * (goal - p_e)
+        sp = np.linalg.norm(v_e)
+        if sp > c["max_tip_speed"]:
+            v_e *= c["max_tip_speed"] / sp
+
+        k_obs = len(det)
+        u = np.zeros((len(s_tasks) - 1, 3))
+        pk = np.zeros_like(u)
+        weight = np.zeros(len(s_tasks) - 1)
+        if k_obs:
+            u[:k_obs] = det.direction
+            weight[:k_obs] = alpha_n(det.distance, c["critical_distance"], self.r0)
+            speed = alpha_o(det.distance, c["critical_distance"], c["repel_gain"]) * c["repel_speed"]
+            if c["obstacle_velocity"]:
+                speed = speed + np.maximum(0.0, np.einsum("ij,ij->i", det.velocity, det.direction)) * (weight > 0)
+            pk[:k_obs] = speed[:, None] * det.direction
+        for j, (_, away, speed) in enumerate(att):
+            u[k_obs + j] = -away
+            pk[k_obs + j] = -away * speed
+            weight[k_obs + j] = 1.0
+
+        law, lam = c["law"], c["damping"]
+
+        def solve(v, winv, shift):
+            return solve_tasks(law, J_e, v, A, u, pk - shift, weight, winv, lam)
+
+        dt = c["dt"]
+        qd, nsat = saturate_limits(solve, J_e, v_e, A, self.winv, (self.lower - q) / dt, (self.upper - q) / dt)
+        q_new = np.clip(q + qd * dt, self.lower, self.upper)
+        return q_new, det, nsat
+
+    # ------------------------------------------------------------------- run
+    def _detour(self, q, t, target, restart: int):
+        arm = self.arm
+        p_e = arm.position(q, float(arm.n_sections))
+        g = target - p_e
+        g = g / max(np.linalg.norm(g), 1e-12)
+        side = None
+        if self.obstacles:
+            det = IdealSensing(max(self.r0, 0.15)).sense(arm, q, 0.0 if False else 0.0, self.obstacles)
+            if len(det):
+                k = int(np.argmax(det.s - 1e-3 * det.distance))  # the detection nearest the tip
+                side = det.direction[k] - np.dot(det.direction[k], g) * g
+        if side is None or np.linalg.norm(side) < 1e-6:
+            side = np.cross(g, [0.0, 0.0, 1.0])
+            if np.linalg.norm(side) < 1e-6:
+                side = np.cross(g, [1.0, 0.0, 0.0])
+        side = side / np.linalg.norm(side)
+        ang = 0.5 * np.pi * (restart - 1)
+        side = np.cos(ang) * side + np.sin(ang) * np.cross(g, side)
+        return p_e + self.c["detour_distance"] * (1 + 0.5 * (restart - 1)) * side
+
+    def run(self) -> PlanResult:
+        arm, c, sc = self.arm, self.c, self.sc
+        t0 = time.perf_counter()
+        n = float(arm.n_sections)
+        dt, tol = c["dt"], c["tolerance"]
+        q = arm.start.copy()
+        t = 0.0
+        rows_q, rows_t, rows_target, rows_clear, rows_active, rows_sat = [q], [t], [0], [], [0], [0]
+        rows_clear.append(clearance(arm, q, self.obstacles, t, c["clearance_samples"]).value)
+        events: list[dict[str, Any]] = []
+        reached = 0
+        restarts_total = 0
+        closest = 0.0
+        message = ""
+        targets = np.asarray(sc.targets, dtype=float)
+        failed = False
+        for k, target in enumerate(targets):
+            steps_k = 0
+            restarts_k = 0
+            detour = None
+            hist: deque[float] = deque(maxlen=c["stall_window"])
+            best = (np.inf, len(rows_q) - 1)
+            while True:
+                p_e = arm.position(q, n)
+                dist = float(np.linalg.norm(p_e - target))
+                if dist < best[0]:
+                    best = (dist, len(rows_q) - 1)
+                if dist <= tol:
+                    reached += 1
+                    events.append({"step": len(rows_q) - 1, "t": t, "kind": "reached", "target": k})
+                    break
+                goal = target if detour is None else detour
+                gdist = float(np.linalg.norm(p_e - goal))
+                if detour is not None and gdist <= tol:
+                    detour, goal = None, target
+                    hist.clear()
+                    gdist = dist
+                hist.append(gdist)
+                stalled = len(hist) == hist.maxlen and hist[0] - gdist < c["stall_progress"]
+                if stalled and detour is not None:  # the detour itself is blocked: resume the target
+                    detour, goal = None, target
+                    hist.clear()
+                    stalled = False
+                if stalled:
+                    if c["recovery"] and restarts_k < c["max_restarts"]:
+                        restarts_k += 1
+                        restarts_total += 1
+                        detour = self._detour(q, t, target, restarts_k)
+                        goal = detour
+                        hist.clear()
+                        events.append(
+                            {"step": len(rows_q) - 1, "t": t, "kind": "restart", "target": k, "distance": dist}
+                        )
+                    else:
+                        failed = True
+                        message = f"target {k} not reached: stalled, closest {best[0]:.4f} m"
+                if not failed and steps_k >= c["max_steps_per_target"]:
+                    failed = True
+                    message = f"target {k} not reached in {steps_k} steps, closest {best[0]:.4f} m"
+                if failed:
+                    # end at the pose closest to the target
+                    keep = best[1] + 1
+                    for rows in (rows_q, rows_t, rows_target, rows_clear, rows_active, rows_sat):
+                        del rows[keep:]
+                    q, t = rows_q[-1], rows_t[-1]
+                    closest = best[0]
+                    events.append({"step": keep - 1, "t": t, "kind": "failed", "target": k, "distance": best[0]})
+                    break
+                q, det, nsat = self.step(q, t, goal)
+                t = t + dt
+                steps_k += 1
+                rows_q.append(q)
+                rows_t.append(t)
+                rows_target.append(k)
+                rows_clear.append(clearance(arm, q, self.obstacles, t, c["clearance_samples"]).value)
+                rows_active.append(int(np.sum(alpha_n(det.distance, c["critical_distance"], self.r0) > 0)))
+                rows_sat.append(nsat)
+            if failed:
+                break
+        clear_arr = np.array(rows_clear)
+        collided = bool(np.any(clear_arr < c["collision_distance"]))
+        if not failed:
+            closest = float(np.linalg.norm(arm.position(q, n) - targets[-1]))
+            message = f"all {len(targets)} targets reached"
+        if collided:
+            i = int(np.argmin(clear_arr))
+            message += f"; collision: clearance {clear_arr[i]:.4f} m at step {i}"
+        Q = np.array(rows_q)
+        tips = arm.position(Q[0], n)[None] if len(Q) == 1 else np.array([arm.position(qq, n) for qq in Q])
+        return PlanResult(
+            scenario=sc.name,
+            joint_names=arm.joint_names,
+            t=np.array(rows_t),
+            q=Q,
+            tip=tips,
+            target=np.array(rows_target, dtype=int),
+            clearance=clear_arr,
+            active=np.array(rows_active, dtype=int),
+            saturated=np.array(rows_sat, dtype=int),
+            events=events,
+            targets=targets,
+            reached=reached,
+            restarts=restarts_total,
+            collided=collided,
+            closest_distance=closest,
+            wall_time=time.perf_counter() - t0,
+            message=message,
+            settings={"law": c["law"], "sensing": sc.sensing["mode"], "avoidance": bool(c["avoidance"])},
+        )
+
+
+def plan(scenario) -> PlanResult:
+    """Plan a scenario (SPEC section 3).  Never prints."""
+    return Planner(scenario).run()

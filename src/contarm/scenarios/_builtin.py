@@ -1,0 +1,143 @@
+"""The built-in scenarios: the paper's two experiments (section IV).
+
+Parameters the paper leaves open, and the choices made here:
+
+paper-tube
+    The tube (inner radius 0.06 m, bend radius 0.2 m, turning 90 degrees) has
+    its entrance on the arm's axis at z = 0.45 m, the tip of the resting arm,
+    so the arm starts straight at the entrance as in Fig. 7; a straight run of
+    0.05 m, then the bend toward +X.  The centerline is a polyline with a
+    vertex every pi/128 rad of the bend (0.015 mm from the true arc).  Wall
+    rings every 0.2 * pi/16 = 0.03927 m of centerline (pi/16 rad of the bend),
+    8 points each.  20 targets equally spaced along the centerline, the last
+    at the tube's end.  Arm of Table I, straight, base at (0, 0, 0).
+paper-dynamic
+    Targets ``[-0.2 + 0.02u, 0, 0.3 + 0.015u]``, u = 1..20; the arm starts
+    straight (tip at (0, 0, 0.45), 0.19 m from the first target).  Three
+    spheres of radius 0.03 m.  Their paths are computed as in the paper: the
+    same targets are tracked with no obstacles, and each sphere is sent through
+    a point of the arm's body on that obstacle-free trajectory (at s = 1.5, 2.0,
+    2.5, at 30 %, 55 % and 80 % of its duration), crossing it at 0.1 m/s
+    perpendicular to the body, alternately from +Y and -Y.  Each path is
+    written into the scenario as explicit timed waypoints.
+Both
+    eta = 2 1/s, tip speed <= 0.1 m/s, dt = 0.02 s (50 Hz): the tip covers a
+    target spacing of ~2 cm in a few tenths of a second, and one step moves it
+    at most 2 mm, well below r_s = 5 mm.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from ..kinematics import Arm
+from ..world import Tube
+from ._scenario import Scenario
+
+BUILTIN = ("paper-tube", "paper-dynamic")
+
+
+def _paper_arm_dict() -> dict:
+    return Arm.paper().to_dict()
+
+
+def paper_tube_dict() -> dict:
+    tube = Tube.bend(radius=0.06, bend_radius=0.2, bend_angle=np.pi / 2, straight=0.05, entrance=(0.0, 0.0, 0.45))
+    targets = tube.point_at(np.arange(1, 21) / 20 * tube.length)
+    return {
+        "name": "paper-tube",
+        "description": "Paper Fig. 7: the arm snakes through a curved tube (radius 0.06 m, bend radius 0.2 m, 90 deg).",
+        "arm": _paper_arm_dict(),
+        "sensing": {"mode": "bands", "bands": 7, "sensors_per_band": 8, "range": 0.05},
+        "controller": {
+            "critical_distance": 0.025,
+            "collision_distance": 0.005,
+            "repel_gain": 2.0,
+            "tolerance": 0.01,
+            "avoidance": True,
+        },
+        "obstacles": [
+            {
+                "type": "tube",
+                "centerline": np.round(tube.centerline, 12).tolist(),
+                "radius": 0.06,
+                "ring_spacing": 0.2 * np.pi / 16,
+                "ring_points": 8,
+            }
+        ],
+        "attractors": [],
+        "targets": np.round(targets, 12).tolist(),
+    }
+
+
+@lru_cache(maxsize=1)
+def _paper_dynamic_cached() -> dict:
+    from ..planning import plan
+
+    u = np.arange(1, 21)
+    targets = np.stack([-0.2 + 0.02 * u, 0 * u, 0.3 + 0.015 * u], axis=1)
+    base = {
+        "name": "paper-dynamic",
+        "description": "Paper Fig. 8: the tip tracks a line of targets while spheres cross the arm's body.",
+        "arm": _paper_arm_dict(),
+        "sensing": {"mode": "bands", "bands": 7, "sensors_per_band": 8, "range": 0.05},
+        "controller": {
+            "critical_distance": 0.025,
+            "collision_distance": 0.005,
+            "repel_gain": 2.0,
+            "tolerance": 0.01,
+            "avoidance": True,
+        },
+        "obstacles": [],
+        "attractors": [],
+        "targets": np.round(targets, 12).tolist(),
+    }
+    free = plan(Scenario.from_dict(base))
+    arm = Arm.paper()
+    duration = free.t[-1]
+    speed, radius = 0.1, 0.03
+    obstacles = []
+    for j, (s_cross, frac) in enumerate(((1.5, 0.30), (2.0, 0.55), (2.5, 0.80))):
+        i = int(round(frac * (len(free.t) - 1)))
+        tc = float(free.t[i])
+        T = arm.transform(free.q[i], s_cross)
+        p, tangent = T[:3, 3], T[:3, 2]
+        # perpendicular to the body, as close to +/-Y as possible
+        side = np.array([0.0, 1.0 if j % 2 == 0 else -1.0, 0.0])
+        side = side - np.dot(side, tangent) * tangent
+        side /= np.linalg.norm(side)
+        half = 0.25 / speed  # start and end 0.25 m from the crossing point
+        times = [max(0.0, tc - half), tc, tc + half]
+        centers = [p - side * speed * (tc - times[0]), p, p + side * speed * half]
+        obstacles.append(
+            {
+                "type": "sphere",
+                "radius": radius,
+                "path": {"times": [round(x, 9) for x in times], "centers": np.round(centers, 9).tolist()},
+            }
+        )
+    base["obstacles"] = obstacles
+    base["description"] += f" Sphere paths computed from the obstacle-free run ({duration:.2f} s)."
+    return base
+
+
+def paper_dynamic_dict() -> dict:
+    import copy
+
+    return copy.deepcopy(_paper_dynamic_cached())
+
+
+def example_dict(name: str) -> dict:
+    """The plain-dict form of a built-in scenario."""
+    if name == "paper-tube":
+        return paper_tube_dict()
+    if name == "paper-dynamic":
+        return paper_dynamic_dict()
+    raise ValueError(f"Expected a built-in scenario name in {BUILTIN}, got {name!r}")
+
+
+def example(name: str) -> Scenario:
+    """A built-in scenario (SPEC section 3: ``contarm.example("paper-tube")``)."""
+    return Scenario.from_dict(example_dict(name), source=name)
