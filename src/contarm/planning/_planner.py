@@ -4,6 +4,11 @@ with the body, hold the joint limits, recover from stalls (paper sections III-V)
 One control step at time ``t`` and pose ``q``:
 
 1. tip task ``v_e = eta (p_goal - p_e)``, its norm limited to ``max_tip_speed``;
+   an obstacle sensed at the tip itself (the tip band, or an ideal closest point
+   at ``s = N``) cannot be avoided in the tip task's null space, so it acts on
+   ``v_e``: the component of ``v_e`` toward it is removed, weighted by
+   ``alpha_n``, and its repelling velocity is added (the tip slides around the
+   obstacle, or stalls in front of it, which recovery handles);
 2. sensing (bands or ideal) gives detections ``(s_k, d_k, u_k)``; each becomes a
    secondary task of weight ``alpha_n(d_k)`` (eq. 8) and desired velocity
    ``alpha_o(d_k) repel_speed u_k`` (eq. 9), plus, when the obstacle's velocity is
@@ -169,6 +174,11 @@ class Planner:
             else Detections.empty()
         )
         att = self._attractor_tasks(q) if self.attractors else []
+        at_tip = det.s >= n - 1e-9
+        tip_det = det
+        if at_tip.any():
+            tip_det = Detections(*(getattr(det, f)[at_tip] for f in ("s", "distance", "direction", "velocity", "band")))
+            det = Detections(*(getattr(det, f)[~at_tip] for f in ("s", "distance", "direction", "velocity", "band")))
         s_tasks = np.concatenate([[float(n)], det.s, [a[0] for a in att]])
         T, J6 = arm.kinematics(q, s_tasks)
         p_e, J_e = T[0, :3, 3], J6[0, :3]
@@ -178,6 +188,18 @@ class Planner:
         sp = np.linalg.norm(v_e)
         if sp > c["max_tip_speed"]:
             v_e *= c["max_tip_speed"] / sp
+        if at_tip.any():
+            # obstacles at the tip act on the tip task itself: the approach toward each is
+            # taken out of v_e (weighted by alpha_n) and the repelling velocity added
+            rc, k2 = c["critical_distance"], c["repel_gain"]
+            for d, uu, vv in zip(tip_det.distance, tip_det.direction, tip_det.velocity, strict=True):
+                toward = -float(np.dot(uu, v_e))
+                if toward > 0:
+                    v_e = v_e + float(alpha_n(d, rc, self.r0)) * toward * uu
+                push = float(alpha_o(d, rc, k2)) * c["repel_speed"]
+                if c["obstacle_velocity"]:
+                    push += max(0.0, float(np.dot(vv, uu))) * float(alpha_n(d, rc, self.r0) > 0)
+                v_e = v_e + push * uu
 
         k_obs = len(det)
         u = np.zeros((len(s_tasks) - 1, 3))

@@ -1,0 +1,217 @@
+"""Planner: laws, limit saturation, the paper scenarios, recovery, attractors, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import contarm
+from contarm.planning import pinv_w, saturate_limits, solve_tasks
+from contarm.scenarios import example_dict
+
+
+@pytest.fixture(scope="module")
+def runs():
+    """Default runs of both built-ins, shared by the tests below."""
+    return {name: (contarm.example(name), contarm.plan(contarm.example(name))) for name in contarm.BUILTIN}
+
+
+# ------------------------------------------------------------------ laws
+def test_weighted_pinv_matches_scaled_pseudo_inverse():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(3, 12))
+    w = rng.uniform(1, 70, 12)
+    Ws = np.diag(1 / np.sqrt(w))
+    np.testing.assert_allclose(pinv_w(A, 1 / w, 0.0), Ws @ np.linalg.pinv(A @ Ws), atol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["paper", "chiaverini", "distance"])
+def test_secondary_tasks_do_not_disturb_the_tip(law):
+    rng = np.random.default_rng(1)
+    arm = contarm.Arm.paper()
+    q = rng.uniform(arm.lower, arm.upper)
+    J6 = arm.jacobian6(q, np.array([3.0, 1.2, 2.1]))
+    J_e, A = J6[0, :3], J6[1:, :3]
+    v_e = np.array([0.02, -0.01, 0.03])
+    u = rng.normal(size=(2, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    winv = 1 / contarm.planning.default_weights(arm)
+    qd0 = solve_tasks(law, J_e, v_e, A[:0], u[:0], u[:0], np.zeros(0), winv, 0.0)
+    qd = solve_tasks(law, J_e, v_e, A, u, 0.05 * u, np.array([1.0, 0.7]), winv, 0.0)
+    np.testing.assert_allclose(J_e @ qd0, v_e, atol=1e-12)
+    np.testing.assert_allclose(J_e @ qd, v_e, atol=1e-10)
+    assert np.linalg.norm(qd - qd0) > 1e-4  # the obstacles did change the motion
+
+
+def test_distance_law_meets_feasible_rows():
+    rng = np.random.default_rng(2)
+    arm = contarm.Arm.paper()
+    q = rng.uniform(arm.lower, arm.upper)
+    J6 = arm.jacobian6(q, np.array([3.0, 1.0, 2.0]))
+    J_e, A = J6[0, :3], J6[1:, :3]
+    u = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    pk = np.array([[0.03, 0, 0], [0, -0.02, 0]])
+    qd = solve_tasks("distance", J_e, np.zeros(3), A, u, pk, np.ones(2), np.ones(12), 0.0)
+    np.testing.assert_allclose([u[0] @ A[0] @ qd, u[1] @ A[1] @ qd], [0.03, -0.02], atol=1e-10)
+
+
+def test_saturation_holds_bounds_and_keeps_tip_task():
+    rng = np.random.default_rng(3)
+    arm = contarm.Arm.paper()
+    q = 0.5 * (arm.lower + arm.upper)
+    q[6:9] = arm.upper[6:9]  # the top section at full extension, z at its floor (NOTES 1)
+    q[11] = arm.lower[11]
+    J_e = arm.jacobian(q, 3.0)
+    v_e = np.array([0.03, 0.01, 0.05])
+    winv = np.ones(12)
+    dt = 0.02
+    lo, hi = (arm.lower - q) / dt, (arm.upper - q) / dt
+
+    def solve(v, w, shift):
+        return solve_tasks("distance", J_e, v, np.zeros((0, 3, 12)), np.zeros((0, 3)), shift, np.zeros(0), w, 1e-6)
+
+    qd, nsat = saturate_limits(solve, J_e, v_e, np.zeros((0, 3, 12)), winv, lo, hi)
+    assert nsat > 0
+    assert np.all(qd <= hi + 1e-15) and np.all(qd >= lo - 1e-15)
+    np.testing.assert_allclose(J_e @ qd, v_e, atol=1e-5)  # the remaining joints still carry the tip
+    # plain clipping of the unconstrained solution would not
+    qd_free = solve(v_e, winv, np.zeros((0, 3)))
+    assert np.linalg.norm(J_e @ np.clip(qd_free, lo, hi) - v_e) > 1e-3
+    _ = rng
+
+
+# ------------------------------------------------------- paper scenarios
+def _independent_tube_wall_distance(points, entrance=0.45, straight=0.05, bend=0.2, radius=0.06):
+    """Distance to the wall of the paper tube from its analytic centerline (a segment and a
+    quarter circle), not from the scenario's polyline; points beyond the ends use the rim."""
+    x, y, z = points.T
+    out = np.empty(len(points))
+    z1 = entrance + straight
+    # candidate 1: straight part, axis x = y = 0, z in [entrance, z1]
+    zc = np.clip(z, entrance, z1)
+    rho1 = np.hypot(np.hypot(x, y), z - zc)
+    # candidate 2: the arc, centre (bend, 0, z1), in the xz-plane, angle from the start in [0, pi/2]
+    ang = np.arctan2(z - z1, bend - x)
+    angc = np.clip(ang, 0, np.pi / 2)
+    cx, cz = bend - bend * np.cos(angc), z1 + bend * np.sin(angc)
+    rho2 = np.sqrt((x - cx) ** 2 + y**2 + (z - cz) ** 2)
+    rho = np.minimum(rho1, rho2)
+    out = np.abs(radius - rho)
+    before = z < entrance
+    # below the entrance: distance to the rim circle
+    out[before] = np.hypot(entrance - z[before], np.hypot(x[before], y[before]) - radius)
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
+def test_builtin_scenarios_succeed(runs, name):
+    sc, res = runs[name]
+    assert res.success, res.message
+    assert res.reached == 20 and not res.collided
+    arm = sc.arm
+    assert np.all(res.q >= arm.lower - 1e-12) and np.all(res.q <= arm.upper + 1e-12)
+    # reported tips are the tips of the reported poses
+    np.testing.assert_allclose(res.tip[::25], np.array([arm.position(q, 3.0) for q in res.q[::25]]), atol=1e-14)
+    # each target reached, in order
+    reached = [e["target"] for e in res.events if e["kind"] == "reached"]
+    assert reached == list(range(20))
+
+
+def test_tube_clearance_true_against_independent_wall(runs):
+    sc, res = runs["paper-tube"]
+    s = np.linspace(0, 3, 1501)
+    mins = np.array([_independent_tube_wall_distance(sc.arm.position(q, s)).min() for q in res.q[::4]])
+    assert mins.min() > sc.controller["collision_distance"]
+    np.testing.assert_allclose(res.clearance[::4], mins, atol=5e-4)
+
+
+def test_dynamic_clearance_true_against_independent_spheres(runs):
+    sc, res = runs["paper-dynamic"]
+    s = np.linspace(0, 3, 1501)
+    for i in range(0, len(res.t), 7):
+        p = sc.arm.position(res.q[i], s)
+        d = min(
+            np.linalg.norm(p - np.array([np.interp(res.t[i], ob.times, ob.centers[:, k]) for k in range(3)]), axis=1).min()
+            - ob.radius
+            for ob in sc.obstacles
+        )
+        assert abs(d - res.clearance[i]) < 5e-4
+    assert res.min_clearance > sc.controller["collision_distance"]
+
+
+@pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
+def test_without_avoidance_the_scenarios_collide(name):
+    res = contarm.plan(contarm.example(name).with_settings(controller={"avoidance": False}))
+    assert res.collided and not res.success
+
+
+@pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
+@pytest.mark.parametrize("law", ["paper", "chiaverini", "distance"])
+@pytest.mark.parametrize("mode", ["bands", "ideal"])
+def test_every_variant_runs(name, law, mode):
+    res = contarm.plan(contarm.example(name).with_settings(sensing={"mode": mode}, controller={"law": law}))
+    s = res.summary()
+    assert s["steps"] == len(res.t) - 1 > 0
+    assert 0 <= s["reached"] <= 20
+    assert s["success"] == (s["reached"] == 20 and not s["collided"])
+    assert np.all(res.q >= res.q.min(axis=0))  # finite, well-formed
+    assert np.all(np.isfinite(res.q))
+
+
+def _trap_dict():
+    d = example_dict("paper-tube")
+    d["name"] = "trap"
+    d["obstacles"] = [{"type": "sphere", "radius": 0.03, "center": [0.1, 0.0, 0.5]}]
+    d["targets"] = [[0.2, 0.0, 0.5]]
+    d["arm"]["start"] = [0.0] * 9 + [0, 0, 0.05]
+    d["sensing"]["mode"] = "ideal"
+    return d
+
+
+def test_recovery_restart_succeeds_where_the_first_attempt_stalls():
+    sc = contarm.Scenario.from_dict(_trap_dict())
+    res = contarm.plan(sc)
+    assert res.success
+    kinds = [e["kind"] for e in res.events]
+    assert kinds[0] == "restart" and kinds[-1] == "reached"
+    no_rec = contarm.plan(sc.with_settings(controller={"recovery": False}))
+    assert not no_rec.success and no_rec.reached == 0 and "stalled" in no_rec.message
+
+
+def test_unreachable_target_fails_clearly_with_closest_distance():
+    d = example_dict("paper-tube")
+    d["obstacles"] = []
+    d["targets"] = [[1.0, 0.0, 0.3]]
+    res = contarm.plan(contarm.Scenario.from_dict(d))
+    assert not res.success and res.reached == 0
+    tip_dist = np.linalg.norm(res.tip - [1.0, 0.0, 0.3], axis=1)
+    assert res.closest_distance == pytest.approx(tip_dist.min())
+    assert tip_dist[-1] == pytest.approx(tip_dist.min())  # ended at the closest pose
+    assert "target 0 not reached" in res.message and f"{res.closest_distance:.4f}" in res.message
+    assert res.summary()["closest_distance"] == pytest.approx(res.closest_distance)
+
+
+def test_attractor_pulls_the_arm_closer():
+    d = example_dict("paper-tube")
+    d["obstacles"] = []
+    d["targets"] = [[0.1, 0.0, 0.55], [0.15, 0.05, 0.5]]
+    centre = np.array([-0.08, 0.0, 0.3])
+    base = contarm.Scenario.from_dict(d)
+    d["attractors"] = [{"center": centre.tolist(), "radius": 0.01, "gain": 2.0}]
+    pulled = contarm.Scenario.from_dict(d)
+    s = np.linspace(0, 3, 301)
+
+    def mean_gap(res, arm):
+        return np.mean([np.linalg.norm(arm.position(q, s) - centre, axis=1).min() for q in res.q])
+
+    r0, r1 = contarm.plan(base), contarm.plan(pulled)
+    assert r0.success and r1.success
+    g0, g1 = mean_gap(r0, base.arm), mean_gap(r1, pulled.arm)
+    assert g1 < g0 - 0.01, (g0, g1)
+
+
+def test_deterministic():
+    sc = contarm.example("paper-dynamic")
+    a, b = contarm.plan(sc), contarm.plan(contarm.example("paper-dynamic"))
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.clearance, b.clearance)
