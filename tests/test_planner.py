@@ -131,7 +131,9 @@ def test_dynamic_clearance_true_against_independent_spheres(runs):
     for i in range(0, len(res.t), 7):
         p = sc.arm.position(res.q[i], s)
         d = min(
-            np.linalg.norm(p - np.array([np.interp(res.t[i], ob.times, ob.centers[:, k]) for k in range(3)]), axis=1).min()
+            np.linalg.norm(
+                p - np.array([np.interp(res.t[i], ob.times, ob.centers[:, k]) for k in range(3)]), axis=1
+            ).min()
             - ob.radius
             for ob in sc.obstacles
         )

@@ -6,4 +6,14 @@ from .scenarios import BUILTIN, Scenario, ScenarioError, example, load_scenario
 
 __version__ = "0.1.0"
 
-__all__ = ["BUILTIN", "Arm", "PlanResult", "Scenario", "ScenarioError", "__version__", "example", "load_scenario", "plan"]
+__all__ = [
+    "BUILTIN",
+    "Arm",
+    "PlanResult",
+    "Scenario",
+    "ScenarioError",
+    "__version__",
+    "example",
+    "load_scenario",
+    "plan",
+]

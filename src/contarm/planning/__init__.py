@@ -1,6 +1,6 @@
 """Reactive task-priority planning: control laws, joint-limit handling, the planner."""
 
 from ._laws import LAWS, pinv_w, saturate_limits, solve_tasks
-from ._planner import PlanResult, Planner, default_weights, plan
+from ._planner import Planner, PlanResult, default_weights, plan
 
 __all__ = ["LAWS", "PlanResult", "Planner", "default_weights", "pinv_w", "plan", "saturate_limits", "solve_tasks"]

@@ -132,7 +132,12 @@ class Planner:
         self.winv = 1.0 / w
         if s["mode"] == "bands":
             self.sensing = BandSensing(
-                arm, s["bands"], s["sensors_per_band"], s["range"], fov=s["fov"], tip=s["tip_band"],
+                arm,
+                s["bands"],
+                s["sensors_per_band"],
+                s["range"],
+                fov=s["fov"],
+                tip=s["tip_band"],
                 estimate_velocity=s["estimate_velocity"],
             )
         else:
@@ -154,7 +159,9 @@ class Planner:
             f = np.linalg.norm(p - a.center, axis=1) - a.radius
             i = int(np.argmin(f))
             lo, hi = np.array([max(0.0, s[i] - s[1])]), np.array([min(float(n), s[i] + s[1])])
-            x, v = grid_refine(lambda x, a=a: np.linalg.norm(self.arm.positions_unchecked(q, x) - a.center, axis=1), lo, hi)
+            x, v = grid_refine(
+                lambda x, a=a: np.linalg.norm(self.arm.positions_unchecked(q, x) - a.center, axis=1), lo, hi
+            )
             d = float(v[0]) - a.radius
             if d <= 0:
                 continue
@@ -169,9 +176,7 @@ class Planner:
         arm, c = self.arm, self.c
         n = arm.n_sections
         det = (
-            self.sensing.sense(arm, q, t, self.obstacles)
-            if (c["avoidance"] and self.obstacles)
-            else Detections.empty()
+            self.sensing.sense(arm, q, t, self.obstacles) if (c["avoidance"] and self.obstacles) else Detections.empty()
         )
         att = self._attractor_tasks(q) if self.attractors else []
         at_tip = det.s >= n - 1e-9

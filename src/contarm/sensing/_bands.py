@@ -70,7 +70,13 @@ class BandSensing:
     """
 
     def __init__(
-        self, arm, bands: int = 7, sensors_per_band: int = 8, range: float = 0.05, fov=None, tip=True,
+        self,
+        arm,
+        bands: int = 7,
+        sensors_per_band: int = 8,
+        range: float = 0.05,
+        fov=None,
+        tip=True,
         estimate_velocity: bool = True,
     ):
         if bands < 1 or sensors_per_band < 1:
@@ -162,9 +168,7 @@ class BandSensing:
         vel = self._approach(t, T[:, :3, 3], b_out, u_out, d_out)
         if not s_out:
             return Detections.empty()
-        return Detections(
-            np.array(s_out), np.array(d_out), np.array(u_out), vel, np.array(b_out, dtype=np.int64)
-        )
+        return Detections(np.array(s_out), np.array(d_out), np.array(u_out), vel, np.array(b_out, dtype=np.int64))
 
     def _approach(self, t, p, bands, dirs, dists) -> np.ndarray:
         """Approach-speed estimates from successive readings (see the module docstring)."""

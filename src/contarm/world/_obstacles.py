@@ -303,7 +303,7 @@ class Tube:
         centers = self.point_at(s)
         ang = 2 * np.pi * np.arange(self.ring_points) / self.ring_points
         rings = []
-        for c, k in zip(centers, seg):
+        for c, k in zip(centers, seg, strict=True):
             t, n1 = self._tan[k], normals[k]
             n2 = np.cross(t, n1)
             rings.append(c + self.radius * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))

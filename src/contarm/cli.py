@@ -1,0 +1,128 @@
+"""The ``contarm`` command line (SPEC section 5).
+
+Exit status: 0 success; 1 the plan failed (a target not reached, or a
+collision); 2 bad input (unreadable or invalid file, bad option), with a
+one-line message and no traceback.  Bad input is found before anything is
+written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EXAMPLES = {
+    "run": "example:\n  contarm run paper-tube --out out/tube --plot out/tube.png\n  contarm run my-scene.yaml --json",
+    "example": "example:\n  contarm example paper-tube -o tube.yaml",
+    "list": "example:\n  contarm list",
+    "schema": "example:\n  contarm schema > contarm-scenario.schema.json",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # bad option: exit 2 with one line
+        sys.stderr.write(f"contarm: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _build() -> argparse.ArgumentParser:
+    p = _Parser(prog="contarm", description="Kinematics and reactive path planning of multisection continuum arms.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    fmt = argparse.RawDescriptionHelpFormatter
+    r = sub.add_parser("run", help="plan a scenario", epilog=EXAMPLES["run"], formatter_class=fmt)
+    r.add_argument("scenario", help="a scenario YAML file or a built-in name (see `contarm list`)")
+    r.add_argument("--out", metavar="DIR", help="write summary.json and trajectory.csv into DIR")
+    r.add_argument("--plot", metavar="FILE.png", help="write a picture of the plan")
+    r.add_argument("--animate", metavar="FILE.gif|.mp4", help="write an animation of the plan")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    e = sub.add_parser(
+        "example", help="write a built-in scenario as YAML", epilog=EXAMPLES["example"], formatter_class=fmt
+    )
+    e.add_argument("name")
+    e.add_argument("-o", "--output", metavar="FILE", help="file to write (default: stdout)")
+    sub.add_parser("list", help="list the built-in scenarios", epilog=EXAMPLES["list"], formatter_class=fmt)
+    sub.add_parser("schema", help="print the scenario JSON Schema", epilog=EXAMPLES["schema"], formatter_class=fmt)
+    return p
+
+
+def _bad(msg: str) -> int:
+    sys.stderr.write(f"contarm: error: {msg}\n")
+    return 2
+
+
+def _run(args) -> int:
+    from .io import write_outputs
+    from .planning import plan
+    from .scenarios import ScenarioError, load_scenario
+
+    if args.plot and Path(args.plot).suffix.lower() != ".png":
+        return _bad(f"--plot: expected a .png file, got {args.plot!r}")
+    if args.animate and Path(args.animate).suffix.lower() not in (".gif", ".mp4"):
+        return _bad(f"--animate: expected a .gif or .mp4 file, got {args.animate!r}")
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        return _bad(f"--out: expected a directory, got the file {args.out!r}")
+    try:
+        sc = load_scenario(args.scenario)
+    except ScenarioError as e:
+        return _bad(str(e))
+    res = plan(sc)
+    if args.out:
+        write_outputs(res, args.out)
+    if args.plot:
+        from .viz import plot_result
+
+        plot_result(res, sc, args.plot)
+    if args.animate:
+        from .viz import animate_result
+
+        animate_result(res, sc, args.animate)
+    summary = res.summary()
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif not args.quiet or not res.success:
+        mc = summary["min_clearance"]
+        mc_s = "n/a (no obstacles)" if mc is None else f"{mc * 1000:.1f} mm"
+        print(
+            f"{sc.name}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} targets, "
+            f"min clearance {mc_s}, {res.restarts} restarts, {res.steps} steps, "
+            f"{summary['sim_time']:.2f} s simulated in {res.wall_time:.2f} s"
+        )
+        if not res.success:
+            print(f"  {res.message}")
+    return 0 if res.success else 1
+
+
+def main(argv=None) -> int:
+    args = _build().parse_args(argv)
+    if args.command == "list":
+        from .scenarios import BUILTIN, example_dict
+
+        for name in BUILTIN:
+            print(f"{name}\t{example_dict(name).get('description', '')}")
+        return 0
+    if args.command == "schema":
+        from .scenarios import SCENARIO_SCHEMA
+
+        print(json.dumps(SCENARIO_SCHEMA, indent=2))
+        return 0
+    if args.command == "example":
+        from .scenarios import BUILTIN, dump_yaml, example_dict
+
+        if args.name not in BUILTIN:
+            return _bad(f"unknown built-in scenario {args.name!r} (expected one of {', '.join(BUILTIN)})")
+        text = dump_yaml(example_dict(args.name))
+        if args.output:
+            from .io import _atomic_write
+
+            _atomic_write(Path(args.output), lambda f: f.write(text))
+        else:
+            sys.stdout.write(text)
+        return 0
+    return _run(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

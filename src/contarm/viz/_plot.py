@@ -1,0 +1,165 @@
+"""Static pictures of a plan, in the spirit of the paper's Figs. 7-8 (matplotlib, imported lazily)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _set_equal_3d(ax, pts: np.ndarray) -> None:
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c, r = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) + 1e-3
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def _draw_obstacles(ax, obstacles, t: float, alpha: float = 0.25):
+    from ..world import Points, Sphere, Tube
+
+    pts_all = []
+    for ob in obstacles:
+        if isinstance(ob, Tube):
+            r = ob.rings
+            ax.scatter(r[:, 0], r[:, 1], r[:, 2], s=4, color="tab:blue", alpha=0.8, depthshade=False)
+            c = ob.centerline
+            ax.plot(c[:, 0], c[:, 1], c[:, 2], color="tab:blue", lw=0.6, ls=":")
+            pts_all.append(r)
+        elif isinstance(ob, Sphere):
+            u, v = np.mgrid[0 : 2 * np.pi : 20j, 0 : np.pi : 10j]
+            ctr = ob.center(t)
+            x = ctr[0] + ob.radius * np.cos(u) * np.sin(v)
+            y = ctr[1] + ob.radius * np.sin(u) * np.sin(v)
+            z = ctr[2] + ob.radius * np.cos(v)
+            ax.plot_surface(x, y, z, color="tab:red", alpha=alpha, linewidth=0)
+            pts_all.append(ctr[None] + ob.radius * np.eye(3))
+        elif isinstance(ob, Points):
+            p = ob.points
+            if len(p) > 5000:
+                p = p[np.linspace(0, len(p) - 1, 5000).astype(int)]
+            ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1, color="0.4", alpha=0.5, depthshade=False)
+            pts_all.append(p)
+    return pts_all
+
+
+def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> Path:
+    """Write a PNG: 3-D arm snapshots with obstacles, tip path and targets, and panels of
+    tip error, clearance (with the r_s and r_c lines) and joints against their limits."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    arm, c = scenario.arm, scenario.controller
+    fig = plt.figure(figsize=(13, 7.5))
+    gs = fig.add_gridspec(3, 2, width_ratios=[1.35, 1])
+    ax = fig.add_subplot(gs[:, 0], projection="3d")
+    K = len(result.t)
+    idx = np.unique(np.linspace(0, K - 1, snapshots).astype(int))
+    cmap = plt.get_cmap("viridis")
+    s = np.linspace(0, arm.n_sections, 121)
+    pts = [result.tip, np.asarray(scenario.targets)]
+    for j, i in enumerate(idx):
+        bb = arm.position(result.q[i], s)
+        pts.append(bb)
+        col = cmap(j / max(1, len(idx) - 1))
+        ax.plot(bb[:, 0], bb[:, 1], bb[:, 2], color=col, lw=3, label=f"t = {result.t[i]:.2f} s")
+        moving = [ob for ob in scenario.obstacles if getattr(ob, "moving", False)]
+        if moving:
+            _draw_obstacles(ax, moving, float(result.t[i]), alpha=0.12 + 0.2 * j / len(idx))
+    pts += _draw_obstacles(ax, [ob for ob in scenario.obstacles if not getattr(ob, "moving", False)], 0.0)
+    tg = np.asarray(scenario.targets)
+    ax.plot(result.tip[:, 0], result.tip[:, 1], result.tip[:, 2], color="k", lw=1, label="tip path")
+    ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=14, depthshade=False, label="targets")
+    _set_equal_3d(ax, np.concatenate(pts))
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    ok = "success" if result.success else "FAILED"
+    ax.set_title(f"{result.scenario}: {ok}, {result.reached}/{len(tg)} targets, {result.steps} steps")
+    ax.legend(loc="upper left", fontsize=7)
+
+    t = result.t
+    err = np.linalg.norm(result.tip - tg[np.minimum(result.target, len(tg) - 1)], axis=1)
+    a1 = fig.add_subplot(gs[0, 1])
+    a1.plot(t, err, color="k", lw=1)
+    a1.axhline(c["tolerance"], color="tab:green", ls="--", lw=0.8, label="d_T")
+    a1.set_ylabel("tip error (m)")
+    a1.legend(fontsize=7)
+    a2 = fig.add_subplot(gs[1, 1], sharex=a1)
+    if np.all(np.isfinite(result.clearance)):
+        a2.plot(t, result.clearance, color="tab:blue", lw=1)
+    a2.axhline(c["collision_distance"], color="tab:red", ls="--", lw=0.8, label="r_s")
+    a2.axhline(c["critical_distance"], color="tab:orange", ls="--", lw=0.8, label="r_c")
+    a2.set_ylabel("clearance (m)")
+    a2.legend(fontsize=7)
+    a3 = fig.add_subplot(gs[2, 1], sharex=a1)
+    span = np.where(arm.upper > arm.lower, arm.upper - arm.lower, 1.0)
+    norm = (result.q - arm.lower) / span
+    for j, name in enumerate(arm.joint_names):
+        a3.plot(t, norm[:, j], lw=0.8, label=name)
+    a3.set_ylim(-0.05, 1.05)
+    a3.set_ylabel("joint / limits")
+    a3.set_xlabel("t (s)")
+    a3.legend(fontsize=5, ncol=4, loc="upper left")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> Path:
+    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    path = Path(path)
+    arm = scenario.arm
+    s = np.linspace(0, arm.n_sections, 81)
+    K = len(result.t)
+    idx = np.unique(np.linspace(0, K - 1, frames).astype(int))
+    fig = plt.figure(figsize=(6, 6))
+    ax = fig.add_subplot(projection="3d")
+    tg = np.asarray(scenario.targets)
+    bbs = [arm.position(result.q[i], s) for i in idx]
+    allpts = np.concatenate([*bbs, tg, *[ob.rings for ob in scenario.obstacles if hasattr(ob, "rings")]])
+
+    def draw(j):
+        ax.cla()
+        i = idx[j]
+        _draw_obstacles(ax, scenario.obstacles, float(result.t[i]))
+        ax.plot(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2], color="k", lw=0.8)
+        ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
+        b = bbs[j]
+        ax.plot(b[:, 0], b[:, 1], b[:, 2], color="tab:purple", lw=4)
+        _set_equal_3d(ax, allpts)
+        ax.set_title(f"{result.scenario}  t = {result.t[i]:.2f} s")
+        return []
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    if path.suffix.lower() == ".gif":
+        anim.save(tmp, writer=PillowWriter(fps=fps))
+    else:
+        from matplotlib.animation import FFMpegWriter
+
+        try:
+            import imageio_ffmpeg
+
+            matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        except ImportError:
+            pass
+        anim.save(tmp, writer=FFMpegWriter(fps=fps))
+    plt.close(fig)
+    tmp.replace(path)
+    return path
