@@ -18,6 +18,7 @@ EXAMPLES = {
     "example": "example:\n  contarm example paper-tube -o tube.yaml",
     "list": "example:\n  contarm list",
     "schema": "example:\n  contarm schema > contarm-scenario.schema.json",
+    "plot-gains": "example:\n  contarm plot-gains -o gains.png --critical 0.025 --range 0.05",
 }
 
 
@@ -36,6 +37,7 @@ def _build() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="write summary.json and trajectory.csv into DIR")
     r.add_argument("--plot", metavar="FILE.png", help="write a picture of the plan")
     r.add_argument("--animate", metavar="FILE.gif|.mp4", help="write an animation of the plan")
+    r.add_argument("--html", metavar="FILE.html", help="write a self-contained interactive 3-D viewer")
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     e = sub.add_parser(
@@ -45,7 +47,43 @@ def _build() -> argparse.ArgumentParser:
     e.add_argument("-o", "--output", metavar="FILE", help="file to write (default: stdout)")
     sub.add_parser("list", help="list the built-in scenarios", epilog=EXAMPLES["list"], formatter_class=fmt)
     sub.add_parser("schema", help="print the scenario JSON Schema", epilog=EXAMPLES["schema"], formatter_class=fmt)
+    g = sub.add_parser(
+        "plot-gains",
+        help="plot the gains of eqs. 8-9 (paper Fig. 6)",
+        epilog=EXAMPLES["plot-gains"],
+        formatter_class=fmt,
+    )
+    g.add_argument("-o", "--output", metavar="FILE.png", default="gains.png")
+    g.add_argument("--critical", type=float, default=0.025, help="r_c (m)")
+    g.add_argument("--range", type=float, default=0.05, help="r_0 (m)")
+    g.add_argument("--collision", type=float, default=0.005, help="r_s (m)")
+    g.add_argument("--gain", type=float, default=2.0, help="k_2")
     return p
+
+
+class _Progress:
+    """A one-line progress display on stderr (only when stderr is a terminal)."""
+
+    def __init__(self, name: str):
+        import time
+
+        self.name, self.t0, self.last, self._time = name, time.perf_counter(), 0.0, time.perf_counter
+        self.shown = False
+
+    def __call__(self, step: int, target: int, n: int) -> None:
+        now = self._time()
+        if now - self.t0 < 1.0 or now - self.last < 0.1:
+            return
+        self.last, self.shown = now, True
+        width = 30
+        done = int(width * target / max(n, 1))
+        sys.stderr.write(f"\r{self.name} [{'#' * done}{'.' * (width - done)}] target {target + 1}/{n}, step {step}")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\r" + " " * 79 + "\r")
+            sys.stderr.flush()
 
 
 def _bad(msg: str) -> int:
@@ -62,15 +100,22 @@ def _run(args) -> int:
         return _bad(f"--plot: expected a .png file, got {args.plot!r}")
     if args.animate and Path(args.animate).suffix.lower() not in (".gif", ".mp4"):
         return _bad(f"--animate: expected a .gif or .mp4 file, got {args.animate!r}")
+    if args.html and Path(args.html).suffix.lower() != ".html":
+        return _bad(f"--html: expected a .html file, got {args.html!r}")
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         return _bad(f"--out: expected a directory, got the file {args.out!r}")
     try:
         sc = load_scenario(args.scenario)
     except ScenarioError as e:
         return _bad(str(e))
-    res = plan(sc)
+    bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
+    try:
+        res = plan(sc, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
     if args.out:
-        write_outputs(res, args.out)
+        write_outputs(res, args.out, sc.arm)
     if args.plot:
         from .viz import plot_result
 
@@ -79,6 +124,10 @@ def _run(args) -> int:
         from .viz import animate_result
 
         animate_result(res, sc, args.animate)
+    if args.html:
+        from .viz import write_html
+
+        write_html(res, sc, args.html)
     summary = res.summary()
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -107,6 +156,17 @@ def main(argv=None) -> int:
         from .scenarios import SCENARIO_SCHEMA
 
         print(json.dumps(SCENARIO_SCHEMA, indent=2))
+        return 0
+    if args.command == "plot-gains":
+        if Path(args.output).suffix.lower() != ".png":
+            return _bad(f"--output: expected a .png file, got {args.output!r}")
+        if not (0 <= args.collision < args.critical < args.range):
+            return _bad(
+                f"expected 0 <= --collision < --critical < --range, got {args.collision}, {args.critical}, {args.range}"
+            )
+        from .viz import plot_gains
+
+        plot_gains(args.output, args.critical, args.range, args.collision, args.gain)
         return 0
     if args.command == "example":
         from .scenarios import BUILTIN, dump_yaml, example_dict

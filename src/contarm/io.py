@@ -19,6 +19,7 @@ def _atomic_write(path: Path, write) -> None:
     try:
         with os.fdopen(fd, "w", newline="") as f:
             write(f)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -51,10 +52,61 @@ def write_trajectory(result, path) -> None:
     _atomic_write(Path(path), write)
 
 
-def write_outputs(result, out_dir) -> list[Path]:
-    """Write ``summary.json`` and ``trajectory.csv`` into ``out_dir``; returns the paths."""
+def backbone_frames(result, arm, points_per_section: int = 10) -> np.ndarray:
+    """Backbone frames per step in the CRVisToolkit convention: for each step, one row per
+    backbone point (``points_per_section`` per section plus the base), each row a 4x4
+    homogeneous transform flattened column-major (MATLAB's ``reshape(T, 1, 16)``).
+
+    Returns
+    -------
+    ndarray, shape (K, N * points_per_section + 1, 16)
+    """
+    s = np.linspace(0.0, arm.n_sections, arm.n_sections * points_per_section + 1)
+    out = np.empty((len(result.q), len(s), 16))
+    for i, q in enumerate(result.q):
+        T = arm.transform(q, s)
+        out[i] = np.swapaxes(T, 1, 2).reshape(len(s), 16)
+    return out
+
+
+def write_npz(result, arm, path) -> None:
+    """``trajectory.npz``: ``t, q, tip, target, clearance, active, saturated, joint_names``,
+    ``s`` (the backbone arc parameters) and ``frames`` (:func:`backbone_frames`)."""
+    frames = backbone_frames(result, arm)
+    s = np.linspace(0.0, arm.n_sections, frames.shape[1])
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(
+            tmp,
+            t=result.t,
+            q=result.q,
+            tip=result.tip,
+            target=result.target,
+            clearance=result.clearance,
+            active=result.active,
+            saturated=result.saturated,
+            joint_names=np.array(result.joint_names),
+            s=s,
+            frames=frames,
+        )
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_outputs(result, out_dir, arm=None) -> list[Path]:
+    """Write ``summary.json``, ``trajectory.csv`` and (given the arm) ``trajectory.npz`` into ``out_dir``."""
     out = Path(out_dir)
     paths = [out / "summary.json", out / "trajectory.csv"]
     write_summary(result, paths[0])
     write_trajectory(result, paths[1])
+    if arm is not None:
+        paths.append(out / "trajectory.npz")
+        write_npz(result, arm, paths[2])
     return paths

@@ -253,7 +253,8 @@ class Planner:
         side = np.cos(ang) * side + np.sin(ang) * np.cross(g, side)
         return p_e + self.c["detour_distance"] * (1 + 0.5 * (restart - 1)) * side
 
-    def run(self) -> PlanResult:
+    def run(self, progress=None) -> PlanResult:
+        """Plan; ``progress(step, target, n_targets)`` is called after every step when given."""
         arm, c, sc = self.arm, self.c, self.sc
         t0 = time.perf_counter()
         n = float(arm.n_sections)
@@ -330,6 +331,8 @@ class Planner:
                 rows_clear.append(clearance(arm, q, self.obstacles, t, c["clearance_samples"]).value)
                 rows_active.append(int(np.sum(alpha_n(det.distance, c["critical_distance"], self.r0) > 0)))
                 rows_sat.append(nsat)
+                if progress is not None:
+                    progress(len(rows_q) - 1, k, len(targets))
             if failed:
                 break
         clear_arr = np.array(rows_clear)
@@ -364,6 +367,13 @@ class Planner:
         )
 
 
-def plan(scenario) -> PlanResult:
-    """Plan a scenario (SPEC section 3).  Never prints."""
-    return Planner(scenario).run()
+def plan(scenario, progress=None) -> PlanResult:
+    """Plan a scenario (SPEC section 3).  Never prints.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    progress : callable, optional
+        Called as ``progress(step, target_index, n_targets)`` after every control step.
+    """
+    return Planner(scenario).run(progress)

@@ -83,6 +83,9 @@ def validate_dict(d: Any) -> None:
     err = errors[0]
     # descend into oneOf / allOf to the most specific message
     while err.context:
+        if err.validator == "oneOf" and all(set(s) == {"required"} for s in err.validator_value):
+            keys = " or ".join(s["required"][0] for s in err.validator_value)
+            raise ScenarioError(f"expected exactly one of {keys}", _path_str(err.absolute_path))
         err = sorted(err.context, key=lambda e: -len(e.absolute_path))[0]
     path = _path_str(err.absolute_path)
     inst = err.instance
@@ -94,6 +97,19 @@ def validate_dict(d: Any) -> None:
     if err.validator in ("type", "enum", "const"):
         want = err.schema.get("type") or err.schema.get("enum") or err.schema.get("const")
         raise ScenarioError(f"expected {want}, got {inst!r}", path)
+    v = err.validator_value
+    if err.validator == "minimum":
+        raise ScenarioError(f"expected >= {v}, got {inst!r}", path)
+    if err.validator == "exclusiveMinimum":
+        raise ScenarioError(f"expected > {v}, got {inst!r}", path)
+    if err.validator in ("maximum", "exclusiveMaximum"):
+        raise ScenarioError(f"expected {'<=' if err.validator == 'maximum' else '<'} {v}, got {inst!r}", path)
+    if err.validator == "minItems":
+        raise ScenarioError(f"expected at least {v} items, got {len(inst)}", path)
+    if err.validator == "maxItems":
+        raise ScenarioError(f"expected at most {v} items, got {len(inst)}", path)
+    if err.validator == "multipleOf":
+        raise ScenarioError(f"expected a multiple of {v}, got {inst!r}", path)
     raise ScenarioError(f"{err.message}", path)
 
 

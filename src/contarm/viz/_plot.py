@@ -78,7 +78,7 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")
     ok = "success" if result.success else "FAILED"
-    ax.set_title(f"{result.scenario}: {ok}, {result.reached}/{len(tg)} targets, {result.steps} steps")
+    fig.suptitle(f"{result.scenario}: {ok}, {result.reached}/{len(tg)} targets, {result.steps} steps")
     ax.legend(loc="upper left", fontsize=7)
 
     t = result.t
@@ -160,6 +160,39 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> P
         except ImportError:
             pass
         anim.save(tmp, writer=FFMpegWriter(fps=fps))
+    plt.close(fig)
+    tmp.replace(path)
+    return path
+
+
+def plot_gains(path, critical: float = 0.025, sensor_range: float = 0.05, collision: float = 0.005, gain: float = 2.0):
+    """Paper Fig. 6: alpha_n (eq. 8) and alpha_o (eq. 9) against the obstacle distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..sensing import alpha_n, alpha_o
+
+    d = np.linspace(0.0, 1.3 * sensor_range, 600)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(d, alpha_n(d, critical, sensor_range), label="alpha_n (eq. 8)")
+    ax.plot(d, alpha_o(d, critical, gain), label=f"alpha_o (eq. 9), k2 = {gain}")
+    for x, name, col in (
+        (collision, "r_s", "tab:red"),
+        (critical, "r_c", "tab:orange"),
+        (sensor_range, "r_0", "tab:gray"),
+    ):
+        ax.axvline(x, color=col, ls="--", lw=0.8)
+        ax.text(x, ax.get_ylim()[1] * 0.95, f" {name}", color=col)
+    ax.set_xlabel("distance to obstacle d (m)")
+    ax.set_ylabel("coefficient")
+    ax.legend()
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=110)
     plt.close(fig)
     tmp.replace(path)
     return path

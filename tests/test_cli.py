@@ -1,0 +1,283 @@
+"""Command line, scenario files and outputs: validation, exit codes, exports, pictures, the viewer."""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+import contarm
+from contarm.cli import main
+from contarm.scenarios import SCENARIO_SCHEMA, ScenarioError, example_dict, load_scenario
+
+
+def run_cli(*args, cwd=None):
+    """Run the installed entry point in a subprocess (as a user would)."""
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=600
+    )
+    return r.returncode, r.stdout, r.stderr
+
+
+@pytest.fixture(scope="module")
+def small_scene(tmp_path_factory):
+    """A short scenario (3 targets inside the paper tube) that plans in well under a second."""
+    d = example_dict("paper-tube")
+    d["name"] = "short-tube"
+    d["targets"] = d["targets"][:3]
+    path = tmp_path_factory.mktemp("scene") / "short.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+BAD = {
+    "unknown key": (lambda d: d["controller"].__setitem__("speed", 1), "controller: unknown key 'speed'"),
+    "wrong type": (
+        lambda d: d["sensing"].__setitem__("bands", "seven"),
+        "sensing.bands: expected integer, got 'seven'",
+    ),
+    "negative radius": (
+        lambda d: d["obstacles"][0].__setitem__("radius", -0.06),
+        "obstacles[0].radius: expected > 0, got -0.06",
+    ),
+    "lower > upper": (lambda d: d["arm"]["base"].__setitem__("z", [0.6, 0.0]), "arm.base.z: expected lower <= upper"),
+    "bands < 1": (lambda d: d["sensing"].__setitem__("bands", 0), "sensing.bands: expected >= 1, got 0"),
+    "nan": (lambda d: d["targets"][1].__setitem__(1, float("nan")), "targets[1][1]: expected a finite number, got nan"),
+    "inf": (lambda d: d["arm"].__setitem__("rest_length", float("inf")), "arm.rest_length: expected a finite number"),
+    "start length": (lambda d: d["arm"].__setitem__("start", [0] * 11), "arm.start: expected 12 values"),
+    "start outside limits": (
+        lambda d: d["arm"].__setitem__("start", [0.1] + [0] * 11),
+        "arm.start[0]: expected l1_1 in",
+    ),
+    "missing points file": (
+        lambda d: d["obstacles"].append({"type": "points", "file": "nope.npy"}),
+        "obstacles[1].file: points file not found",
+    ),
+    "unknown mode": (
+        lambda d: d["sensing"].__setitem__("mode", "sonar"),
+        "sensing.mode: expected ['bands', 'ideal'], got 'sonar'",
+    ),
+    "unknown obstacle": (lambda d: d["obstacles"].append({"type": "cube"}), "obstacles[1].type: expected"),
+    "sphere without centre": (
+        lambda d: d["obstacles"].append({"type": "sphere", "radius": 0.1}),
+        "obstacles[1]: expected exactly one of center or path",
+    ),
+    "one-point centerline": (
+        lambda d: d["obstacles"][0].__setitem__("centerline", [[0, 0, 0]]),
+        "obstacles[0].centerline: expected at least 2",
+    ),
+    "no targets": (lambda d: d.pop("targets"), "'targets' is a required property"),
+    "weights length": (
+        lambda d: d["controller"].__setitem__("weights", [1, 2]),
+        "controller.weights: expected 12 weights",
+    ),
+    "range below r_c": (
+        lambda d: d["sensing"].__setitem__("range", 0.02),
+        "sensing.range: expected range > controller.critical_distance",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_scenarios_exit_2_name_the_field_and_write_nothing(tmp_path, small_scene, case):
+    edit, expected = BAD[case]
+    d = yaml.safe_load(small_scene.read_text())
+    edit(d)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(d))
+    out = tmp_path / "out"
+    code, stdout, stderr = run_cli("run", bad, "--out", out, "--plot", tmp_path / "p.png")
+    assert code == 2
+    assert "Traceback" not in stderr and len(stderr.strip().splitlines()) == 1
+    assert str(bad) in stderr and expected in stderr, stderr
+    assert not out.exists() and not (tmp_path / "p.png").exists()
+    # the same through the Python API
+    with pytest.raises(ScenarioError, match=r"bad\.yaml"):
+        load_scenario(bad)
+
+
+def test_unreadable_yaml_and_missing_file(tmp_path):
+    bad = tmp_path / "broken.yaml"
+    bad.write_text("arm: [1, 2\n")
+    code, _, err = run_cli("run", bad)
+    assert code == 2 and "not valid YAML" in err and "Traceback" not in err
+    code, _, err = run_cli("run", tmp_path / "absent.yaml")
+    assert code == 2 and "no such file" in err
+
+
+@pytest.mark.parametrize(
+    "opt, val, msg",
+    [
+        ("--animate", "x.avi", "--animate: expected a .gif or .mp4"),
+        ("--plot", "x.jpg", "--plot: expected a .png"),
+        ("--html", "x.htm", "--html: expected a .html"),
+    ],
+)
+def test_bad_options_exit_2(tmp_path, small_scene, opt, val, msg):
+    code, _, err = run_cli("run", small_scene, opt, tmp_path / val, "--out", tmp_path / "o")
+    assert code == 2 and msg in err and not (tmp_path / "o").exists()
+    code, _, err = run_cli("run", small_scene, "--no-such-option")
+    assert code == 2 and "Traceback" not in err
+
+
+def test_run_writes_outputs_that_agree_with_the_result(tmp_path, small_scene):
+    out = tmp_path / "o"
+    code, stdout, _ = run_cli("run", small_scene, "--out", out)
+    assert code == 0 and "short-tube: success - 3/3 targets" in stdout
+    summary = json.loads((out / "summary.json").read_text())
+    for key in (
+        "scenario",
+        "success",
+        "reached",
+        "targets",
+        "collided",
+        "min_clearance",
+        "steps",
+        "sim_time",
+        "wall_time",
+        "restarts",
+        "message",
+    ):
+        assert key in summary
+    res = contarm.plan(load_scenario(small_scene))
+    assert summary["steps"] == res.steps and summary["reached"] == 3 and summary["success"] is True
+    with open(out / "trajectory.csv") as f:
+        rows = list(csv.reader(f))
+    arm = contarm.Arm.paper()
+    assert rows[0] == ["step", "t", "target", *arm.joint_names, "tip_x", "tip_y", "tip_z", "clearance"]
+    data = np.array(rows[1:], dtype=float)
+    assert len(data) == res.steps + 1 and data[0, 0] == 0
+    np.testing.assert_allclose(data[:, 3:15], res.q, atol=0)
+    np.testing.assert_allclose(data[:, 15:18], res.tip, atol=0)
+    np.testing.assert_allclose(data[:, 18], res.clearance, atol=0)
+    assert summary["min_clearance"] == pytest.approx(data[:, 18].min())
+    z = np.load(out / "trajectory.npz")
+    np.testing.assert_array_equal(z["q"], res.q)
+    K, P, _ = z["frames"].shape
+    assert K == res.steps + 1 and P == 31
+    # frames are column-major flattened transforms (CRVisToolkit): translation in entries 12..14
+    T = arm.transform(res.q[7], z["s"][5])
+    np.testing.assert_allclose(z["frames"][7, 5].reshape(4, 4).T, T, atol=1e-15)
+
+
+def test_json_and_quiet_and_failure_exit_code(tmp_path, small_scene):
+    code, stdout, _ = run_cli("run", small_scene, "--json")
+    assert code == 0 and json.loads(stdout)["success"] is True
+    code, stdout, _ = run_cli("run", small_scene, "--quiet")
+    assert code == 0 and stdout == ""
+    d = yaml.safe_load(small_scene.read_text())
+    d["controller"]["avoidance"] = False
+    d["targets"] = example_dict("paper-tube")["targets"]
+    p = tmp_path / "noavoid.yaml"
+    p.write_text(yaml.safe_dump(d))
+    code, stdout, _ = run_cli("run", p, "--quiet")
+    assert code == 1 and "FAILED" in stdout and "collision" in stdout
+
+
+@pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
+def test_example_file_round_trip(tmp_path, name):
+    f = tmp_path / f"{name}.yaml"
+    assert main(["example", name, "-o", str(f)]) == 0
+    sc = load_scenario(f)
+    builtin = contarm.example(name)
+    assert sc.to_dict() == builtin.to_dict()
+    d = sc.to_dict()
+    assert contarm.Scenario.from_dict(copy.deepcopy(d)).to_dict() == d
+
+
+def test_list_schema_and_help(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "paper-tube" in out and "paper-dynamic" in out
+    assert main(["schema"]) == 0
+    schema = json.loads(capsys.readouterr().out)
+    assert schema == json.loads(json.dumps(SCENARIO_SCHEMA))
+    import jsonschema
+
+    jsonschema.Draft202012Validator.check_schema(schema)
+    jsonschema.validate(example_dict("paper-tube"), schema)
+    for cmd in ("run", "example", "list", "schema", "plot-gains"):
+        code, out, _ = run_cli(cmd, "--help")
+        assert code == 0 and "example:" in out
+
+
+def test_points_file_relative_to_scenario(tmp_path):
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.05, 0.05, (200, 3)) + [0.15, 0.0, 0.3]
+    np.save(tmp_path / "cloud.npy", pts)
+    np.savetxt(tmp_path / "cloud.csv", pts, delimiter=",")
+    d = example_dict("paper-tube")
+    d["obstacles"] = [{"type": "points", "file": "cloud.npy"}, {"type": "points", "file": "cloud.csv"}]
+    d["targets"] = [[0.0, 0.0, 0.5]]
+    (tmp_path / "sub").mkdir()
+    f = tmp_path / "scene.yaml"
+    f.write_text(yaml.safe_dump(d))
+    sc = load_scenario(f)
+    np.testing.assert_allclose(sc.obstacles[0].points, pts)
+    np.testing.assert_allclose(sc.obstacles[1].points, pts)
+    assert sc.to_dict()["obstacles"][0] == {"type": "points", "file": "cloud.npy"}
+
+
+def test_pictures_are_valid_and_non_trivial(tmp_path, small_scene):
+    from PIL import Image
+
+    png, gif = tmp_path / "p.png", tmp_path / "a.gif"
+    code, _, err = run_cli("run", small_scene, "--plot", png, "--animate", gif)
+    assert code == 0, err
+    im = Image.open(png)
+    assert im.size[0] >= 800 and im.size[1] >= 500
+    assert len(np.unique(np.asarray(im.convert("L")))) > 50  # not blank
+    g = Image.open(gif)
+    assert g.n_frames >= 10
+    code, _, _ = run_cli("plot-gains", "-o", tmp_path / "g.png")
+    assert code == 0 and Image.open(tmp_path / "g.png").size[0] > 300
+
+
+def _chromium():
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+def _render(html: Path, tmp: Path):
+    exe = _chromium()
+    cmd = [
+        exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        f"--user-data-dir={tmp / 'profile'}", "--enable-unsafe-swiftshader", "--enable-logging=stderr", "--v=0",
+        "--virtual-time-budget=8000", "--dump-dom", html.resolve().as_uri(),
+    ]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120, env={**os.environ, "HOME": str(tmp)})
+    console_errors = [ln for ln in r.stderr.splitlines() if "CONSOLE" in ln and ("Uncaught" in ln or "Error" in ln)]
+    return r.stdout, console_errors
+
+
+@pytest.mark.skipif(_chromium() is None, reason="chromium not installed (.ci/run installs it)")
+def test_html_viewer_renders_in_headless_chromium(tmp_path, small_scene):
+    html = tmp_path / "v.html"
+    code, _, err = run_cli("run", small_scene, "--html", html)
+    assert code == 0, err
+    text = html.read_text()
+    import re
+
+    assert not re.search(r"<script[^>]*\bsrc=", text)  # self-contained: plotly's script is embedded
+    dom, errors = _render(html, tmp_path)
+    assert 'class="main-svg"' in dom and "gl-container" in dom, "the plot did not render"
+    assert "Play" in dom and "slider" in dom
+    assert errors == []
+    # the check itself can fail: a page with a script error is caught
+    bad = tmp_path / "bad.html"
+    bad.write_text("<html><body><script>throw new Error('boom')</script></body></html>")
+    _, errors = _render(bad, tmp_path)
+    assert errors
