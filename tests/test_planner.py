@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -147,17 +149,33 @@ def test_without_avoidance_the_scenarios_collide(name):
     assert res.collided and not res.success
 
 
+def _documented_variants():
+    text = (Path(__file__).resolve().parents[1] / "docs" / "planner.md").read_text()
+    rows = [r for r in text.split("<!-- variants-table -->")[1].strip().splitlines() if r.startswith("|")][2:]
+    out = {}
+    for r in rows:
+        c = [x.strip() for x in r.strip("|").split("|")]
+        out[(c[0], c[1], c[2])] = dict(
+            success=c[3] == "yes", reached=int(c[4].split("/")[0]), collided=c[5] == "yes",
+            min_clearance=float(c[6]) / 1000, steps=int(c[7]), restarts=int(c[8]),
+        )  # fmt: skip
+    return out
+
+
 @pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
 @pytest.mark.parametrize("law", ["paper", "chiaverini", "distance"])
 @pytest.mark.parametrize("mode", ["bands", "ideal"])
-def test_every_variant_runs(name, law, mode):
+def test_every_variant_runs_as_documented(name, law, mode):
     res = contarm.plan(contarm.example(name).with_settings(sensing={"mode": mode}, controller={"law": law}))
     s = res.summary()
     assert s["steps"] == len(res.t) - 1 > 0
-    assert 0 <= s["reached"] <= 20
     assert s["success"] == (s["reached"] == 20 and not s["collided"])
-    assert np.all(res.q >= res.q.min(axis=0))  # finite, well-formed
     assert np.all(np.isfinite(res.q))
+    doc = _documented_variants()[(name, law, mode)]
+    for key in ("success", "reached", "collided", "restarts"):
+        assert s[key] == doc[key], key
+    assert abs(s["steps"] - doc["steps"]) <= 0.02 * doc["steps"]
+    assert abs(s["min_clearance"] - doc["min_clearance"]) < 1e-3
 
 
 def _trap_dict():
