@@ -127,9 +127,12 @@ def saturate_limits(
         qd = solve(v_e - shift_e, w, shift_k) + qd_fix
         over = np.maximum(qd - qd_hi, 0.0) + np.maximum(qd_lo - qd, 0.0)
         over[fixed] = 0.0
-        j = int(np.argmax(over))
-        if over[j] <= 1e-15:
+        top = float(over.max())
+        if top <= 1e-15:
             break
+        # the most exceeding joint; near-ties (rounding) go to the lowest index, so that
+        # mirror-symmetric poses resolve the same way whatever the arithmetic
+        j = int(np.flatnonzero(over >= top - 1e-12 * max(1.0, top))[0])
         fixed[j] = True
         qd_fix[j] = np.clip(qd[j], qd_lo[j], qd_hi[j])
         w[j] = 0.0

@@ -123,7 +123,7 @@ class PlanResult:
 class Planner:
     """Runs one scenario; holds the per-run state that the steps share."""
 
-    def __init__(self, scenario) -> None:
+    def __init__(self, scenario, backend: str = "auto") -> None:
         self.sc = scenario
         self.arm = arm = scenario.arm
         c, s = scenario.controller, scenario.sensing
@@ -148,6 +148,32 @@ class Planner:
         self.obstacles = list(scenario.obstacles)
         self.attractors = list(scenario.attractors)
         self.lower, self.upper = arm.lower, arm.upper
+        if backend not in ("auto", "numba", "numpy"):
+            raise ValueError(f"Expected backend in ('auto', 'numba', 'numpy'), got {backend!r}")
+        from .. import _fast
+
+        if backend == "numba" and not _fast.available():
+            raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
+        self.fast = _fast.FastBackend(scenario, self.winv) if backend != "numpy" and _fast.available() else None
+        self.backend = "numba" if self.fast is not None else "numpy"
+
+    # the per-step work, on either path
+    def _tip(self, q):
+        if self.fast is not None:
+            return self.fast.tip(q)
+        return self.arm.position(q, float(self.arm.n_sections))
+
+    def _advance(self, q, t, goal):
+        """``(q_new, n_active, n_saturated)`` of one step."""
+        if self.fast is not None:
+            return self.fast.step(q, t, goal)
+        q_new, det, nsat = self.step(q, t, goal)
+        return q_new, int(np.sum(alpha_n(det.distance, self.c["critical_distance"], self.r0) > 0)), nsat
+
+    def _clearance(self, q, t) -> float:
+        if self.fast is not None:
+            return self.fast.clearance(q, t)
+        return clearance(self.arm, q, self.obstacles, t, self.c["clearance_samples"]).value
 
     # ------------------------------------------------------------------ step
     def _attractor_tasks(self, q):
@@ -254,15 +280,18 @@ class Planner:
         return p_e + self.c["detour_distance"] * (1 + 0.5 * (restart - 1)) * side
 
     def run(self, progress=None) -> PlanResult:
-        """Plan; ``progress(step, target, n_targets)`` is called after every step when given."""
+        """Plan; ``progress(step, target, n_targets)`` is called after every step (numpy) or every
+        chunk of steps (numba) when given."""
+        if self.fast is not None:
+            return self._run_fast(progress)
         arm, c, sc = self.arm, self.c, self.sc
         t0 = time.perf_counter()
-        n = float(arm.n_sections)
         dt, tol = c["dt"], c["tolerance"]
         q = arm.start.copy()
         t = 0.0
         rows_q, rows_t, rows_target, rows_clear, rows_active, rows_sat = [q], [t], [0], [], [0], [0]
-        rows_clear.append(clearance(arm, q, self.obstacles, t, c["clearance_samples"]).value)
+        rows_tip = [self._tip(q)]
+        rows_clear.append(self._clearance(q, t))
         events: list[dict[str, Any]] = []
         reached = 0
         restarts_total = 0
@@ -277,7 +306,7 @@ class Planner:
             hist: deque[float] = deque(maxlen=c["stall_window"])
             best = (np.inf, len(rows_q) - 1)
             while True:
-                p_e = arm.position(q, n)
+                p_e = rows_tip[-1]
                 dist = float(np.linalg.norm(p_e - target))
                 if dist < best[0]:
                     best = (dist, len(rows_q) - 1)
@@ -316,58 +345,152 @@ class Planner:
                 if failed:
                     # end at the pose closest to the target
                     keep = best[1] + 1
-                    for rows in (rows_q, rows_t, rows_target, rows_clear, rows_active, rows_sat):
+                    for rows in (rows_q, rows_t, rows_target, rows_clear, rows_active, rows_sat, rows_tip):
                         del rows[keep:]
                     q, t = rows_q[-1], rows_t[-1]
                     closest = best[0]
                     events.append({"step": keep - 1, "t": t, "kind": "failed", "target": k, "distance": best[0]})
                     break
-                q, det, nsat = self.step(q, t, goal)
+                q, n_active, nsat = self._advance(q, t, goal)
                 t = t + dt
                 steps_k += 1
                 rows_q.append(q)
                 rows_t.append(t)
                 rows_target.append(k)
-                rows_clear.append(clearance(arm, q, self.obstacles, t, c["clearance_samples"]).value)
-                rows_active.append(int(np.sum(alpha_n(det.distance, c["critical_distance"], self.r0) > 0)))
+                rows_tip.append(self._tip(q))
+                rows_clear.append(self._clearance(q, t))
+                rows_active.append(n_active)
                 rows_sat.append(nsat)
                 if progress is not None:
                     progress(len(rows_q) - 1, k, len(targets))
             if failed:
                 break
-        clear_arr = np.array(rows_clear)
+        return self._result(
+            np.array(rows_q), np.array(rows_t), np.array(rows_tip), np.array(rows_target, dtype=int),
+            np.array(rows_clear), np.array(rows_active, dtype=int), np.array(rows_sat, dtype=int),
+            events, reached, restarts_total, failed, closest, message, t0,
+        )  # fmt: skip
+
+    def _result(
+        self, Q, T, tips, target, clear_arr, active, sat, events, reached, restarts, failed, closest, message, t0
+    ):
+        c, sc = self.c, self.sc
+        targets = np.asarray(sc.targets, dtype=float)
         collided = bool(np.any(clear_arr < c["collision_distance"]))
         if not failed:
-            closest = float(np.linalg.norm(arm.position(q, n) - targets[-1]))
+            closest = float(np.linalg.norm(tips[-1] - targets[-1]))
             message = f"all {len(targets)} targets reached"
         if collided:
             i = int(np.argmin(clear_arr))
             message += f"; collision: clearance {clear_arr[i]:.4f} m at step {i}"
-        Q = np.array(rows_q)
-        tips = arm.position(Q[0], n)[None] if len(Q) == 1 else np.array([arm.position(qq, n) for qq in Q])
         return PlanResult(
             scenario=sc.name,
-            joint_names=arm.joint_names,
-            t=np.array(rows_t),
+            joint_names=self.arm.joint_names,
+            t=T,
             q=Q,
             tip=tips,
-            target=np.array(rows_target, dtype=int),
+            target=target,
             clearance=clear_arr,
-            active=np.array(rows_active, dtype=int),
-            saturated=np.array(rows_sat, dtype=int),
+            active=active,
+            saturated=sat,
             events=events,
             targets=targets,
             reached=reached,
-            restarts=restarts_total,
+            restarts=restarts,
             collided=collided,
             closest_distance=closest,
             wall_time=time.perf_counter() - t0,
             message=message,
-            settings={"law": c["law"], "sensing": sc.sensing["mode"], "avoidance": bool(c["avoidance"])},
+            settings={
+                "law": c["law"],
+                "sensing": sc.sensing["mode"],
+                "avoidance": bool(c["avoidance"]),
+                "backend": self.backend,
+            },
         )
 
+    def _run_fast(self, progress=None) -> PlanResult:
+        """:meth:`run` with the per-target loop compiled (:func:`contarm._fast.control.run_inner`);
+        the same logic, Python only at events (targets reached, stalls, restarts)."""
+        arm, c, sc = self.arm, self.c, self.sc
+        fb = self.fast
+        t0 = time.perf_counter()
+        dof = arm.dof
+        cap = 1024
+        K = (
+            np.empty((cap, dof)),
+            np.empty(cap),
+            np.empty((cap, 3)),
+            np.empty(cap),
+            np.empty(cap, dtype=np.int64),
+            np.empty(cap, dtype=np.int64),
+        )
+        target_rows = np.zeros(cap, dtype=np.int64)
+        q = arm.start.copy()
+        t = 0.0
+        K[0][0], K[1][0], K[2][0], K[3][0], K[4][0], K[5][0] = q, t, fb.tip(q), fb.clearance(q, t), 0, 0
+        R = np.zeros(1, dtype=np.int64)
+        events: list[dict[str, Any]] = []
+        reached = restarts_total = 0
+        closest, message, failed = 0.0, "", False
+        targets = np.asarray(sc.targets, dtype=float)
+        chunk = 250 if progress is not None else 1 << 30
+        for k, target in enumerate(targets):
+            steps_k = restarts_k = 0
+            detour = None
+            hist = np.zeros(c["stall_window"])
+            hs = np.zeros(2, dtype=np.int64)
+            best = np.array([np.inf, float(R[0])])
+            resume = False
+            while True:
+                row0 = int(R[0])
+                code, q, t, detour, steps_k = fb.run_inner(
+                    q, t, target, detour, hist, hs, steps_k, best, resume, K, R, row0 + 1 + chunk
+                )
+                target_rows[row0 + 1 : R[0] + 1] = k
+                resume = False
+                if progress is not None and R[0] > row0:
+                    progress(int(R[0]), k, len(targets))
+                if code == 4:
+                    if R[0] + 1 >= len(K[0]):  # grow the rows
+                        K = tuple(np.concatenate([a, np.empty_like(a)]) for a in K)
+                        target_rows = np.concatenate([target_rows, np.zeros_like(target_rows)])
+                    continue
+                row = int(R[0])
+                if code == 1:
+                    reached += 1
+                    events.append({"step": row, "t": t, "kind": "reached", "target": k})
+                    break
+                dist = float(np.linalg.norm(K[2][row] - target))
+                if code == 2 and c["recovery"] and restarts_k < c["max_restarts"]:
+                    restarts_k += 1
+                    restarts_total += 1
+                    detour = self._detour(q, t, target, restarts_k)
+                    hs[:] = 0
+                    events.append({"step": row, "t": t, "kind": "restart", "target": k, "distance": dist})
+                    resume = True
+                    continue
+                failed = True
+                if code == 2:
+                    message = f"target {k} not reached: stalled, closest {best[0]:.4f} m"
+                else:
+                    message = f"target {k} not reached in {steps_k} steps, closest {best[0]:.4f} m"
+                keep = int(best[1])
+                R[0] = keep
+                q, t = K[0][keep].copy(), float(K[1][keep])
+                closest = float(best[0])
+                events.append({"step": keep, "t": t, "kind": "failed", "target": k, "distance": closest})
+                break
+            if failed:
+                break
+        n = int(R[0]) + 1
+        return self._result(
+            K[0][:n].copy(), K[1][:n].copy(), K[2][:n].copy(), target_rows[:n].copy(), K[3][:n].copy(),
+            K[4][:n].astype(int), K[5][:n].astype(int), events, reached, restarts_total, failed, closest, message, t0,
+        )  # fmt: skip
 
-def plan(scenario, progress=None) -> PlanResult:
+
+def plan(scenario, progress=None, backend: str = "auto") -> PlanResult:
     """Plan a scenario (SPEC section 3).  Never prints.
 
     Parameters
@@ -375,5 +498,8 @@ def plan(scenario, progress=None) -> PlanResult:
     scenario : Scenario
     progress : callable, optional
         Called as ``progress(step, target_index, n_targets)`` after every control step.
+    backend : {"auto", "numba", "numpy"}
+        The compiled path (numba, the default when it imports) or its readable numpy twin; the
+        two give the same trajectories (to rounding).
     """
-    return Planner(scenario).run(progress)
+    return Planner(scenario, backend).run(progress)

@@ -8,7 +8,7 @@ cannot dip below ``(f_i + f_{i+1} - h) / 2``.  Every interval whose bound is
 below the smallest sample is refined by :func:`grid_refine` (all such intervals
 at once; 4 rounds of 9 points shrink each to 1/256 of its width, ~13 micrometres
 of arc for the paper's arm, so even at a kink of the distance the error is that
-small),
+small; brackets that provably cannot hold the minimum are dropped after each round),
 and the result is the smallest value found.
 """
 
@@ -31,30 +31,47 @@ class Clearance:
 
 
 def grid_refine(
-    fun: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, points: int = 9, rounds: int = 4
+    fun: Callable[[np.ndarray], np.ndarray],
+    lo: np.ndarray,
+    hi: np.ndarray,
+    points: int = 9,
+    rounds: int = 4,
+    lipschitz: float | None = None,
 ):
     """Minimise a vectorised ``fun`` on many brackets ``[lo_k, hi_k]`` at once.
 
-    Each round evaluates ``points`` evenly spaced points in every bracket (one
-    call of ``fun`` for all brackets) and shrinks each bracket to the two grid
-    intervals around its best point: a factor ``(points - 1) / 2`` per round
-    (256 for the defaults).  Returns the best arguments ``(k,)`` and values ``(k,)``.
+    Each round evaluates ``points`` evenly spaced points in every live bracket (one call of
+    ``fun`` for all of them) and shrinks each bracket to the two grid intervals around its best
+    point: a factor ``(points - 1) / 2`` per round (256 for the defaults).  With ``lipschitz``
+    (a bound on ``|df/dx|``) only the global minimum is sought: after each round a bracket whose
+    best value, less ``lipschitz`` times its new grid step, is not below the best value of all
+    brackets cannot hold the global minimum and is dropped (branch and bound).  Returns the best
+    arguments ``(k,)`` and values ``(k,)`` found in each bracket.
     """
-    a, b = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    a, b = np.asarray(lo, dtype=float).copy(), np.asarray(hi, dtype=float).copy()
     k = len(a)
     w = np.linspace(0.0, 1.0, points)
     best_x = np.zeros(k)
     best_f = np.full(k, np.inf)
-    rows = np.arange(k)
+    live = np.arange(k)
     for _ in range(rounds):
-        x = a[:, None] + (b - a)[:, None] * w[None, :]
-        f = fun(x.ravel()).reshape(k, points)
+        if len(live) == 0:
+            break
+        al, bl = a[live], b[live]
+        x = al[:, None] + (bl - al)[:, None] * w[None, :]
+        f = fun(x.ravel()).reshape(len(live), points)
         j = np.argmin(f, axis=1)
-        better = f[rows, j] < best_f
-        best_x = np.where(better, x[rows, j], best_x)
-        best_f = np.where(better, f[rows, j], best_f)
-        step = (b - a) / (points - 1)
-        a, b = np.maximum(a, best_x - step), np.minimum(b, best_x + step)
+        rows = np.arange(len(live))
+        fj, xj = f[rows, j], x[rows, j]
+        better = fj < best_f[live]
+        best_x[live] = np.where(better, xj, best_x[live])
+        best_f[live] = np.where(better, fj, best_f[live])
+        step = (bl - al) / (points - 1)
+        a[live] = np.maximum(al, best_x[live] - step)
+        b[live] = np.minimum(bl, best_x[live] + step)
+        if lipschitz is not None:
+            keep = best_f[live] - lipschitz * step < best_f.min()
+            live = live[keep]
     return best_x, best_f
 
 
@@ -86,7 +103,12 @@ def clearance(arm, q, obstacles, t: float = 0.0, samples_per_section: int = 64) 
         if len(sel) == 0:
             continue
         ob = obstacles[k]
-        x, v = grid_refine(lambda x, ob=ob: ob.distance(arm.positions_unchecked(q, x), t)[0], s[sel], s[sel + 1])
+        x, v = grid_refine(
+            lambda x, ob=ob: ob.distance(arm.positions_unchecked(q, x), t)[0],
+            s[sel],
+            s[sel + 1],
+            lipschitz=h * samples_per_section,
+        )
         j = int(np.argmin(v))
         if v[j] < best_v:
             best_v, best_s, best_k = float(v[j]), float(x[j]), k

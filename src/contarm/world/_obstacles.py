@@ -237,11 +237,9 @@ class Tube:
         self._tan = seg / seg_len[:, None]
         self._rings = self._make_rings()
         self._ring_tree = cKDTree(self._rings)
-        # dense resampling of the centerline to find the nearest segment quickly
-        step = min(self.radius / 4, 0.002)
-        self._dense_s = np.linspace(0.0, self.length, max(2, int(np.ceil(self.length / step)) + 1))
-        self._dense_seg = np.clip(np.searchsorted(self._cum, self._dense_s, side="right") - 1, 0, len(seg) - 1)
-        self._dense_tree = cKDTree(self.point_at(self._dense_s))
+        self._perp = np.array([_perpendicular(tk) for tk in self._tan])
+        self._a_dot_seg = np.einsum("ki,ki->k", self._a, self._seg)
+        self._a_sq = np.einsum("ki,ki->k", self._a, self._a)
 
     # -------------------------------------------------------------- geometry
     @classmethod
@@ -314,57 +312,58 @@ class Tube:
         """The wall-ring points the sensors see, shape (n_rings * ring_points, 3)."""
         return self._rings
 
-    def nearest_on_centerline(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Nearest centerline points ``(m, 3)``, their arc lengths ``(m,)`` and, for
-        points beyond an open end, the signed axial overshoot ``(m,)`` (0 inside)."""
+    def nearest_on_centerline(self, x: FloatArray):
+        """Nearest centerline points ``(m, 3)``, their arc lengths ``(m,)``, for points beyond
+        an open end the signed axial overshoot ``(m,)`` (0 inside), and the segment index ``(m,)``.
+
+        Every segment is tried (the first of equally near ones wins), in chunks of points."""
         x = np.asarray(x, dtype=float)
-        _, j = self._dense_tree.query(x)
-        k0 = self._dense_seg[j]
-        best_d = np.full(len(x), np.inf)
-        best_p = np.zeros_like(x)
-        best_s = np.zeros(len(x))
-        best_raw = np.zeros(len(x))
-        best_k = np.zeros(len(x), dtype=int)
-        for dk in (-1, 0, 1):
-            k = np.clip(k0 + dk, 0, len(self._seg) - 1)
-            raw = np.einsum("ij,ij->i", x - self._a[k], self._seg[k]) / self._seg_len2[k]
+        m = len(x)
+        best_k = np.empty(m, dtype=np.int64)
+        best_raw = np.empty(m)
+        chunk = max(1, 65536 // len(self._seg))
+        for i0 in range(0, m, chunk):
+            xc = x[i0 : i0 + chunk]
+            xs = xc @ self._seg.T  # (c, nseg)
+            raw = (xs - self._a_dot_seg[None]) / self._seg_len2[None]
             w = np.clip(raw, 0.0, 1.0)
-            p = self._a[k] + w[:, None] * self._seg[k]
-            d = np.linalg.norm(x - p, axis=1)
-            better = d < best_d
-            best_d = np.where(better, d, best_d)
-            best_p[better] = p[better]
-            best_s = np.where(better, self._cum[k] + w * np.sqrt(self._seg_len2[k]), best_s)
-            best_raw = np.where(better, raw, best_raw)
-            best_k = np.where(better, k, best_k)
-        last = len(self._seg) - 1
+            # |x - a - w seg|^2 = |x - a|^2 - 2 w (x - a).seg + w^2 |seg|^2, with (x - a).seg = raw |seg|^2
+            xa2 = np.einsum("ci,ci->c", xc, xc)[:, None] - 2.0 * (xc @ self._a.T) + self._a_sq[None]
+            d2 = xa2 + self._seg_len2[None] * w * (w - 2.0 * raw)
+            k = np.argmin(d2, axis=1)
+            best_k[i0 : i0 + chunk] = k
+            best_raw[i0 : i0 + chunk] = raw[np.arange(len(xc)), k]
+        w = np.clip(best_raw, 0.0, 1.0)
+        best_p = self._a[best_k] + w[:, None] * self._seg[best_k]
         seg_len = np.sqrt(self._seg_len2[best_k])
+        best_s = self._cum[best_k] + w * seg_len
+        last = len(self._seg) - 1
         over = np.where(
             (best_k == 0) & (best_raw < 0),
             best_raw * seg_len,
             np.where((best_k == last) & (best_raw > 1), (best_raw - 1) * seg_len, 0.0),
         )
-        return best_p, best_s, over
+        return best_p, best_s, over, best_k
 
     def distance(self, x, t: float = 0.0):
         x = np.asarray(x, dtype=float)
-        c, s, over = self.nearest_on_centerline(x)
+        c, _, over, k = self.nearest_on_centerline(x)
         v = x - c
-        rho = np.linalg.norm(v, axis=1)
-        k = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
+        rho = np.sqrt(np.einsum("ij,ij->i", v, v))
         tan = self._tan[k]
         radial = v - np.einsum("ij,ij->i", v, tan)[:, None] * tan
-        rr = np.linalg.norm(radial, axis=1)
-        e_r = _unit(radial, fallback=_perpendicular(tan[0]))
+        rr = np.sqrt(np.einsum("ij,ij->i", radial, radial))
+        e_r = np.where((rr > 0)[:, None], radial / np.where(rr > 0, rr, 1.0)[:, None], self._perp[k])
         # along the tube's length: distance to the wall surface rho = radius (unsigned:
         # the wall is a surface, so a backbone that crosses it touches it somewhere)
-        d_in = np.abs(self.radius - rho)
-        n_in = -np.sign(self.radius - rho + 0.0)[:, None] * _unit(v, fallback=e_r)
-        n_in = np.where((self.radius - rho == 0)[:, None], -_unit(v, fallback=e_r), n_in)
+        gap = self.radius - rho
+        d_in = np.abs(gap)
+        toward_axis = np.where((rho > 0)[:, None], -v / np.where(rho > 0, rho, 1.0)[:, None], -e_r)
+        n_in = np.where((gap < 0)[:, None], -toward_axis, toward_axis)
         # beyond an open end: distance to the rim circle, free space
-        ax = over
-        rim = np.hypot(ax, rr - self.radius)
-        n_rim = _unit(ax[:, None] * tan + (rr - self.radius)[:, None] * e_r, fallback=tan)
+        rim_v = over[:, None] * tan + (rr - self.radius)[:, None] * e_r
+        rim = np.sqrt(np.einsum("ij,ij->i", rim_v, rim_v))
+        n_rim = np.where((rim > 0)[:, None], rim_v / np.where(rim > 0, rim, 1.0)[:, None], tan)
         beyond = over != 0.0
         d = np.where(beyond, rim, d_in)
         n = np.where(beyond[:, None], n_rim, n_in)

@@ -1,0 +1,758 @@
+"""Compiled sensing, clearance and control step (numba): the twin of :mod:`contarm.sensing`,
+:func:`contarm.world.clearance` and :meth:`contarm.planning.Planner.step`, written to mirror them
+operation for operation so that the two paths give the same trajectories.
+
+Tuples passed to the kernels (grouped so that no kernel takes a long list of loose arrays):
+
+* ``A`` (arm): ``(L0, r, offsets, base_idx, model, coef, lower, upper, body_radius, seg_len_max)``;
+* ``W`` (world): see :mod:`.world`;
+* ``S`` (sensing): ``(mode, band_s, psi, fov, range, estimate_velocity, samples_per_section)``,
+  mode 0 bands, 1 ideal;
+* ``C`` (controller): ``(law, rc, k2, repel_speed, obstacle_velocity, tip_gain, max_tip_speed, dt,
+  winv, damping, clearance_samples, avoidance)``, law 0 paper, 1 chiaverini, 2 distance;
+* ``AT`` (attractors): ``(centers (na, 3), radius, gain, max_speed)``;
+* ``ST`` (band state between steps): ``(meta (2,) [valid, t], prev_p (nb, 3), prev_n (nb,),
+  prev_u (nb, S, 3), prev_d (nb, S), prev_v (nb, S))``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kinematics import kinematics, positions
+from .world import obstacle_distance, sphere_center, sphere_velocity
+
+TWO_PI = 2.0 * math.pi
+
+
+@njit(cache=True)
+def _positions(q, s, A):
+    out = np.empty((s.shape[0], 3))
+    positions(q, s, A[0], A[1], A[2], A[3], A[4], A[5], out)
+    return out
+
+
+@njit(cache=True)
+def _dist_at(q, s, A, W, ob, t):
+    x = _positions(q, s, A)
+    d = np.empty(s.shape[0])
+    n = np.empty((s.shape[0], 3))
+    obstacle_distance(W, ob, x, t, d, n)
+    return d, n
+
+
+@njit(cache=True)
+def _attr_dist(q, s, A, c):
+    x = _positions(q, s, A)
+    d = np.empty(s.shape[0])
+    for i in range(s.shape[0]):
+        d[i] = math.sqrt((x[i, 0] - c[0]) ** 2 + (x[i, 1] - c[1]) ** 2 + (x[i, 2] - c[2]) ** 2)
+    return d
+
+
+@njit(cache=True)
+def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip):
+    """contarm.world.grid_refine (9 points, 4 rounds; branch and bound when ``lip > 0``) on the
+    distance to obstacle ``ob`` (or, when ``ob < 0``, to the attractor centre ``attr_c``)."""
+    k = lo.shape[0]
+    a, b = lo.copy(), hi.copy()
+    best_x = np.zeros(k)
+    best_f = np.full(k, np.inf)
+    w = np.empty(9)
+    for i in range(9):
+        w[i] = i * 0.125
+    live = np.arange(k)
+    nl = k
+    x = np.empty(k * 9)
+    for _ in range(4):
+        if nl == 0:
+            break
+        xs = x[: nl * 9]
+        for r in range(nl):
+            rr = live[r]
+            for i in range(9):
+                xs[r * 9 + i] = a[rr] + (b[rr] - a[rr]) * w[i]
+        if ob >= 0:
+            f, _n = _dist_at(q, xs, A, W, ob, t)
+        else:
+            f = _attr_dist(q, xs, A, attr_c)
+        steps = np.empty(nl)
+        for r in range(nl):
+            rr = live[r]
+            j = 0
+            for i in range(1, 9):
+                if f[r * 9 + i] < f[r * 9 + j]:
+                    j = i
+            if f[r * 9 + j] < best_f[rr]:
+                best_f[rr] = f[r * 9 + j]
+                best_x[rr] = xs[r * 9 + j]
+            step = (b[rr] - a[rr]) / 8.0
+            steps[r] = step
+            a[rr] = max(a[rr], best_x[rr] - step)
+            b[rr] = min(b[rr], best_x[rr] + step)
+        if lip > 0:
+            gmin = np.inf
+            for rr in range(k):
+                if best_f[rr] < gmin:
+                    gmin = best_f[rr]
+            c = 0
+            for r in range(nl):
+                rr = live[r]
+                if best_f[rr] - lip * steps[r] < gmin:
+                    live[c] = rr
+                    c += 1
+            nl = c
+    return best_x, best_f
+
+
+@njit(cache=True)
+def _linspace(stop, num):
+    out = np.empty(num)
+    step = stop / (num - 1)
+    for i in range(num):
+        out[i] = i * step
+    out[num - 1] = stop
+    return out
+
+
+@njit(cache=True)
+def clearance(q, t, A, W, samples_per_section):
+    """contarm.world.clearance: returns (value, s, obstacle)."""
+    nob = W[0].shape[0]
+    if nob == 0:
+        return np.inf, 0.0, -1
+    n = A[0].shape[0]
+    s = _linspace(float(n), n * samples_per_section + 1)
+    m = s.shape[0]
+    x = _positions(q, s, A)
+    D = np.empty((nob, m))
+    nn = np.empty((m, 3))
+    for ob in range(nob):
+        obstacle_distance(W, ob, x, t, D[ob], nn)
+    f = np.empty(m)
+    for i in range(m):
+        v = D[0, i]
+        for ob in range(1, nob):
+            if D[ob, i] < v:
+                v = D[ob, i]
+        f[i] = v
+    h = A[9] / samples_per_section
+    i0 = 0
+    for i in range(1, m):
+        if f[i] < f[i0]:
+            i0 = i
+    best_v, best_s = f[i0], s[i0]
+    best_k = 0
+    for ob in range(1, nob):
+        if D[ob, i0] < D[best_k, i0]:
+            best_k = ob
+    for ob in range(nob):
+        cnt = 0
+        for i in range(m - 1):
+            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v and 0.5 * (f[i] + f[i + 1] - h) < best_v:
+                cnt += 1
+        if cnt == 0:
+            continue
+        lo = np.empty(cnt)
+        hi = np.empty(cnt)
+        c = 0
+        for i in range(m - 1):
+            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v and 0.5 * (f[i] + f[i + 1] - h) < best_v:
+                lo[c] = s[i]
+                hi[c] = s[i + 1]
+                c += 1
+        xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), A[9])
+        j = 0
+        for r in range(1, cnt):
+            if vb[r] < vb[j]:
+                j = r
+        if vb[j] < best_v:
+            best_v, best_s, best_k = vb[j], xb[j], ob
+    return best_v - A[8], best_s, best_k
+
+
+# ------------------------------------------------------------------ sensing
+@njit(cache=True)
+def band_readings(T, t, W, S):
+    """contarm.sensing.BandSensing.readings: (nb, nsens) distances, inf where nothing is seen."""
+    psi, fov, rng = S[2], S[3], S[4]
+    nb = T.shape[0]
+    ns = psi.shape[0]
+    out = np.full((nb, ns), np.inf)
+    half = 0.5 * fov
+    r2 = rng * rng
+    pts, ps_off, origin, hh, dims, coff, start, idx = W[16], W[17], W[18], W[19], W[20], W[21], W[22], W[23]
+    nsets = ps_off.shape[0] - 1
+    c = np.empty(3)
+    for b in range(nb):
+        p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
+        # static point sets through their grids
+        for st in range(nsets):
+            h = hh[st]
+            i_lo = max(int(math.floor((p0 - rng - origin[st, 0]) / h)), 0)
+            i_hi = min(int(math.floor((p0 + rng - origin[st, 0]) / h)), dims[st, 0] - 1)
+            j_lo = max(int(math.floor((p1 - rng - origin[st, 1]) / h)), 0)
+            j_hi = min(int(math.floor((p1 + rng - origin[st, 1]) / h)), dims[st, 1] - 1)
+            l_lo = max(int(math.floor((p2 - rng - origin[st, 2]) / h)), 0)
+            l_hi = min(int(math.floor((p2 + rng - origin[st, 2]) / h)), dims[st, 2] - 1)
+            for i in range(i_lo, i_hi + 1):
+                for j in range(j_lo, j_hi + 1):
+                    for l in range(l_lo, l_hi + 1):
+                        cell = (i * dims[st, 1] + j) * dims[st, 2] + l
+                        for pp in range(start[coff[st] + cell], start[coff[st] + cell + 1]):
+                            qi = idx[pp]
+                            _see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
+        # moving spheres: their sampled surfaces
+        surf, soff = W[6], W[7]
+        for ob in range(W[0].shape[0]):
+            if W[0][ob] != 1:
+                continue
+            i = W[1][ob]
+            sphere_center(W, i, t, c)
+            g0, g1, g2 = p0 - c[0], p1 - c[1], p2 - c[2]
+            if math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) > W[2][i] + rng + 1e-9:
+                continue  # no surface sample can be in range
+            for pp in range(soff[i], soff[i + 1]):
+                _see(out, b, T, p0, p1, p2, surf[pp, 0] + c[0], surf[pp, 1] + c[1], surf[pp, 2] + c[2], r2, psi, half)
+    return out
+
+
+@njit(cache=True)
+def _see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
+    v0, v1, v2 = x0 - p0, x1 - p1, x2 - p2
+    dd = v0 * v0 + v1 * v1 + v2 * v2
+    if dd > r2:
+        return
+    dist = math.sqrt(dd)
+    lx = v0 * T[b, 0, 0] + v1 * T[b, 1, 0] + v2 * T[b, 2, 0]
+    ly = v0 * T[b, 0, 1] + v1 * T[b, 1, 1] + v2 * T[b, 2, 1]
+    az = math.atan2(ly, lx)
+    for j in range(psi.shape[0]):
+        delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
+        if delta <= half + 1e-12 and dist < out[b, j]:
+            out[b, j] = dist
+
+
+@njit(cache=True)
+def band_detections(T, t, W, S, ST):
+    """contarm.sensing.BandSensing.sense (objects, directions, approach speeds); updates ``ST``.
+
+    Returns (s (k,), d (k,), u (k, 3), vel (k, 3), band (k,))."""
+    band_s, psi = S[1], S[2]
+    nb, ns = T.shape[0], psi.shape[0]
+    r = band_readings(T, t, W, S)
+    maxk = nb * ns
+    s_o = np.empty(maxk)
+    d_o = np.empty(maxk)
+    u_o = np.empty((maxk, 3))
+    b_o = np.empty(maxk, dtype=np.int64)
+    k = 0
+    members = np.empty(ns, dtype=np.int64)
+    for b in range(nb):
+        ndet = 0
+        for j in range(ns):
+            if r[b, j] < np.inf:
+                ndet += 1
+        if ndet == 0:
+            continue
+        # runs of adjacent detecting sensors (each sensor its own object when all detect)
+        if ndet == ns:
+            starts_all = True
+        else:
+            starts_all = False
+        gap = 0
+        if not starts_all:
+            while r[b, gap] < np.inf:
+                gap += 1
+        nm = 0
+        kk = 1
+        while kk <= ns:
+            if starts_all:
+                members[0] = kk - 1
+                nm = 1
+                kk += 1
+            else:
+                j = (gap + kk) % ns
+                kk += 1
+                if r[b, j] < np.inf:
+                    members[nm] = j
+                    nm += 1
+                    if kk <= ns:
+                        continue
+                if nm == 0:
+                    continue
+            # emit the object of members[:nm]
+            m0 = m1 = 0.0
+            dist = np.inf
+            for q_ in range(nm):
+                jj = members[q_]
+                m0 += math.cos(psi[jj])
+                m1 += math.sin(psi[jj])
+                if r[b, jj] < dist:
+                    dist = r[b, jj]
+            m0 /= nm
+            m1 /= nm
+            nrm = math.sqrt(m0 * m0 + m1 * m1)
+            if nrm < 1e-12:
+                jn = members[0]
+                for q_ in range(1, nm):
+                    if r[b, members[q_]] < r[b, jn]:
+                        jn = members[q_]
+                m0, m1, nrm = math.cos(psi[jn]), math.sin(psi[jn]), 1.0
+            m0 /= nrm
+            m1 /= nrm
+            for a_ in range(3):
+                u_o[k, a_] = -(T[b, a_, 0] * m0 + T[b, a_, 1] * m1)
+            s_o[k] = band_s[b]
+            d_o[k] = dist
+            b_o[k] = b
+            k += 1
+            nm = 0
+    vel = np.zeros((k, 3))
+    meta, prev_p, prev_n, prev_u, prev_d, prev_v = ST
+    if S[5]:
+        have_prev = meta[0] > 0 and t > meta[1]
+        dt = t - meta[1]
+        new_n = np.zeros(nb, dtype=np.int64)
+        new_u = np.zeros((nb, ns, 3))
+        new_d = np.zeros((nb, ns))
+        new_v = np.zeros((nb, ns))
+        for i in range(k):
+            b = b_o[i]
+            speed = 0.0
+            if have_prev and prev_n[b] > 0:
+                jb, best = 0, -np.inf
+                for c in range(prev_n[b]):
+                    dot = u_o[i, 0] * prev_u[b, c, 0] + u_o[i, 1] * prev_u[b, c, 1] + u_o[i, 2] * prev_u[b, c, 2]
+                    if dot > best:
+                        jb, best = c, dot
+                if best > 0.5:
+                    mv = 0.0
+                    for a_ in range(3):
+                        mv += u_o[i, a_] * (T[b, a_, 3] - prev_p[b, a_])
+                    raw = mv / dt - (d_o[i] - prev_d[b, jb]) / dt
+                    speed = min(max(0.5 * prev_v[b, jb] + 0.5 * raw, 0.0), 1.0)
+            c = new_n[b]
+            new_u[b, c] = u_o[i]
+            new_d[b, c] = d_o[i]
+            new_v[b, c] = speed
+            new_n[b] = c + 1
+            for a_ in range(3):
+                vel[i, a_] = speed * u_o[i, a_]
+        meta[0] = 1.0
+        meta[1] = t
+        for b in range(nb):
+            for a_ in range(3):
+                prev_p[b, a_] = T[b, a_, 3]
+        prev_n[:] = new_n
+        prev_u[:] = new_u
+        prev_d[:] = new_d
+        prev_v[:] = new_v
+    return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), vel, b_o[:k].copy()
+
+
+@njit(cache=True)
+def ideal_detections(q, t, A, W, S):
+    """contarm.sensing.IdealSensing.sense."""
+    n = A[0].shape[0]
+    sps = S[6]
+    rng = S[4]
+    s = _linspace(float(n), n * sps + 1)
+    ds = s[1] - s[0]
+    ds_len = 0.5 * A[9] / sps
+    x = _positions(q, s, A)
+    m = s.shape[0]
+    f = np.empty(m)
+    nn = np.empty((m, 3))
+    cap = 64
+    s_o = np.empty(cap)
+    d_o = np.empty(cap)
+    u_o = np.empty((cap, 3))
+    v_o = np.empty((cap, 3))
+    k = 0
+    vel = np.empty(3)
+    for ob in range(W[0].shape[0]):
+        obstacle_distance(W, ob, x, t, f, nn)
+        cnt = 0
+        for i in range(m):
+            left = f[i - 1] if i > 0 else np.inf
+            right = f[i + 1] if i < m - 1 else np.inf
+            if f[i] < left and f[i] <= right and f[i] <= rng + ds_len:
+                cnt += 1
+        if cnt == 0:
+            continue
+        lo = np.empty(cnt)
+        hi = np.empty(cnt)
+        c = 0
+        for i in range(m):
+            left = f[i - 1] if i > 0 else np.inf
+            right = f[i + 1] if i < m - 1 else np.inf
+            if f[i] < left and f[i] <= right and f[i] <= rng + ds_len:
+                lo[c] = max(0.0, s[i] - ds)
+                hi[c] = min(float(n), s[i] + ds)
+                c += 1
+        xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), -1.0)
+        nk = 0
+        for r in range(cnt):
+            if vb[r] <= rng:
+                nk += 1
+        if nk == 0:
+            continue
+        xs = np.empty(nk)
+        c = 0
+        for r in range(cnt):
+            if vb[r] <= rng:
+                xs[c] = xb[r]
+                c += 1
+        d, u = _dist_at(q, xs, A, W, ob, t)
+        if W[0][ob] == 1:
+            sphere_velocity(W, W[1][ob], t, vel)
+        else:
+            vel[:] = 0.0
+        while k + nk > cap:
+            cap *= 2
+            s_o = np.concatenate((s_o, np.empty(cap - s_o.shape[0])))
+            d_o = np.concatenate((d_o, np.empty(cap - d_o.shape[0])))
+            u_o = np.concatenate((u_o, np.empty((cap - u_o.shape[0], 3))))
+            v_o = np.concatenate((v_o, np.empty((cap - v_o.shape[0], 3))))
+        for r in range(nk):
+            s_o[k] = xs[r]
+            d_o[k] = d[r]
+            u_o[k] = u[r]
+            v_o[k] = vel
+            k += 1
+    return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), v_o[:k].copy(), np.full(k, -1, dtype=np.int64)
+
+
+# ------------------------------------------------------------------ gains and laws
+@njit(cache=True)
+def alpha_n(d, rc, r0):
+    if d > r0:
+        return 0.0
+    if d <= rc:
+        return 1.0
+    x = min(max((d - rc) / (r0 - rc), 0.0), 1.0)
+    return math.cos(0.5 * math.pi * x) ** 2
+
+
+@njit(cache=True)
+def alpha_o(d, rc, k2):
+    if d > rc:
+        return 0.0
+    x = min(max(d, 0.0), rc) / rc
+    return k2 * (1.0 - math.sin(0.5 * math.pi * x) ** 0.25)
+
+
+@njit(cache=True)
+def pinv_w(Am, winv, lam):
+    rows, dof = Am.shape
+    AW = np.empty((rows, dof))
+    for i in range(rows):
+        for j in range(dof):
+            AW[i, j] = Am[i, j] * winv[j]
+    M = AW @ Am.T
+    for i in range(rows):
+        M[i, i] += lam * lam
+    return np.linalg.solve(M, AW).T.copy()
+
+
+@njit(cache=True)
+def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
+    dof = Je.shape[1]
+    Jp = pinv_w(Je, winv, lam)
+    qd = Jp @ ve
+    na = 0
+    for i in range(weight.shape[0]):
+        if weight[i] > 0:
+            na += 1
+    if na == 0:
+        return qd
+    idx = np.empty(na, dtype=np.int64)
+    c = 0
+    for i in range(weight.shape[0]):
+        if weight[i] > 0:
+            idx[c] = i
+            c += 1
+    N = np.eye(dof) - Jp @ Je
+    if law == 2:
+        D = np.empty((na, dof))
+        b = np.empty(na)
+        for r in range(na):
+            i = idx[r]
+            for j in range(dof):
+                D[r, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
+            b[r] = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
+        DN = D @ N
+        return qd + N @ (pinv_w(DN, winv, lam) @ (b - D @ qd))
+    if law == 0:
+        out = qd.copy()
+        for r in range(na):
+            i = idx[r]
+            Ai = np.ascontiguousarray(Ak[i])
+            AN = Ai @ N
+            out += weight[i] * (pinv_w(AN, winv, lam) @ (pk[i] - Ai @ qd))
+        return out
+    acc = np.zeros(dof)
+    for r in range(na):
+        i = idx[r]
+        Ai = np.ascontiguousarray(Ak[i])
+        acc += weight[i] * (pinv_w(Ai, winv, lam) @ pk[i])
+    return qd + N @ acc
+
+
+@njit(cache=True)
+def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
+    """contarm.planning.saturate_limits around solve_tasks."""
+    dof = winv.shape[0]
+    fixed = np.zeros(dof, dtype=np.bool_)
+    qd_fix = np.zeros(dof)
+    w = winv.copy()
+    k = Ak.shape[0]
+    qd = np.zeros(dof)
+    for _ in range(dof):
+        shift_e = Je @ qd_fix
+        shift = np.zeros((k, 3))
+        for i in range(k):
+            for a_ in range(3):
+                acc = 0.0
+                for j in range(dof):
+                    acc += Ak[i, a_, j] * qd_fix[j]
+                shift[i, a_] = acc
+        qd = solve_tasks(law, Je, ve - shift_e, Ak, u, pk - shift, weight, w, lam) + qd_fix
+        over = np.zeros(dof)
+        omax = 0.0
+        for j in range(dof):
+            if not fixed[j]:
+                over[j] = max(qd[j] - hi[j], 0.0) + max(lo[j] - qd[j], 0.0)
+                if over[j] > omax:
+                    omax = over[j]
+        if omax <= 1e-15:
+            break
+        jmax = 0
+        while over[jmax] < omax - 1e-12 * max(1.0, omax):
+            jmax += 1
+        fixed[jmax] = True
+        qd_fix[jmax] = min(max(qd[jmax], lo[jmax]), hi[jmax])
+        w[jmax] = 0.0
+    nsat = 0
+    for j in range(dof):
+        qd[j] = min(max(qd[j], lo[j]), hi[j])
+        if fixed[j]:
+            nsat += 1
+    return qd, nsat
+
+
+@njit(cache=True)
+def step(q, t, goal, A, W, S, C, AT, ST):
+    """One control step (contarm.planning.Planner.step); returns (q_new, n_active, n_saturated)."""
+    law, rc, k2, vrep, use_vel, eta, vmax, dt = C[0], C[1], C[2], C[3], C[4], C[5], C[6], C[7]
+    winv, lam, avoid = C[8], C[9], C[11]
+    n = A[0].shape[0]
+    dof = q.shape[0]
+    r0 = S[4]
+    # sensing
+    if avoid and W[0].shape[0] > 0:
+        if S[0] == 0:
+            bs = S[1]
+            Tb = np.empty((bs.shape[0], 4, 4))
+            Jb = np.empty((0, 6, dof))
+            kinematics(q, bs, A[0], A[1], A[2], A[3], A[4], A[5], Tb, Jb, False)
+            ds_, dd_, du_, dv_, _db = band_detections(Tb, t, W, S, ST)
+        else:
+            ds_, dd_, du_, dv_, _db = ideal_detections(q, t, A, W, S)
+    else:
+        ds_, dd_, du_, dv_, _db = (
+            np.zeros(0),
+            np.zeros(0),
+            np.zeros((0, 3)),
+            np.zeros((0, 3)),
+            np.zeros(0, dtype=np.int64),
+        )
+    # attractor tasks
+    centers, arad, again, amax = AT
+    na = centers.shape[0]
+    att_s = np.empty(na)
+    att_u = np.empty((na, 3))
+    att_sp = np.empty(na)
+    nat = 0
+    if na > 0:
+        sa_ = _linspace(float(n), 16 * n + 1)
+        ds1 = sa_[1]
+        for j in range(na):
+            c = centers[j]
+            f = _attr_dist(q, sa_, A, c)
+            i = 0
+            for ii in range(1, f.shape[0]):
+                if f[ii] - arad[j] < f[i] - arad[j]:
+                    i = ii
+            lo = np.array([max(0.0, sa_[i] - ds1)])
+            hi = np.array([min(float(n), sa_[i] + ds1)])
+            xb, vb = _grid_refine(q, A, W, -1, t, lo, hi, c, -1.0)
+            d = vb[0] - arad[j]
+            if d <= 0:
+                continue
+            pt = _positions(q, xb, A)[0]
+            gx, gy, gz = c[0] - pt[0], c[1] - pt[1], c[2] - pt[2]
+            gn = max(math.sqrt(gx * gx + gy * gy + gz * gz), 1e-12)
+            att_s[nat] = xb[0]
+            att_u[nat, 0], att_u[nat, 1], att_u[nat, 2] = gx / gn, gy / gn, gz / gn  # toward
+            att_sp[nat] = min(again[j] * d, amax[j])
+            nat += 1
+    # split off detections at the tip
+    kt = 0
+    for i in range(ds_.shape[0]):
+        if ds_[i] >= n - 1e-9:
+            kt += 1
+    ko = ds_.shape[0] - kt
+    s_tasks = np.empty(1 + ko + nat)
+    s_tasks[0] = float(n)
+    c = 1
+    for i in range(ds_.shape[0]):
+        if ds_[i] < n - 1e-9:
+            s_tasks[c] = ds_[i]
+            c += 1
+    for j in range(nat):
+        s_tasks[c] = att_s[j]
+        c += 1
+    T = np.empty((s_tasks.shape[0], 4, 4))
+    J = np.empty((s_tasks.shape[0], 6, dof))
+    kinematics(q, s_tasks, A[0], A[1], A[2], A[3], A[4], A[5], T, J, True)
+    Je = np.ascontiguousarray(J[0, :3])
+    Ak = np.ascontiguousarray(J[1:, :3])
+    ve = np.empty(3)
+    for a_ in range(3):
+        ve[a_] = eta * (goal[a_] - T[0, a_, 3])
+    sp = math.sqrt(ve[0] ** 2 + ve[1] ** 2 + ve[2] ** 2)
+    if sp > vmax:
+        for a_ in range(3):
+            ve[a_] *= vmax / sp
+    for i in range(ds_.shape[0]):
+        if ds_[i] < n - 1e-9:
+            continue
+        uu, d = du_[i], dd_[i]
+        toward = -(uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2])
+        if toward > 0:
+            an = alpha_n(d, rc, r0)
+            for a_ in range(3):
+                ve[a_] = ve[a_] + an * toward * uu[a_]
+        push = alpha_o(d, rc, k2) * vrep
+        if use_vel:
+            vv = dv_[i]
+            appr = max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
+            push += appr * (1.0 if alpha_n(d, rc, r0) > 0 else 0.0)
+        for a_ in range(3):
+            ve[a_] = ve[a_] + push * uu[a_]
+    nt = ko + nat
+    u = np.zeros((nt, 3))
+    pk = np.zeros((nt, 3))
+    weight = np.zeros(nt)
+    c = 0
+    n_active = 0
+    for i in range(ds_.shape[0]):
+        if ds_[i] >= n - 1e-9:
+            continue
+        d = dd_[i]
+        wgt = alpha_n(d, rc, r0)
+        speed = alpha_o(d, rc, k2) * vrep
+        if use_vel:
+            vv, uu = dv_[i], du_[i]
+            speed = speed + max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2]) * (1.0 if wgt > 0 else 0.0)
+        for a_ in range(3):
+            u[c, a_] = du_[i, a_]
+            pk[c, a_] = speed * du_[i, a_]
+        weight[c] = wgt
+        if wgt > 0:
+            n_active += 1
+        c += 1
+    for j in range(nat):
+        for a_ in range(3):
+            u[c, a_] = att_u[j, a_]
+            pk[c, a_] = att_u[j, a_] * att_sp[j]
+        weight[c] = 1.0
+        c += 1
+    lo = np.empty(dof)
+    hi = np.empty(dof)
+    for j in range(dof):
+        lo[j] = (A[6][j] - q[j]) / dt
+        hi[j] = (A[7][j] - q[j]) / dt
+    qd, nsat = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
+    qn = np.empty(dof)
+    for j in range(dof):
+        qn[j] = min(max(q[j] + qd[j] * dt, A[6][j]), A[7][j])
+    return qn, n_active, nsat
+
+
+@njit(cache=True)
+def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit):
+    """The planner's per-target loop (contarm.planning.Planner.run), compiled, until Python is needed.
+
+    State: ``hist (window,)`` ring buffer of goal distances with ``hs = [length, head]``;
+    ``best = [distance, row]``; rows from ``R[0]`` (the current last row) are written into
+    ``K = (q (cap, dof), t, tip (cap, 3), clear, active, sat)``; ``limit`` rows at most.
+    ``resume`` skips the head of the first iteration (after Python handled a stall).
+    Returns ``(code, q, t, has_detour, steps_k)``: 1 reached, 2 stalled (no detour: Python
+    decides restart or failure), 3 step limit, 4 out of rows / chunk done.
+    """
+    tol, window, progress, max_steps = C[12], hist.shape[0], C[13], C[14]
+    Kq, Kt, Ktip, Kc, Ka, Ks = K
+    row = R[0]
+    cap = Kq.shape[0]
+    first = True
+    while True:
+        if not (first and resume):
+            p0, p1, p2 = Ktip[row, 0], Ktip[row, 1], Ktip[row, 2]
+            dist = math.sqrt((p0 - target[0]) ** 2 + (p1 - target[1]) ** 2 + (p2 - target[2]) ** 2)
+            if dist < best[0]:
+                best[0] = dist
+                best[1] = row
+            if dist <= tol:
+                R[0] = row
+                return 1, q, t, has_detour, steps_k
+            if has_detour:
+                gdist = math.sqrt((p0 - detour[0]) ** 2 + (p1 - detour[1]) ** 2 + (p2 - detour[2]) ** 2)
+                if gdist <= tol:
+                    has_detour = False
+                    hs[0] = 0
+                    hs[1] = 0
+                    gdist = dist
+            else:
+                gdist = dist
+            # append to the ring buffer
+            if hs[0] < window:
+                hist[(hs[1] + hs[0]) % window] = gdist
+                hs[0] += 1
+            else:
+                hist[hs[1]] = gdist
+                hs[1] = (hs[1] + 1) % window
+            stalled = hs[0] == window and hist[hs[1]] - gdist < progress
+            if stalled and has_detour:
+                has_detour = False
+                hs[0] = 0
+                hs[1] = 0
+                stalled = False
+            if stalled:
+                R[0] = row
+                return 2, q, t, has_detour, steps_k
+        first = False
+        if steps_k >= max_steps:
+            R[0] = row
+            return 3, q, t, has_detour, steps_k
+        if row + 1 >= cap or row + 1 >= limit:
+            R[0] = row
+            return 4, q, t, has_detour, steps_k
+        goal = detour if has_detour else target
+        qn, nact, nsat = step(q, t, goal, A, W, S, C, AT, ST)
+        q = qn
+        t = t + C[7]
+        steps_k += 1
+        row += 1
+        Kq[row] = q
+        Kt[row] = t
+        tp = _positions(q, np.array([float(A[0].shape[0])]), A)
+        Ktip[row] = tp[0]
+        Kc[row] = clearance(q, t, A, W, C[10])[0]
+        Ka[row] = nact
+        Ks[row] = nsat

@@ -1,0 +1,392 @@
+"""Compiled kinematics (numba): the twin of :mod:`contarm.kinematics` held equal to it by the tests.
+
+The arm is packed once into plain arrays (:class:`PackedArm`):
+
+* ``L0, r`` -- ``(N,)``; ``offsets`` -- ``(max(N-1, 1), 4, 4)``;
+* ``base_idx`` -- ``(3,)`` int: the index in ``q`` of alpha, beta, z, or -1 when absent;
+* ``model`` -- 0 exact, 1 modal; ``coef`` -- ``(4, K)``: the modal series of S, F, dS, dF in
+  powers of u (zero-padded), or the 10-term series used below ``x = 0.5`` by the exact model.
+
+Kernels write into caller-provided arrays: transforms ``(m, 4, 4)`` and Jacobians ``(m, 6, dof)``.
+Micro-benchmark (benchmarks/bench_fast.py, this machine): positions and Jacobians at the 8 band
+points of the paper's arm in about 2 microseconds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from ..kinematics._series import _DF_C, _DS_C, _F_C, _S_C, modal_coefficients
+
+SQRT3 = math.sqrt(3.0)
+SWITCH = 0.5
+
+
+@dataclass(frozen=True)
+class PackedArm:
+    n: int
+    dof: int
+    L0: np.ndarray
+    r: np.ndarray
+    offsets: np.ndarray
+    base_idx: np.ndarray
+    model: int
+    coef: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    body_radius: float
+    seg_len_max: float  # largest section length (m): rest length + upper extension
+
+
+def pack_arm(arm) -> PackedArm:
+    n = arm.n_sections
+    base_idx = np.full(3, -1, dtype=np.int64)
+    for k, j in enumerate(arm.base_joints):
+        base_idx[("alpha", "beta", "z").index(j)] = 3 * n + k
+    if arm.model == "exact":
+        cs = [_S_C, _F_C, _DS_C, _DF_C]
+    else:
+        cs = list(modal_coefficients(arm.modal_order))
+    K = max(len(c) for c in cs)
+    coef = np.zeros((4, K))
+    for i, c in enumerate(cs):
+        coef[i, : len(c)] = c
+    offsets = arm.offsets if n > 1 else np.tile(np.eye(4), (1, 1, 1))
+    return PackedArm(
+        n=n,
+        dof=arm.dof,
+        L0=np.ascontiguousarray(arm.rest_length, dtype=np.float64),
+        r=np.ascontiguousarray(arm.actuator_radius, dtype=np.float64),
+        offsets=np.ascontiguousarray(offsets, dtype=np.float64),
+        base_idx=base_idx,
+        model=0 if arm.model == "exact" else 1,
+        coef=coef,
+        lower=np.ascontiguousarray(arm.lower),
+        upper=np.ascontiguousarray(arm.upper),
+        body_radius=float(arm.body_radius),
+        seg_len_max=float(np.max(arm.rest_length + arm.extension[:, 1])),
+    )
+
+
+@njit(cache=True)
+def _horner(c, n, u):
+    out = c[n - 1]
+    for k in range(n - 2, -1, -1):
+        out = out * u + c[k]
+    return out
+
+
+@njit(cache=True)
+def _nterms(c):
+    n = c.shape[0]
+    while n > 1 and c[n - 1] == 0.0:
+        n -= 1
+    return n
+
+
+@njit(cache=True)
+def terms(u, model, coef):
+    """S, F, dS/du, dF/du (see contarm.kinematics._series)."""
+    if model == 1 or math.sqrt(u) < SWITCH:
+        return (
+            _horner(coef[0], _nterms(coef[0]), u),
+            _horner(coef[1], _nterms(coef[1]), u),
+            _horner(coef[2], _nterms(coef[2]), u),
+            _horner(coef[3], _nterms(coef[3]), u),
+        )
+    x = math.sqrt(u)
+    sn, cs = math.sin(x), math.cos(x)
+    us = x * x
+    return sn / x, (1.0 - cs) / us, (x * cs - sn) / (2.0 * us * x), (0.5 * x * sn - (1.0 - cs)) / (us * us)
+
+
+@njit(cache=True)
+def mm4(A, B, out):
+    """out = A @ B for 4x4 (out must not alias A or B)."""
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j] + A[i, 3] * B[3, j]
+
+
+@njit(cache=True)
+def section(L, a, b, xi, r, model, coef, T, dT, want):
+    """Section transform at ``xi`` into ``T (4, 4)`` and, if ``want``, ``dT/dl_j`` into ``dT (3, 4, 4)``."""
+    xi2 = xi * xi
+    u = xi2 * (a * a + b * b)
+    S, F, dS, dF = terms(u, model, coef)
+    xa, xb = xi * a, xi * b
+    # R = I + S W + F W^2 with W = skew(xi*(-b, a, 0))
+    T[0, 0] = 1.0 - F * xa * xa
+    T[0, 1] = -F * xa * xb
+    T[0, 2] = S * xa
+    T[1, 0] = -F * xa * xb
+    T[1, 1] = 1.0 - F * xb * xb
+    T[1, 2] = S * xb
+    T[2, 0] = -S * xa
+    T[2, 1] = -S * xb
+    T[2, 2] = 1.0 - F * (xa * xa + xb * xb)
+    Lxi = L * xi
+    T[0, 3] = Lxi * F * xa
+    T[1, 3] = Lxi * F * xb
+    T[2, 3] = Lxi * S
+    T[3, 0] = 0.0
+    T[3, 1] = 0.0
+    T[3, 2] = 0.0
+    T[3, 3] = 1.0
+    if not want:
+        return
+    ua = 2.0 * xi2 * a
+    ub = 2.0 * xi2 * b
+    # d/dL (position only), d/da, d/db as (rotation 3x3, position 3)
+    pL0, pL1, pL2 = xi * F * xa, xi * F * xb, xi * S
+    pa0 = Lxi * xi * (F + a * dF * ua)
+    pa1 = Lxi * xi * b * dF * ua
+    pa2 = Lxi * dS * ua
+    pb0 = Lxi * xi * a * dF * ub
+    pb1 = Lxi * xi * (F + b * dF * ub)
+    pb2 = Lxi * dS * ub
+    # dR/da = dS ua W + S Wa + dF ua W2 + F (Wa W + W Wa), Wa = xi (E02 - E20)
+    sa, fa = dS * ua, dF * ua
+    Ra00 = fa * (-xa * xa) + F * (-2.0 * xi * xa)
+    Ra01 = fa * (-xa * xb) + F * (-xi * xb)
+    Ra02 = sa * xa + S * xi
+    Ra10 = fa * (-xa * xb) + F * (-xi * xb)
+    Ra11 = fa * (-xb * xb)
+    Ra12 = sa * xb
+    Ra20 = sa * (-xa) - S * xi
+    Ra21 = sa * (-xb)
+    Ra22 = fa * (-(xa * xa + xb * xb)) + F * (-2.0 * xi * xa)
+    # dR/db, Wb = xi (E12 - E21)
+    sb, fb = dS * ub, dF * ub
+    Rb00 = fb * (-xa * xa)
+    Rb01 = fb * (-xa * xb) + F * (-xi * xa)
+    Rb02 = sb * xa
+    Rb10 = fb * (-xa * xb) + F * (-xi * xa)
+    Rb11 = fb * (-xb * xb) + F * (-2.0 * xi * xb)
+    Rb12 = sb * xb + S * xi
+    Rb20 = sb * (-xa)
+    Rb21 = sb * (-xb) - S * xi
+    Rb22 = fb * (-(xa * xa + xb * xb)) + F * (-2.0 * xi * xb)
+    gL = 1.0 / 3.0
+    for j in range(3):
+        if j == 0:
+            ga, gb = -2.0 / (3.0 * r), 0.0
+        elif j == 1:
+            ga, gb = 1.0 / (3.0 * r), -1.0 / (SQRT3 * r)
+        else:
+            ga, gb = 1.0 / (3.0 * r), 1.0 / (SQRT3 * r)
+        dT[j, 0, 0] = ga * Ra00 + gb * Rb00
+        dT[j, 0, 1] = ga * Ra01 + gb * Rb01
+        dT[j, 0, 2] = ga * Ra02 + gb * Rb02
+        dT[j, 1, 0] = ga * Ra10 + gb * Rb10
+        dT[j, 1, 1] = ga * Ra11 + gb * Rb11
+        dT[j, 1, 2] = ga * Ra12 + gb * Rb12
+        dT[j, 2, 0] = ga * Ra20 + gb * Rb20
+        dT[j, 2, 1] = ga * Ra21 + gb * Rb21
+        dT[j, 2, 2] = ga * Ra22 + gb * Rb22
+        dT[j, 0, 3] = gL * pL0 + ga * pa0 + gb * pb0
+        dT[j, 1, 3] = gL * pL1 + ga * pa1 + gb * pb1
+        dT[j, 2, 3] = gL * pL2 + ga * pa2 + gb * pb2
+        dT[j, 3, 0] = 0.0
+        dT[j, 3, 1] = 0.0
+        dT[j, 3, 2] = 0.0
+        dT[j, 3, 3] = 0.0
+
+
+@njit(cache=True)
+def _inv4(T, rigid, out):
+    if rigid:
+        for i in range(3):
+            for j in range(3):
+                out[i, j] = T[j, i]
+        for i in range(3):
+            out[i, 3] = -(out[i, 0] * T[0, 3] + out[i, 1] * T[1, 3] + out[i, 2] * T[2, 3])
+        out[3, 0] = 0.0
+        out[3, 1] = 0.0
+        out[3, 2] = 0.0
+        out[3, 3] = 1.0
+    else:
+        out[:, :] = np.linalg.inv(T)
+
+
+@njit(cache=True)
+def kinematics(q, s, L0, r, offsets, base_idx, model, coef, T_out, J_out, want):
+    """Transforms ``T_out (m, 4, 4)`` and, if ``want``, Jacobians ``J_out (m, 6, dof)`` at arc parameters ``s (m,)``."""
+    n = L0.shape[0]
+    dof = q.shape[0]
+    al = q[base_idx[0]] if base_idx[0] >= 0 else 0.0
+    be = q[base_idx[1]] if base_idx[1] >= 0 else 0.0
+    z = q[base_idx[2]] if base_idx[2] >= 0 else 0.0
+    ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
+    # Tb = Trans(0,0,z) Rx(al) Ry(be)
+    Tb = np.zeros((4, 4))
+    Tb[0, 0] = cb
+    Tb[0, 2] = sb
+    Tb[1, 0] = sa * sb
+    Tb[1, 1] = ca
+    Tb[1, 2] = -sa * cb
+    Tb[2, 0] = -ca * sb
+    Tb[2, 1] = sa
+    Tb[2, 2] = ca * cb
+    Tb[2, 3] = z
+    Tb[3, 3] = 1.0
+    La = np.empty(n)
+    aa = np.empty(n)
+    ba = np.empty(n)
+    for k in range(n):
+        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
+        La[k] = L0[k] + (l1 + l2 + l3) / 3.0
+        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * r[k])
+        ba[k] = (l3 - l2) / (SQRT3 * r[k])
+    Ttip = np.empty((n, 4, 4))
+    dTtip = np.empty((n, 3, 4, 4))
+    for k in range(n):
+        section(La[k], aa[k], ba[k], 1.0, r[k], model, coef, Ttip[k], dTtip[k], want)
+    P = np.empty((n, 4, 4))
+    P[0] = Tb
+    tmp = np.empty((4, 4))
+    tmp2 = np.empty((4, 4))
+    for k in range(1, n):
+        mm4(P[k - 1], Ttip[k - 1], tmp)
+        mm4(tmp, offsets[k - 1], P[k])
+    rigid = model == 0
+    G = np.zeros((dof, 3, 4))
+    if want:
+        # base joints: G = dTb Tb^-1 (a twist): alpha about x through (0,0,z); beta about Rx e_y; z along e_z
+        if base_idx[0] >= 0:
+            w0, w1, w2 = 1.0, 0.0, 0.0
+            c = base_idx[0]
+            G[c, 0, 1], G[c, 0, 2] = -w2, w1
+            G[c, 1, 0], G[c, 1, 2] = w2, -w0
+            G[c, 2, 0], G[c, 2, 1] = -w1, w0
+            # v = -w x (0, 0, z)
+            G[c, 0, 3] = -(w1 * z)
+            G[c, 1, 3] = w0 * z
+        if base_idx[1] >= 0:
+            w0, w1, w2 = 0.0, ca, sa
+            c = base_idx[1]
+            G[c, 0, 1], G[c, 0, 2] = -w2, w1
+            G[c, 1, 0], G[c, 1, 2] = w2, -w0
+            G[c, 2, 0], G[c, 2, 1] = -w1, w0
+            G[c, 0, 3] = -(w1 * z)
+            G[c, 1, 3] = w0 * z
+        if base_idx[2] >= 0:
+            G[base_idx[2], 2, 3] = 1.0
+        Ti = np.empty((4, 4))
+        Pi = np.empty((4, 4))
+        Qk = np.empty((4, 4))
+        for k in range(n - 1):
+            _inv4(Ttip[k], rigid, Ti)
+            _inv4(P[k], rigid, Pi)
+            mm4(Ti, Pi, Qk)
+            for j in range(3):
+                mm4(P[k], dTtip[k, j], tmp)
+                mm4(tmp, Qk, tmp2)
+                for a_ in range(3):
+                    for b_ in range(4):
+                        G[3 * k + j, a_, b_] = tmp2[a_, b_]
+    Tl = np.empty((4, 4))
+    dTl = np.empty((3, 4, 4))
+    for m in range(s.shape[0]):
+        i = int(math.floor(s[m]))
+        if i > n - 1:
+            i = n - 1
+        xi = s[m] - i
+        section(La[i], aa[i], ba[i], xi, r[i], model, coef, Tl, dTl, want)
+        mm4(P[i], Tl, T_out[m])
+        if not want:
+            continue
+        Tm = T_out[m]
+        px, py, pz = Tm[0, 3], Tm[1, 3], Tm[2, 3]
+        for c in range(dof):
+            sec = c // 3 if c < 3 * n else -1
+            if sec < i:
+                J_out[m, 0, c] = G[c, 0, 0] * px + G[c, 0, 1] * py + G[c, 0, 2] * pz + G[c, 0, 3]
+                J_out[m, 1, c] = G[c, 1, 0] * px + G[c, 1, 1] * py + G[c, 1, 2] * pz + G[c, 1, 3]
+                J_out[m, 2, c] = G[c, 2, 0] * px + G[c, 2, 1] * py + G[c, 2, 2] * pz + G[c, 2, 3]
+                J_out[m, 3, c] = 0.5 * (G[c, 2, 1] - G[c, 1, 2])
+                J_out[m, 4, c] = 0.5 * (G[c, 0, 2] - G[c, 2, 0])
+                J_out[m, 5, c] = 0.5 * (G[c, 1, 0] - G[c, 0, 1])
+            elif sec > i:
+                for rr in range(6):
+                    J_out[m, rr, c] = 0.0
+        Pm = P[i]
+        for j in range(3):
+            c = 3 * i + j
+            for rr in range(3):
+                J_out[m, rr, c] = Pm[rr, 0] * dTl[j, 0, 3] + Pm[rr, 1] * dTl[j, 1, 3] + Pm[rr, 2] * dTl[j, 2, 3]
+            # w = vee(P_R dR_l R^T)
+            for a_ in range(3):
+                for b_ in range(3):
+                    tmp[a_, b_] = Pm[a_, 0] * dTl[j, 0, b_] + Pm[a_, 1] * dTl[j, 1, b_] + Pm[a_, 2] * dTl[j, 2, b_]
+            for a_ in range(3):
+                for b_ in range(3):
+                    tmp2[a_, b_] = tmp[a_, 0] * Tm[b_, 0] + tmp[a_, 1] * Tm[b_, 1] + tmp[a_, 2] * Tm[b_, 2]
+            J_out[m, 3, c] = 0.5 * (tmp2[2, 1] - tmp2[1, 2])
+            J_out[m, 4, c] = 0.5 * (tmp2[0, 2] - tmp2[2, 0])
+            J_out[m, 5, c] = 0.5 * (tmp2[1, 0] - tmp2[0, 1])
+
+
+def evaluate(pa: PackedArm, q, s, want_jacobian: bool = True):
+    """Convenience wrapper: ``(T (m, 4, 4), J (m, 6, dof))`` (J zeros when not wanted)."""
+    s = np.ascontiguousarray(s, dtype=np.float64)
+    T = np.empty((len(s), 4, 4))
+    J = np.empty((len(s), 6, pa.dof)) if want_jacobian else np.empty((0, 6, pa.dof))
+    kinematics(
+        np.ascontiguousarray(q, dtype=np.float64),
+        s,
+        pa.L0,
+        pa.r,
+        pa.offsets,
+        pa.base_idx,
+        pa.model,
+        pa.coef,
+        T,
+        J,
+        want_jacobian,
+    )
+    return T, J
+
+
+@njit(cache=True)
+def positions(q, s, L0, r, offsets, base_idx, model, coef, out):
+    """Neutral-axis points only, ``out (m, 3)``: the section transforms are evaluated at the
+    section tips, and at each point only the position ``P_i (L xi [F xi a, F xi b, S], 1)``."""
+    n = L0.shape[0]
+    T1 = np.empty((1, 4, 4))
+    J0 = np.empty((0, 6, q.shape[0]))
+    # prefix frames: reuse the full kernel on the section bases
+    sb = np.empty(n)
+    for k in range(n):
+        sb[k] = float(k)
+    Pb = np.empty((n, 4, 4))
+    kinematics(q, sb, L0, r, offsets, base_idx, model, coef, Pb, J0, False)
+    _ = T1
+    La = np.empty(n)
+    aa = np.empty(n)
+    ba = np.empty(n)
+    for k in range(n):
+        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
+        La[k] = L0[k] + (l1 + l2 + l3) / 3.0
+        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * r[k])
+        ba[k] = (l3 - l2) / (SQRT3 * r[k])
+    for m in range(s.shape[0]):
+        i = int(math.floor(s[m]))
+        if i > n - 1:
+            i = n - 1
+        xi = s[m] - i
+        a, b, L = aa[i], ba[i], La[i]
+        u = xi * xi * (a * a + b * b)
+        S, F, _dS, _dF = terms(u, model, coef)
+        Lxi = L * xi
+        x0 = Lxi * F * xi * a
+        x1 = Lxi * F * xi * b
+        x2 = Lxi * S
+        P = Pb[i]
+        out[m, 0] = P[0, 0] * x0 + P[0, 1] * x1 + P[0, 2] * x2 + P[0, 3]
+        out[m, 1] = P[1, 0] * x0 + P[1, 1] * x1 + P[1, 2] * x2 + P[1, 3]
+        out[m, 2] = P[2, 0] * x0 + P[2, 1] * x1 + P[2, 2] * x2 + P[2, 3]

@@ -1,0 +1,316 @@
+"""Compiled obstacle geometry (numba): the twin of :mod:`contarm.world`, packed into arrays.
+
+Packed world (a tuple, :func:`pack_world`):
+
+``kinds (nob,)`` 0 points, 1 sphere, 2 tube; ``index (nob,)`` into the per-kind tables;
+spheres: ``sph_r (ns,)``, ``sph_nk (ns,)``, ``sph_times (ns, K)``, ``sph_centers (ns, K, 3)``,
+``sph_surf (total, 3)`` with ``sph_surf_off (ns+1,)`` (surface samples about the centre);
+tubes: ``tb_a, tb_seg (nseg_total, 3)``, ``tb_len2, tb_cum (.., )``, ``tb_perp, tb_tan (.., 3)``,
+``tb_off (nt+1,)``, ``tb_r (nt,)``;
+point sets (clouds, then tube rings): ``ps_pts (total, 3)``, ``ps_off (nset+1,)``, and a uniform
+grid per set: ``g_origin (nset, 3)``, ``g_h (nset,)``, ``g_dims (nset, 3)``, ``g_cell_off (nset+1,)``
+into ``g_start`` (cell starts, per set ``ncells + 1``), ``g_idx`` (point indices sorted by cell);
+``cloud_set (nob,)`` the point-set index of a points obstacle (-1 otherwise); tube segment groups
+(``GROUP`` consecutive segments): bounding-sphere centres ``tb_gc``, radii ``tb_gr``, first segments
+``tb_gk`` (one past the last at the end) and per-tube group offsets ``tb_goff``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+GROUP = 8
+
+
+def _build_grid(pts: np.ndarray, h: float):
+    lo = pts.min(axis=0) - 1e-9
+    dims = (np.floor((pts.max(axis=0) - lo) / h) + 1).astype(np.int64)
+    ijk = np.floor((pts - lo) / h).astype(np.int64)
+    cid = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cid, kind="stable")
+    ncell = int(np.prod(dims))
+    start = np.searchsorted(cid[order], np.arange(ncell + 1)).astype(np.int64)
+    return lo, dims, start, order.astype(np.int64)
+
+
+def pack_world(obstacles, sensing_range: float):
+    from ..world import Points, Sphere, Tube
+
+    kinds, index, cloud_set = [], [], []
+    sph, tubes, sets = [], [], []
+    for ob in obstacles:
+        if isinstance(ob, Points):
+            kinds.append(0)
+            index.append(len(sets))
+            cloud_set.append(len(sets))
+            sets.append(ob.points)
+        elif isinstance(ob, Sphere):
+            kinds.append(1)
+            index.append(len(sph))
+            cloud_set.append(-1)
+            sph.append(ob)
+        elif isinstance(ob, Tube):
+            kinds.append(2)
+            index.append(len(tubes))
+            cloud_set.append(-1)
+            tubes.append(ob)
+        else:
+            raise TypeError(f"no compiled geometry for obstacle {type(ob).__name__}")
+    for tb in tubes:
+        sets.append(tb.rings)
+    K = max([len(s.times) for s in sph] + [1])
+    ns = len(sph)
+    sph_r = np.array([s.radius for s in sph], dtype=np.float64)
+    sph_nk = np.array([len(s.times) for s in sph], dtype=np.int64)
+    sph_times = np.zeros((ns, K))
+    sph_centers = np.zeros((ns, K, 3))
+    for i, s in enumerate(sph):
+        sph_times[i, : len(s.times)] = s.times
+        sph_centers[i, : len(s.times)] = s.centers
+    surf = [s._surface for s in sph]
+    sph_surf = np.concatenate(surf) if surf else np.zeros((0, 3))
+    sph_surf_off = np.concatenate([[0], np.cumsum([len(x) for x in surf])]).astype(np.int64)
+
+    def cat(arrs, width=None):
+        if arrs:
+            return np.ascontiguousarray(np.concatenate(arrs), dtype=np.float64)
+        return np.zeros((0, width)) if width else np.zeros(0)
+
+    tb_a = cat([t._a for t in tubes], 3)
+    tb_seg = cat([t._seg for t in tubes], 3)
+    tb_len2 = cat([t._seg_len2 for t in tubes])
+    tb_cum = cat([t._cum[:-1] for t in tubes])
+    tb_tan = cat([t._tan for t in tubes], 3)
+    tb_perp = cat([t._perp for t in tubes], 3)
+    tb_off = np.concatenate([[0], np.cumsum([len(t._seg) for t in tubes])]).astype(np.int64)
+    tb_r = np.array([t.radius for t in tubes], dtype=np.float64)
+    # groups of GROUP consecutive segments with bounding spheres, to prune the nearest-segment search
+    gc, gr, gk = [], [], []
+    for ti, tb in enumerate(tubes):
+        for g0 in range(0, len(tb._seg), GROUP):
+            g1 = min(g0 + GROUP, len(tb._seg))
+            pts = np.concatenate([tb._a[g0:g1], tb._a[g0:g1] + tb._seg[g0:g1]])
+            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            gc.append(c)
+            gr.append(float(np.max(np.linalg.norm(pts - c, axis=1))) * (1 + 1e-12) + 1e-12)
+            gk.append(tb_off[ti] + g0)
+    tb_gc = np.array(gc, dtype=np.float64).reshape(-1, 3)
+    tb_gr = np.array(gr, dtype=np.float64)
+    tb_gk = np.array(gk + [int(tb_off[-1])], dtype=np.int64)
+    tb_goff = np.concatenate([[0], np.cumsum([-(-len(tb._seg) // GROUP) for tb in tubes])]).astype(np.int64)
+
+    ps_pts = cat(sets, 3)
+    ps_off = np.concatenate([[0], np.cumsum([len(s) for s in sets])]).astype(np.int64)
+    g_origin = np.zeros((len(sets), 3))
+    g_h = np.zeros(len(sets))
+    g_dims = np.zeros((len(sets), 3), dtype=np.int64)
+    starts, idxs = [], []
+    g_cell_off = [0]
+    for i, pts in enumerate(sets):
+        ext = np.maximum(pts.max(axis=0) - pts.min(axis=0), 1e-3)
+        h = float(np.clip((np.prod(ext) * 8.0 / len(pts)) ** (1.0 / 3.0), 0.002, max(sensing_range, 0.002)))
+        lo, dims, start, order = _build_grid(pts, h)
+        g_origin[i], g_h[i], g_dims[i] = lo, h, dims
+        starts.append(start)
+        idxs.append(order + ps_off[i])
+        g_cell_off.append(g_cell_off[-1] + len(start))
+    g_start = np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, dtype=np.int64)
+    g_idx = np.concatenate(idxs).astype(np.int64) if idxs else np.zeros(0, dtype=np.int64)
+    return (
+        np.array(kinds, dtype=np.int64),
+        np.array(index, dtype=np.int64),
+        sph_r,
+        sph_nk,
+        sph_times,
+        sph_centers,
+        sph_surf,
+        sph_surf_off,
+        tb_a,
+        tb_seg,
+        tb_len2,
+        tb_cum,
+        tb_tan,
+        tb_perp,
+        tb_off,
+        tb_r,
+        ps_pts,
+        ps_off,
+        g_origin,
+        g_h,
+        g_dims,
+        np.array(g_cell_off, dtype=np.int64),
+        g_start,
+        g_idx,
+        np.array(cloud_set, dtype=np.int64),
+        tb_gc,
+        tb_gr,
+        tb_gk,
+        tb_goff,
+    )
+
+
+@njit(cache=True)
+def sphere_center(W, i, t, out):
+    times, centers, nk = W[4], W[5], W[3][i]
+    if nk == 1 or t <= times[i, 0]:
+        out[:] = centers[i, 0]
+        return
+    if t >= times[i, nk - 1]:
+        out[:] = centers[i, nk - 1]
+        return
+    j = 0
+    while times[i, j + 1] <= t:
+        j += 1
+    for k in range(3):
+        slope = (centers[i, j + 1, k] - centers[i, j, k]) / (times[i, j + 1] - times[i, j])
+        out[k] = slope * (t - times[i, j]) + centers[i, j, k]
+
+
+@njit(cache=True)
+def sphere_velocity(W, i, t, out):
+    times, centers, nk = W[4], W[5], W[3][i]
+    out[:] = 0.0
+    if nk == 1 or t < times[i, 0] or t >= times[i, nk - 1]:
+        return
+    j = 0
+    while times[i, j + 1] <= t:
+        j += 1
+    for k in range(3):
+        out[k] = (centers[i, j + 1, k] - centers[i, j, k]) / (times[i, j + 1] - times[i, j])
+
+
+@njit(cache=True)
+def grid_nearest(W, st, x0, x1, x2):
+    """Nearest point of point set ``st`` to ``x``: (distance, point index)."""
+    pts, origin, h, dims = W[16], W[18][st], W[19][st], W[20][st]
+    start, idx, coff = W[22], W[23], W[21][st]
+    c0 = int(math.floor((x0 - origin[0]) / h))
+    c1 = int(math.floor((x1 - origin[1]) / h))
+    c2 = int(math.floor((x2 - origin[2]) / h))
+    best, bi = np.inf, -1
+    kmax = max(abs(c0) + dims[0], abs(c1) + dims[1], abs(c2) + dims[2]) + 1
+    for k in range(kmax + 1):
+        for i in range(max(c0 - k, 0), min(c0 + k, dims[0] - 1) + 1):
+            for j in range(max(c1 - k, 0), min(c1 + k, dims[1] - 1) + 1):
+                edge_ij = abs(i - c0) == k or abs(j - c1) == k
+                for l in range(max(c2 - k, 0), min(c2 + k, dims[2] - 1) + 1):
+                    if not edge_ij and abs(l - c2) != k:
+                        continue
+                    cell = (i * dims[1] + j) * dims[2] + l
+                    for p in range(start[coff + cell], start[coff + cell + 1]):
+                        q = idx[p]
+                        d0, d1, d2 = x0 - pts[q, 0], x1 - pts[q, 1], x2 - pts[q, 2]
+                        d = d0 * d0 + d1 * d1 + d2 * d2
+                        if d < best or (d == best and q < bi):
+                            best, bi = d, q
+        if bi >= 0 and math.sqrt(best) <= k * h:
+            break
+    return math.sqrt(best), bi
+
+
+@njit(cache=True)
+def obstacle_distance(W, ob, x, t, d_out, n_out):
+    """Distance ``d_out (m,)`` and away-direction ``n_out (m, 3)`` of points ``x (m, 3)`` to obstacle ``ob``."""
+    kind, i = W[0][ob], W[1][ob]
+    m = x.shape[0]
+    if kind == 1:
+        c = np.empty(3)
+        sphere_center(W, i, t, c)
+        R = W[2][i]
+        for p in range(m):
+            v0, v1, v2 = x[p, 0] - c[0], x[p, 1] - c[1], x[p, 2] - c[2]
+            r = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+            d_out[p] = r - R
+            if r > 0:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = v0 / r, v1 / r, v2 / r
+            else:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
+        return
+    if kind == 0:
+        st = W[24][ob]
+        pts = W[16]
+        for p in range(m):
+            d, q = grid_nearest(W, st, x[p, 0], x[p, 1], x[p, 2])
+            d_out[p] = d
+            if d > 0:
+                for k in range(3):
+                    n_out[p, k] = (x[p, k] - pts[q, k]) / d
+            else:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
+        return
+    # tube
+    a, seg, len2, tan, perp, off, R = W[8], W[9], W[10], W[13], W[14], W[15][i]
+    k0, k1 = off[i], off[i + 1]
+    last = k1 - 1
+    for p in range(m):
+        x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
+        best, bk, braw = np.inf, k0, 0.0
+        # visit segment groups nearest-first (by bounding sphere), skip those that cannot be nearer
+        gc, gr, gk, goff = W[25], W[26], W[27], W[28]
+        g0, g1 = goff[i], goff[i + 1]
+        ng = g1 - g0
+        gbest, lbest = 0, np.inf
+        for g in range(ng):
+            c0, c1, c2 = x0 - gc[g0 + g, 0], x1 - gc[g0 + g, 1], x2 - gc[g0 + g, 2]
+            lbg = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) - gr[g0 + g]
+            if lbg < lbest:
+                gbest, lbest = g, lbg
+        for oi in range(-1, ng):
+            if oi == gbest:
+                continue
+            g = gbest if oi < 0 else oi
+            if oi >= 0:
+                c0, c1, c2 = x0 - gc[g0 + g, 0], x1 - gc[g0 + g, 1], x2 - gc[g0 + g, 2]
+                lbg = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) - gr[g0 + g]
+                if lbg > 0 and lbg * lbg > best:
+                    continue
+            for k in range(gk[g0 + g], gk[g0 + g + 1]):
+                r0, r1, r2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
+                raw = (r0 * seg[k, 0] + r1 * seg[k, 1] + r2 * seg[k, 2]) / len2[k]
+                w = min(max(raw, 0.0), 1.0)
+                e0, e1, e2 = r0 - w * seg[k, 0], r1 - w * seg[k, 1], r2 - w * seg[k, 2]
+                d2 = e0 * e0 + e1 * e1 + e2 * e2
+                if d2 < best or (d2 == best and k < bk):
+                    best, bk, braw = d2, k, raw
+        w = min(max(braw, 0.0), 1.0)
+        sl = math.sqrt(len2[bk])
+        over = 0.0
+        if bk == k0 and braw < 0:
+            over = braw * sl
+        elif bk == last and braw > 1:
+            over = (braw - 1.0) * sl
+        v0 = x0 - (a[bk, 0] + w * seg[bk, 0])
+        v1 = x1 - (a[bk, 1] + w * seg[bk, 1])
+        v2 = x2 - (a[bk, 2] + w * seg[bk, 2])
+        rho = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        t0, t1, t2 = tan[bk, 0], tan[bk, 1], tan[bk, 2]
+        vt = v0 * t0 + v1 * t1 + v2 * t2
+        q0, q1, q2 = v0 - vt * t0, v1 - vt * t1, v2 - vt * t2
+        rr = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        if rr > 0:
+            e0, e1, e2 = q0 / rr, q1 / rr, q2 / rr
+        else:
+            e0, e1, e2 = perp[bk, 0], perp[bk, 1], perp[bk, 2]
+        if over != 0.0:
+            g0 = over * t0 + (rr - R) * e0
+            g1 = over * t1 + (rr - R) * e1
+            g2 = over * t2 + (rr - R) * e2
+            rim = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            d_out[p] = rim
+            if rim > 0:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = g0 / rim, g1 / rim, g2 / rim
+            else:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = t0, t1, t2
+        else:
+            gap = R - rho
+            d_out[p] = abs(gap)
+            if rho > 0:
+                a0, a1, a2 = -v0 / rho, -v1 / rho, -v2 / rho
+            else:
+                a0, a1, a2 = -e0, -e1, -e2
+            if gap < 0:
+                a0, a1, a2 = -a0, -a1, -a2
+            n_out[p, 0], n_out[p, 1], n_out[p, 2] = a0, a1, a2
