@@ -242,7 +242,7 @@ def obstacle_distance(W, ob, x, t, d_out, n_out):
                 n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
         return
     # tube
-    a, seg, len2, tan, perp, off, R = W[8], W[9], W[10], W[13], W[14], W[15][i]
+    a, seg, len2, tan, perp, off, R = W[8], W[9], W[10], W[12], W[13], W[14], W[15][i]
     k0, k1 = off[i], off[i + 1]
     last = k1 - 1
     for p in range(m):
