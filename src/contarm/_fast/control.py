@@ -26,6 +26,7 @@ from .kinematics import kinematics, positions
 from .world import obstacle_distance, sphere_center, sphere_velocity
 
 TWO_PI = 2.0 * math.pi
+ACC = 5e-5  # contarm.world._clearance.ACCURACY
 
 
 @njit(cache=True)
@@ -54,27 +55,29 @@ def _attr_dist(q, s, A, c):
 
 
 @njit(cache=True)
-def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip):
+def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip, npts=9, rounds=4, tol=0.0):
     """contarm.world.grid_refine (9 points, 4 rounds; branch and bound when ``lip > 0``) on the
     distance to obstacle ``ob`` (or, when ``ob < 0``, to the attractor centre ``attr_c``)."""
     k = lo.shape[0]
     a, b = lo.copy(), hi.copy()
     best_x = np.zeros(k)
     best_f = np.full(k, np.inf)
-    w = np.empty(9)
-    for i in range(9):
-        w[i] = i * 0.125
+    w = np.empty(npts)
+    dw = 1.0 / (npts - 1)
+    for i in range(npts):
+        w[i] = i * dw
+    w[npts - 1] = 1.0
     live = np.arange(k)
     nl = k
-    x = np.empty(k * 9)
-    for _ in range(4):
+    x = np.empty(k * npts)
+    for _ in range(rounds):
         if nl == 0:
             break
-        xs = x[: nl * 9]
+        xs = x[: nl * npts]
         for r in range(nl):
             rr = live[r]
-            for i in range(9):
-                xs[r * 9 + i] = a[rr] + (b[rr] - a[rr]) * w[i]
+            for i in range(npts):
+                xs[r * npts + i] = a[rr] + (b[rr] - a[rr]) * w[i]
         if ob >= 0:
             f, _n = _dist_at(q, xs, A, W, ob, t)
         else:
@@ -83,13 +86,13 @@ def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip):
         for r in range(nl):
             rr = live[r]
             j = 0
-            for i in range(1, 9):
-                if f[r * 9 + i] < f[r * 9 + j]:
+            for i in range(1, npts):
+                if f[r * npts + i] < f[r * npts + j]:
                     j = i
-            if f[r * 9 + j] < best_f[rr]:
-                best_f[rr] = f[r * 9 + j]
-                best_x[rr] = xs[r * 9 + j]
-            step = (b[rr] - a[rr]) / 8.0
+            if f[r * npts + j] < best_f[rr]:
+                best_f[rr] = f[r * npts + j]
+                best_x[rr] = xs[r * npts + j]
+            step = (b[rr] - a[rr]) / (npts - 1)
             steps[r] = step
             a[rr] = max(a[rr], best_x[rr] - step)
             b[rr] = min(b[rr], best_x[rr] + step)
@@ -101,7 +104,7 @@ def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip):
             c = 0
             for r in range(nl):
                 rr = live[r]
-                if best_f[rr] - lip * steps[r] < gmin:
+                if best_f[rr] - lip * steps[r] < gmin - tol:
                     live[c] = rr
                     c += 1
             nl = c
@@ -152,7 +155,7 @@ def clearance(q, t, A, W, samples_per_section):
     for ob in range(nob):
         cnt = 0
         for i in range(m - 1):
-            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v and 0.5 * (f[i] + f[i + 1] - h) < best_v:
+            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v - ACC and 0.5 * (f[i] + f[i + 1] - h) < best_v - ACC:
                 cnt += 1
         if cnt == 0:
             continue
@@ -160,11 +163,11 @@ def clearance(q, t, A, W, samples_per_section):
         hi = np.empty(cnt)
         c = 0
         for i in range(m - 1):
-            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v and 0.5 * (f[i] + f[i + 1] - h) < best_v:
+            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v - ACC and 0.5 * (f[i] + f[i + 1] - h) < best_v - ACC:
                 lo[c] = s[i]
                 hi[c] = s[i + 1]
                 c += 1
-        xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), A[9])
+        xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), A[9], 5, 8, ACC)
         j = 0
         for r in range(1, cnt):
             if vb[r] < vb[j]:
@@ -205,18 +208,48 @@ def band_readings(T, t, W, S):
                         for pp in range(start[coff[st] + cell], start[coff[st] + cell + 1]):
                             qi = idx[pp]
                             _see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
-        # moving spheres: their sampled surfaces
-        surf, soff = W[6], W[7]
+        # spheres: exact readings (contarm.world.Sphere.sector_distances)
         for ob in range(W[0].shape[0]):
             if W[0][ob] != 1:
                 continue
             i = W[1][ob]
+            R = W[2][i]
             sphere_center(W, i, t, c)
-            g0, g1, g2 = p0 - c[0], p1 - c[1], p2 - c[2]
-            if math.sqrt(g0 * g0 + g1 * g1 + g2 * g2) > W[2][i] + rng + 1e-9:
-                continue  # no surface sample can be in range
-            for pp in range(soff[i], soff[i + 1]):
-                _see(out, b, T, p0, p1, p2, surf[pp, 0] + c[0], surf[pp, 1] + c[1], surf[pp, 2] + c[2], r2, psi, half)
+            g0, g1, g2 = c[0] - p0, c[1] - p1, c[2] - p2
+            cx = T[b, 0, 0] * g0 + T[b, 1, 0] * g1 + T[b, 2, 0] * g2
+            cy = T[b, 0, 1] * g0 + T[b, 1, 1] * g1 + T[b, 2, 1] * g2
+            cz = T[b, 0, 2] * g0 + T[b, 1, 2] * g1 + T[b, 2, 2] * g2
+            D = math.sqrt(cx * cx + cy * cy + cz * cz)
+            if D - R > rng:
+                continue
+            az = math.atan2(cy, cx)
+            for j in range(ns):
+                if D <= R:
+                    d = 0.0
+                elif abs((az - psi[j] + math.pi) % TWO_PI - math.pi) <= half + 1e-12:
+                    d = D - R
+                else:
+                    d = np.inf
+                    for sg in range(2):
+                        phi = psi[j] + (half if sg == 1 else -half)
+                        ce, se = math.cos(phi), math.sin(phi)
+                        delta = -se * cx + ce * cy
+                        cb = ce * cx + se * cy
+                        rd2 = R * R - delta * delta
+                        if rd2 <= 0:
+                            continue
+                        rp = math.sqrt(rd2)
+                        if cb >= 0:
+                            dd = math.sqrt(cz * cz + cb * cb) - rp
+                        elif cb > -rp:
+                            w = math.sqrt(max(rp * rp - cb * cb, 0.0))
+                            dd = min(abs(cz - w), abs(cz + w))
+                        else:
+                            continue
+                        if dd < d:
+                            d = dd
+                if d <= rng and d < out[b, j]:
+                    out[b, j] = d
     return out
 
 

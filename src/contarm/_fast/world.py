@@ -114,7 +114,7 @@ def pack_world(obstacles, sensing_range: float):
         h = float(np.clip((np.prod(ext) * 8.0 / len(pts)) ** (1.0 / 3.0), 0.002, max(sensing_range, 0.002)))
         lo, dims, start, order = _build_grid(pts, h)
         g_origin[i], g_h[i], g_dims[i] = lo, h, dims
-        starts.append(start)
+        starts.append(start + ps_off[i])  # positions in the concatenated g_idx
         idxs.append(order + ps_off[i])
         g_cell_off.append(g_cell_off[-1] + len(start))
     g_start = np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, dtype=np.int64)
@@ -245,29 +245,24 @@ def obstacle_distance(W, ob, x, t, d_out, n_out):
     a, seg, len2, tan, perp, off, R = W[8], W[9], W[10], W[12], W[13], W[14], W[15][i]
     k0, k1 = off[i], off[i + 1]
     last = k1 - 1
+    gc, gr, gk, goff = W[25], W[26], W[27], W[28]
+    ga0, ga1 = goff[i], goff[i + 1]
+    hint = k0
     for p in range(m):
         x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
+        # the previous point's nearest segment first (points usually come in order along the
+        # arm), then every group of segments whose bounding sphere could hold a nearer one
         best, bk, braw = np.inf, k0, 0.0
-        # visit segment groups nearest-first (by bounding sphere), skip those that cannot be nearer
-        gc, gr, gk, goff = W[25], W[26], W[27], W[28]
-        g0, g1 = goff[i], goff[i + 1]
-        ng = g1 - g0
-        gbest, lbest = 0, np.inf
-        for g in range(ng):
-            c0, c1, c2 = x0 - gc[g0 + g, 0], x1 - gc[g0 + g, 1], x2 - gc[g0 + g, 2]
-            lbg = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) - gr[g0 + g]
-            if lbg < lbest:
-                gbest, lbest = g, lbg
-        for oi in range(-1, ng):
-            if oi == gbest:
-                continue
-            g = gbest if oi < 0 else oi
-            if oi >= 0:
-                c0, c1, c2 = x0 - gc[g0 + g, 0], x1 - gc[g0 + g, 1], x2 - gc[g0 + g, 2]
-                lbg = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2) - gr[g0 + g]
-                if lbg > 0 and lbg * lbg > best:
+        for g in range(-1, ga1 - ga0):
+            if g < 0:
+                ka, kb = hint, hint + 1
+            else:
+                e0, e1, e2 = x0 - gc[ga0 + g, 0], x1 - gc[ga0 + g, 1], x2 - gc[ga0 + g, 2]
+                rb = gr[ga0 + g] + math.sqrt(best)
+                if e0 * e0 + e1 * e1 + e2 * e2 > rb * rb:
                     continue
-            for k in range(gk[g0 + g], gk[g0 + g + 1]):
+                ka, kb = gk[ga0 + g], gk[ga0 + g + 1]
+            for k in range(ka, kb):
                 r0, r1, r2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
                 raw = (r0 * seg[k, 0] + r1 * seg[k, 1] + r2 * seg[k, 2]) / len2[k]
                 w = min(max(raw, 0.0), 1.0)
@@ -275,6 +270,7 @@ def obstacle_distance(W, ob, x, t, d_out, n_out):
                 d2 = e0 * e0 + e1 * e1 + e2 * e2
                 if d2 < best or (d2 == best and k < bk):
                     best, bk, braw = d2, k, raw
+        hint = bk
         w = min(max(braw, 0.0), 1.0)
         sl = math.sqrt(len2[bk])
         over = 0.0

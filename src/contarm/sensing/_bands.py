@@ -13,7 +13,9 @@ the neutral axis.  A sensor sees the obstacle points whose azimuth about the
 neutral axis (in the band frame) lies within ``fov / 2`` of its centre line
 (default ``fov = 2 pi / S``: the sectors tile the circle), at any elevation,
 within ``range`` (r_0) of the band's centre; it reports only the distance to
-the nearest of them.
+the nearest of them.  Spheres are read exactly (the nearest point of the ball
+in the sensor's wedge, :meth:`contarm.world.Sphere.sector_distances`), point
+sets and tube wall rings through their points.
 
 Grouping into objects.  Sensors that detect something form runs of adjacent
 sensors around the band (cyclically).  Each run is one object: its repelling
@@ -109,6 +111,10 @@ class BandSensing:
         out = np.full((nb, self.sensors), np.inf)
         half = 0.5 * self.fov
         for ob in obstacles:
+            if hasattr(ob, "sector_distances"):  # exact readings (spheres)
+                r = ob.sector_distances(p, R, self.psi, half, t)
+                out = np.minimum(out, np.where(r <= self.range, r, np.inf))
+                continue
             tree = ob.sensed_tree(t)
             pts = ob.sensed_points(t)
             if tree is not None:

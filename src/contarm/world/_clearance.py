@@ -1,14 +1,16 @@
 """Whole-body clearance: the smallest signed distance from the arm's neutral axis
 (all of ``s in [0, N]``, not only sensor bands) to any obstacle surface.
 
-Method (accurate to well below 0.5 mm): the distance ``f(s)`` is sampled at
+Method (guaranteed within ``ACCURACY`` = 0.05 mm of the true minimum, for a continuous
+1-Lipschitz distance): the distance ``f(s)`` is sampled at
 ``samples_per_section`` points per section.  A signed distance is 1-Lipschitz
 in arc length, so on an interval between two samples ``h`` metres apart it
 cannot dip below ``(f_i + f_{i+1} - h) / 2``.  Every interval whose bound is
-below the smallest sample is refined by :func:`grid_refine` (all such intervals
-at once; 4 rounds of 9 points shrink each to 1/256 of its width, ~13 micrometres
+more than ``ACCURACY`` below the smallest sample is refined by :func:`grid_refine` (all such intervals
+at once; 8 rounds of 5 points shrink each to 1/256 of its width, ~13 micrometres
 of arc for the paper's arm, so even at a kink of the distance the error is that
-small; brackets that provably cannot hold the minimum are dropped after each round),
+small; brackets that provably cannot hold a value ``ACCURACY`` below the best found are
+dropped after each round),
 and the result is the smallest value found.
 """
 
@@ -37,15 +39,17 @@ def grid_refine(
     points: int = 9,
     rounds: int = 4,
     lipschitz: float | None = None,
+    tol: float = 0.0,
 ):
     """Minimise a vectorised ``fun`` on many brackets ``[lo_k, hi_k]`` at once.
 
     Each round evaluates ``points`` evenly spaced points in every live bracket (one call of
     ``fun`` for all of them) and shrinks each bracket to the two grid intervals around its best
     point: a factor ``(points - 1) / 2`` per round (256 for the defaults).  With ``lipschitz``
-    (a bound on ``|df/dx|``) only the global minimum is sought: after each round a bracket whose
-    best value, less ``lipschitz`` times its new grid step, is not below the best value of all
-    brackets cannot hold the global minimum and is dropped (branch and bound).  Returns the best
+    (a bound on ``|df/dx|``) only the global minimum is sought, to within ``tol``: after each round
+    a bracket whose best value, less ``lipschitz`` times its new grid step, is not below the best
+    value of all brackets less ``tol`` cannot hold a value more than ``tol`` below it and is
+    dropped (branch and bound).  Returns the best
     arguments ``(k,)`` and values ``(k,)`` found in each bracket.
     """
     a, b = np.asarray(lo, dtype=float).copy(), np.asarray(hi, dtype=float).copy()
@@ -70,7 +74,7 @@ def grid_refine(
         a[live] = np.maximum(al, best_x[live] - step)
         b[live] = np.minimum(bl, best_x[live] + step)
         if lipschitz is not None:
-            keep = best_f[live] - lipschitz * step < best_f.min()
+            keep = best_f[live] - lipschitz * step < best_f.min() - tol
             live = live[keep]
     return best_x, best_f
 
@@ -81,6 +85,10 @@ def distance_along(arm, q, obstacles, t: float, s: np.ndarray) -> np.ndarray:
     if not obstacles:
         return np.full((0, len(s)), np.inf)
     return np.stack([ob.distance(p, t)[0] for ob in obstacles])
+
+
+#: Clearance is guaranteed within this of the true minimum (m); the issue asks for 0.5 mm.
+ACCURACY = 5e-5
 
 
 def clearance(arm, q, obstacles, t: float = 0.0, samples_per_section: int = 64) -> Clearance:
@@ -98,8 +106,8 @@ def clearance(arm, q, obstacles, t: float = 0.0, samples_per_section: int = 64) 
     bound = 0.5 * (f[:-1] + f[1:] - h)
     for k, _ in enumerate(obstacles):
         fk = D[k]
-        sel = np.flatnonzero(0.5 * (fk[:-1] + fk[1:] - h) < best_v)
-        sel = sel[bound[sel] < best_v]
+        sel = np.flatnonzero(0.5 * (fk[:-1] + fk[1:] - h) < best_v - ACCURACY)
+        sel = sel[bound[sel] < best_v - ACCURACY]
         if len(sel) == 0:
             continue
         ob = obstacles[k]

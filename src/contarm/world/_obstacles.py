@@ -170,6 +170,41 @@ class Sphere:
     def sensed_points(self, t: float = 0.0):
         return self._surface + self.center(t)
 
+    def sector_distances(self, p, R, psi, half: float, t: float = 0.0):
+        """Exact proximity-sensor readings: for band centres ``p (nb, 3)`` with frames ``R (nb, 3, 3)``
+        and sensors at azimuths ``psi (S,)`` with fields ``+-half`` (any elevation), the distance
+        from each band centre to the nearest point of the sphere inside each sensor's field,
+        shape ``(nb, S)`` (``inf`` where none; 0 for a band inside the sphere).
+
+        The field is a wedge about the neutral axis.  If the sphere's nearest point lies in it,
+        the reading is ``|c - p| - radius``; otherwise (the wedge being convex, ``half <= pi/2``)
+        the nearest point lies on one of the wedge's two bounding half-planes, whose cut through
+        the ball is a disk: the nearest point of that disk's part on the half-plane.
+        """
+        c = np.einsum("bji,bj->bi", R, self.center(t)[None] - p)  # centre in the band frames
+        D = np.linalg.norm(c, axis=1)
+        az = np.arctan2(c[:, 1], c[:, 0])
+        nb, S = len(p), len(psi)
+        out = np.full((nb, S), np.inf)
+        inside_field = np.abs((az[:, None] - psi[None] + np.pi) % (2 * np.pi) - np.pi) <= half + 1e-12
+        out = np.where(inside_field, (D - self.radius)[:, None], out)
+        for sgn in (-1.0, 1.0):
+            phi = psi[None] + sgn * half  # (1, S)
+            ce, se = np.cos(phi), np.sin(phi)
+            delta = -se * c[:, 0:1] + ce * c[:, 1:2]  # distance of the centre from the plane
+            cb = ce * c[:, 0:1] + se * c[:, 1:2]  # along the half-plane's in-plane direction
+            ca = np.broadcast_to(c[:, 2:3], cb.shape)
+            r2 = self.radius**2 - delta**2
+            rp = np.sqrt(np.maximum(r2, 0.0))
+            d_up = np.sqrt(ca**2 + cb**2) - rp
+            w = np.sqrt(np.maximum(rp**2 - cb**2, 0.0))
+            d_chord = np.minimum(np.abs(ca - w), np.abs(ca + w))
+            d = np.where(cb >= 0, d_up, np.where(cb > -rp, d_chord, np.inf))
+            d = np.where(r2 > 0, d, np.inf)
+            out = np.where(inside_field, out, np.minimum(out, d))
+        out = np.where((D <= self.radius)[:, None], 0.0, out)
+        return out
+
     def sensed_tree(self, t: float = 0.0):
         return self._static_tree
 
