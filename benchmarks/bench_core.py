@@ -60,7 +60,10 @@ def main() -> None:
     q_in[9:] = [0.0, 0.05, 0.1]
     bands = BandSensing(arm)
     ideal = IdealSensing()
-    add("band sensing, paper tube (7+1 bands × 8 vs wall rings)", per_call(lambda: bands.sense(arm, q_in, 0.0, tube), 500, r))
+    add(
+        "band sensing, paper tube (7+1 bands × 8 vs wall rings)",
+        per_call(lambda: bands.sense(arm, q_in, 0.0, tube), 500, r),
+    )
     add("ideal sensing, paper tube (exact wall)", per_call(lambda: ideal.sense(arm, q_in, 0.0, tube), 200, r))
     cloud = [Points(rng.uniform(-0.3, 0.3, (100_000, 3)) + [0, 0, 0.3])]
     add("band sensing, 10^5-point cloud", per_call(lambda: bands.sense(arm, q_in, 0.0, cloud), 100, r))
@@ -70,7 +73,10 @@ def main() -> None:
 
     planner = contarm.planning.Planner(tube_sc)
     goal = np.asarray(tube_sc.targets[3])
-    add("control step, paper tube (bands, distance law; no clearance)", per_call(lambda: planner.step(q_in, 0.0, goal), 300, r))
+    add(
+        "control step, paper tube (bands, distance law; no clearance)",
+        per_call(lambda: planner.step(q_in, 0.0, goal), 300, r),
+    )
     for name in contarm.BUILTIN:
         sc = contarm.example(name)
         add(f"whole run `{name}` (contarm.plan)", per_call(lambda sc=sc: contarm.plan(sc), 1, max(3, r // 2)), "ms")

@@ -61,6 +61,7 @@ class FastBackend:
             float(s["range"]),
             bool(s["estimate_velocity"]),
             int(s["samples_per_section"]),
+            float(s["merge"]),
         )
         law = {"paper": 0, "chiaverini": 1, "distance": 2}[c["law"]]
         self.C = (

@@ -6,7 +6,7 @@ Tuples passed to the kernels (grouped so that no kernel takes a long list of loo
 
 * ``A`` (arm): ``(L0, r, offsets, base_idx, model, coef, lower, upper, body_radius, seg_len_max)``;
 * ``W`` (world): see :mod:`.world`;
-* ``S`` (sensing): ``(mode, band_s, psi, fov, range, estimate_velocity, samples_per_section)``,
+* ``S`` (sensing): ``(mode, band_s, psi, fov, range, estimate_velocity, samples_per_section, merge)``,
   mode 0 bands, 1 ideal;
 * ``C`` (controller): ``(law, rc, k2, repel_speed, obstacle_velocity, tip_gain, max_tip_speed, dt,
   winv, damping, clearance_samples, avoidance)``, law 0 paper, 1 chiaverini, 2 distance;
@@ -407,23 +407,35 @@ def ideal_detections(q, t, A, W, S):
     v_o = np.empty((cap, 3))
     k = 0
     vel = np.empty(3)
+    window = max(1, int(round(S[7] / (A[9] / sps))))
+    keep = np.zeros(m, dtype=np.bool_)
     for ob in range(W[0].shape[0]):
         obstacle_distance(W, ob, x, t, f, nn)
         cnt = 0
         for i in range(m):
+            keep[i] = False
             left = f[i - 1] if i > 0 else np.inf
             right = f[i + 1] if i < m - 1 else np.inf
             if f[i] < left and f[i] <= right and f[i] <= rng + ds_len:
-                cnt += 1
+                ok = True
+                if window > 1:
+                    j0 = max(0, i - window)
+                    j1 = min(m, i + window + 1)
+                    jm = j0
+                    for jj in range(j0 + 1, j1):
+                        if f[jj] < f[jm]:
+                            jm = jj
+                    ok = jm == i
+                if ok:
+                    keep[i] = True
+                    cnt += 1
         if cnt == 0:
             continue
         lo = np.empty(cnt)
         hi = np.empty(cnt)
         c = 0
         for i in range(m):
-            left = f[i - 1] if i > 0 else np.inf
-            right = f[i + 1] if i < m - 1 else np.inf
-            if f[i] < left and f[i] <= right and f[i] <= rng + ds_len:
+            if keep[i]:
                 lo[c] = max(0.0, s[i] - ds)
                 hi[c] = min(float(n), s[i] + ds)
                 c += 1

@@ -141,7 +141,7 @@ class Planner:
                 estimate_velocity=s["estimate_velocity"],
             )
         else:
-            self.sensing = IdealSensing(s["range"], s["samples_per_section"])
+            self.sensing = IdealSensing(s["range"], s["samples_per_section"], s["merge"])
         self.r0 = float(s["range"])
         if hasattr(self.sensing, "reset"):
             self.sensing.reset()
@@ -266,7 +266,7 @@ class Planner:
         g = g / max(np.linalg.norm(g), 1e-12)
         side = None
         if self.obstacles:
-            det = IdealSensing(max(self.r0, 0.15)).sense(arm, q, 0.0 if False else 0.0, self.obstacles)
+            det = IdealSensing(max(self.r0, 0.15)).sense(arm, q, t, self.obstacles)
             if len(det):
                 k = int(np.argmax(det.s - 1e-3 * det.distance))  # the detection nearest the tip
                 side = det.direction[k] - np.dot(det.direction[k], g) * g

@@ -22,6 +22,7 @@ SENSING_DEFAULTS: dict[str, Any] = {
     "tip_band": True,
     "estimate_velocity": True,  # bands: approach speed from successive readings
     "samples_per_section": 32,
+    "merge": 0.02,  # ideal: local minima closer than this (m of arc) to a smaller one are dropped
 }
 
 CONTROLLER_DEFAULTS: dict[str, Any] = {
@@ -80,6 +81,7 @@ SENSING_SCHEMA = {
         "tip_band": {"type": "boolean"},
         "estimate_velocity": {"type": "boolean"},
         "samples_per_section": {"type": "integer", "minimum": 2},
+        "merge": NONNEG,
     },
 }
 

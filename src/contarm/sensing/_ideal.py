@@ -5,6 +5,9 @@ surface is sampled at ``samples_per_section`` points per section; every local
 minimum of the samples below the range ``r_0`` is refined over its two
 neighbouring intervals (:func:`contarm.world.grid_refine`, to 1/256 of an
 interval).
+Local minima closer than ``merge`` (0.02 m of arc, by default) to a smaller
+sample are dropped: a point cloud's distance is bumpy at the scale of its point
+spacing, and one detection per bump would only repeat the same obstacle.
 Each refined minimum is one detection: its ``s_k``, ``d_k``, the unit direction
 away from the obstacle at the closest point, and the obstacle's velocity.  An
 obstacle touching the arm at several places (a tube's wall) thus gives several
@@ -19,37 +22,45 @@ from ..world._clearance import grid_refine
 from ._base import Detections
 
 
-def local_minima(f: np.ndarray) -> np.ndarray:
+def local_minima(f: np.ndarray, window: int = 1) -> np.ndarray:
     """Indices of the local minima of samples ``f`` (end points included; plateaus
-    reported once, at their first sample)."""
+    reported once, at their first sample) that are also the smallest sample within
+    ``window`` samples on either side (the first of equal ones)."""
     n = len(f)
     if n == 1:
         return np.array([0])
     left = np.concatenate([[np.inf], f[:-1]])
     right = np.concatenate([f[1:], [np.inf]])
-    return np.flatnonzero((f < left) & (f <= right))
+    idx = np.flatnonzero((f < left) & (f <= right))
+    if window <= 1 or len(idx) == 0:
+        return idx
+    keep = [i for i in idx if int(np.argmin(f[max(0, i - window) : i + window + 1])) + max(0, i - window) == i]
+    return np.array(keep, dtype=np.int64)
 
 
 class IdealSensing:
     """Closest points of the continuous arm to every obstacle within ``range``."""
 
-    def __init__(self, range: float = 0.05, samples_per_section: int = 32):
+    def __init__(self, range: float = 0.05, samples_per_section: int = 32, merge: float = 0.02):
         if not range > 0:
             raise ValueError(f"Expected range > 0, got {range}")
         self.range = float(range)
         self.samples_per_section = int(samples_per_section)
+        self.merge = float(merge)
 
     def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
         n = arm.n_sections
         s = np.linspace(0.0, n, n * self.samples_per_section + 1)
         ds = s[1] - s[0]
         # a local minimum between samples lies at most half a sample spacing below them
-        ds_len = 0.5 * float(np.max(arm.rest_length + arm.extension[:, 1])) / self.samples_per_section
+        seg = float(np.max(arm.rest_length + arm.extension[:, 1])) / self.samples_per_section
+        ds_len = 0.5 * seg
+        window = max(1, int(round(self.merge / seg)))
         p = arm.positions_unchecked(q, s)
         out_s, out_d, out_u, out_v = [], [], [], []
         for ob in obstacles:
             f = ob.distance(p, t)[0]
-            idx = local_minima(f)
+            idx = local_minima(f, window)
             idx = idx[f[idx] <= self.range + ds_len]
             if len(idx) == 0:
                 continue
