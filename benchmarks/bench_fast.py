@@ -90,13 +90,20 @@ def in_kernel(loop, args, reps, repeat):
     return statistics.median(ts)
 
 
-def cloud_scene(n_points: int, sections: int = 3, mode: str = "bands", seed: int = 0):
-    """A cylinder of ``n_points`` points (radius 0.04 m) around the resting arm's axis."""
+def cloud_scene(n_points: int, sections: int = 3, mode: str = "bands", seed: int = 0, shape: str = "surface"):
+    """``n_points`` points on a wavy 0.6 m x 0.6 m surface 35 mm beside the resting arm (a scanned
+    organ or wall: 1.9 mm spacing at 10^5 points), or (``shape="cylinder"``, a worst case) on a
+    cylinder of radius 0.04 m around it, which puts a sixth of the points in every band's range."""
     rng = np.random.default_rng(seed)
     length = 0.45
-    ang = rng.uniform(0, 2 * np.pi, n_points)
-    z = rng.uniform(0, 0.6, n_points)
-    pts = np.stack([0.04 * np.cos(ang), 0.04 * np.sin(ang), z], axis=1)
+    if shape == "cylinder":
+        ang = rng.uniform(0, 2 * np.pi, n_points)
+        z = rng.uniform(0, 0.6, n_points)
+        pts = np.stack([0.04 * np.cos(ang), 0.04 * np.sin(ang), z], axis=1)
+    else:
+        y = rng.uniform(-0.3, 0.3, n_points)
+        z = rng.uniform(0.0, 0.6, n_points)
+        pts = np.stack([0.035 + 0.01 * np.sin(20 * y) * np.cos(15 * z), y, z], axis=1)
     d = contarm.scenarios.example_dict("paper-tube")
     d["arm"] = contarm.Arm(
         sections=sections,
@@ -158,8 +165,8 @@ def main() -> None:
     t_in = in_kernel(loop_clear, (q, 0.0, fb.A, fb.W), 2000, r)
     rows.append(("whole-body clearance per pose, paper-tube", t_np, t_call, t_in, "-"))
 
-    for mode in ("bands", "ideal"):
-        sc = cloud_scene(100_000, mode=mode)
+    for mode, shape in (("bands", "surface"), ("ideal", "surface"), ("bands", "cylinder"), ("ideal", "cylinder")):
+        sc = cloud_scene(100_000, mode=mode, shape=shape)
         Pc, Pcn = Planner(sc, "numba"), Planner(sc, "numpy")
         qc = pose(sc.arm, rng)
         model = BandSensing(sc.arm) if mode == "bands" else IdealSensing(0.05)
@@ -170,7 +177,9 @@ def main() -> None:
         else:
             t_in = in_kernel(loop_ideal, (qc, 0.0, f.A, f.W, f.S), 200, r)
         t_step = in_kernel(loop_step, (qc, 0.0, goal, f.A, f.W, f.S, f.C, f.AT, f.ST), 200, r)
-        rows.append((f"{mode} sensing, 10^5-point cloud (sensing only / whole step)", t_np, t_in, t_step, "≤ 100 µs"))
+        rows.append(
+            (f"{mode} sensing, 10^5-point cloud, {shape} (sensing only / whole step)", t_np, t_in, t_step, "≤ 100 µs")
+        )
         _ = Pcn
 
     print("| what | numpy | numba | numba | target |")

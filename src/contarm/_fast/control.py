@@ -263,7 +263,17 @@ def _see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
     lx = v0 * T[b, 0, 0] + v1 * T[b, 1, 0] + v2 * T[b, 2, 0]
     ly = v0 * T[b, 0, 1] + v1 * T[b, 1, 1] + v2 * T[b, 2, 1]
     az = math.atan2(ly, lx)
-    for j in range(psi.shape[0]):
+    ns = psi.shape[0]
+    if abs(half * ns - math.pi) < 1e-12:
+        # the sectors tile the circle: only the nearest centre line and its neighbours can hold az
+        j0 = int(round(az * ns / TWO_PI))
+        for dj in range(-1, 2):
+            j = (j0 + dj) % ns
+            delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
+            if delta <= half + 1e-12 and dist < out[b, j]:
+                out[b, j] = dist
+        return
+    for j in range(ns):
         delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
         if delta <= half + 1e-12 and dist < out[b, j]:
             out[b, j] = dist

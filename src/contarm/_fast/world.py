@@ -36,6 +36,45 @@ def _build_grid(pts: np.ndarray, h: float):
     return lo, dims, start, order.astype(np.int64)
 
 
+LEAF = 16
+
+
+def _build_kdtree(pts: np.ndarray):
+    """A static KD-tree over ``pts`` as arrays: per node ``lo, hi`` (bounding box), ``left,
+    right`` children (-1 at leaves), ``start, stop`` into ``perm`` (the points of a leaf)."""
+    perm = np.arange(len(pts))
+    lo_l, hi_l, left, right, start, stop = [], [], [], [], [], []
+
+    def build(a, b):
+        node = len(lo_l)
+        sub = pts[perm[a:b]]
+        lo_l.append(sub.min(axis=0))
+        hi_l.append(sub.max(axis=0))
+        left.append(-1)
+        right.append(-1)
+        start.append(a)
+        stop.append(b)
+        if b - a > LEAF:
+            ax = int(np.argmax(hi_l[node] - lo_l[node]))
+            order = np.argsort(sub[:, ax], kind="stable")
+            perm[a:b] = perm[a:b][order]
+            mid = (a + b) // 2
+            left[node] = build(a, mid)
+            right[node] = build(mid, b)
+        return node
+
+    import sys
+
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10000))
+    try:
+        build(0, len(pts))
+    finally:
+        sys.setrecursionlimit(old)
+    return (np.array(lo_l), np.array(hi_l), np.array(left, dtype=np.int64), np.array(right, dtype=np.int64),
+            np.array(start, dtype=np.int64), np.array(stop, dtype=np.int64), perm.astype(np.int64))  # fmt: skip
+
+
 def pack_world(obstacles, sensing_range: float):
     from ..world import Points, Sphere, Tube
 
@@ -117,6 +156,23 @@ def pack_world(obstacles, sensing_range: float):
         starts.append(start + ps_off[i])  # positions in the concatenated g_idx
         idxs.append(order + ps_off[i])
         g_cell_off.append(g_cell_off[-1] + len(start))
+    kd_parts = [_build_kdtree(pts) for pts in sets]
+    kd_node_off = np.concatenate([[0], np.cumsum([len(k[0]) for k in kd_parts])]).astype(np.int64)
+    if kd_parts:
+        kd_lo = np.concatenate([k[0] for k in kd_parts])
+        kd_hi = np.concatenate([k[1] for k in kd_parts])
+        kd_left = np.concatenate(
+            [np.where(k[2] >= 0, k[2] + o, -1) for k, o in zip(kd_parts, kd_node_off, strict=False)]
+        )
+        kd_right = np.concatenate(
+            [np.where(k[3] >= 0, k[3] + o, -1) for k, o in zip(kd_parts, kd_node_off, strict=False)]
+        )
+        kd_start = np.concatenate([k[4] + ps_off[i] for i, k in enumerate(kd_parts)])
+        kd_stop = np.concatenate([k[5] + ps_off[i] for i, k in enumerate(kd_parts)])
+        kd_perm = np.concatenate([k[6] + ps_off[i] for i, k in enumerate(kd_parts)])
+    else:
+        kd_lo = kd_hi = np.zeros((0, 3))
+        kd_left = kd_right = kd_start = kd_stop = kd_perm = np.zeros(0, dtype=np.int64)
     g_start = np.concatenate(starts).astype(np.int64) if starts else np.zeros(0, dtype=np.int64)
     g_idx = np.concatenate(idxs).astype(np.int64) if idxs else np.zeros(0, dtype=np.int64)
     return (
@@ -149,6 +205,14 @@ def pack_world(obstacles, sensing_range: float):
         tb_gr,
         tb_gk,
         tb_goff,
+        kd_node_off,
+        kd_lo,
+        kd_hi,
+        kd_left,
+        kd_right,
+        kd_start,
+        kd_stop,
+        kd_perm,
     )
 
 
@@ -212,6 +276,61 @@ def grid_nearest(W, st, x0, x1, x2):
 
 
 @njit(cache=True)
+def kd_nearest(W, st, x0, x1, x2):
+    """Nearest point of point set ``st`` to ``x`` through its KD-tree: (distance, point index);
+    equally near points go to the lowest index."""
+    pts = W[16]
+    lo, hi, left, right, start, stop, perm = W[30], W[31], W[32], W[33], W[34], W[35], W[36]
+    root = W[29][st]
+    stack = np.empty(128, dtype=np.int64)
+    sp = 0
+    stack[sp] = root
+    sp += 1
+    best, bi = np.inf, -1
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        # squared distance from x to the node's box
+        dd = 0.0
+        for k, xk in enumerate((x0, x1, x2)):
+            if xk < lo[nd, k]:
+                dd += (lo[nd, k] - xk) ** 2
+            elif xk > hi[nd, k]:
+                dd += (xk - hi[nd, k]) ** 2
+        if dd > best:
+            continue
+        if left[nd] < 0:
+            for pp in range(start[nd], stop[nd]):
+                qi = perm[pp]
+                e0, e1, e2 = x0 - pts[qi, 0], x1 - pts[qi, 1], x2 - pts[qi, 2]
+                d = e0 * e0 + e1 * e1 + e2 * e2
+                if d < best or (d == best and qi < bi):
+                    best, bi = d, qi
+            continue
+        # visit the nearer child first (push it last)
+        a, b = left[nd], right[nd]
+        da = 0.0
+        db = 0.0
+        for k, xk in enumerate((x0, x1, x2)):
+            if xk < lo[a, k]:
+                da += (lo[a, k] - xk) ** 2
+            elif xk > hi[a, k]:
+                da += (xk - hi[a, k]) ** 2
+            if xk < lo[b, k]:
+                db += (lo[b, k] - xk) ** 2
+            elif xk > hi[b, k]:
+                db += (xk - hi[b, k]) ** 2
+        if da <= db:
+            stack[sp] = b
+            stack[sp + 1] = a
+        else:
+            stack[sp] = a
+            stack[sp + 1] = b
+        sp += 2
+    return math.sqrt(best), bi
+
+
+@njit(cache=True)
 def obstacle_distance(W, ob, x, t, d_out, n_out):
     """Distance ``d_out (m,)`` and away-direction ``n_out (m, 3)`` of points ``x (m, 3)`` to obstacle ``ob``."""
     kind, i = W[0][ob], W[1][ob]
@@ -233,7 +352,7 @@ def obstacle_distance(W, ob, x, t, d_out, n_out):
         st = W[24][ob]
         pts = W[16]
         for p in range(m):
-            d, q = grid_nearest(W, st, x[p, 0], x[p, 1], x[p, 2])
+            d, q = kd_nearest(W, st, x[p, 0], x[p, 1], x[p, 2])
             d_out[p] = d
             if d > 0:
                 for k in range(3):
