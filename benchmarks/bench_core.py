@@ -71,7 +71,7 @@ def main() -> None:
     add("clearance per pose, paper tube", per_call(lambda: clearance(arm, q_in, tube), 100, r))
     add("clearance per pose, 10^5-point cloud", per_call(lambda: clearance(arm, q_in, cloud), 50, r))
 
-    planner = contarm.planning.Planner(tube_sc)
+    planner = contarm.planning.Planner(tube_sc, "numpy")
     goal = np.asarray(tube_sc.targets[3])
     add(
         "control step, paper tube (bands, distance law; no clearance)",
@@ -79,7 +79,11 @@ def main() -> None:
     )
     for name in contarm.BUILTIN:
         sc = contarm.example(name)
-        add(f"whole run `{name}` (contarm.plan)", per_call(lambda sc=sc: contarm.plan(sc), 1, max(3, r // 2)), "ms")
+        add(
+            f"whole run `{name}` (contarm.plan, numpy backend)",
+            per_call(lambda sc=sc: contarm.plan(sc, backend="numpy"), 1, max(3, r // 2)),
+            "ms",
+        )
 
     print(f"Machine: {platform.processor() or platform.machine()}, {platform.python_version()}, numpy {np.__version__}")
     print()

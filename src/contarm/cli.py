@@ -19,6 +19,8 @@ EXAMPLES = {
     "list": "example:\n  contarm list",
     "schema": "example:\n  contarm schema > contarm-scenario.schema.json",
     "plot-gains": "example:\n  contarm plot-gains -o gains.png --critical 0.025 --range 0.05",
+    "bench": "example:\n  contarm bench --suite smoke --out out/bench\n  contarm bench --suite full --workers 2 --out out/full\n"
+    "  contarm bench --scheduler tcp://127.0.0.1:8786 --out out/dask",
 }
 
 
@@ -58,6 +60,15 @@ def _build() -> argparse.ArgumentParser:
     g.add_argument("--range", type=float, default=0.05, help="r_0 (m)")
     g.add_argument("--collision", type=float, default=0.005, help="r_s (m)")
     g.add_argument("--gain", type=float, default=2.0, help="k_2")
+    b = sub.add_parser(
+        "bench", help="evaluation sweep over randomised scene families", epilog=EXAMPLES["bench"], formatter_class=fmt
+    )
+    b.add_argument("--suite", choices=("smoke", "full"), default="smoke")
+    b.add_argument("--out", metavar="DIR", default="out/bench")
+    b.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    b.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster (tcp://HOST:PORT)")
+    b.add_argument("--seeds", type=int, default=None, help="scenes per family (default: the suite's)")
+    b.add_argument("--families", default=None, help="comma-separated subset of the families")
     return p
 
 
@@ -156,6 +167,30 @@ def main(argv=None) -> int:
         from .scenarios import SCENARIO_SCHEMA
 
         print(json.dumps(SCENARIO_SCHEMA, indent=2))
+        return 0
+    if args.command == "bench":
+        from .evaluation import FAMILIES, run_tasks, tasks_for, write_results
+
+        fams = FAMILIES if not args.families else tuple(f.strip() for f in args.families.split(","))
+        bad = [f for f in fams if f not in FAMILIES]
+        if bad:
+            return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {bad[0]!r}")
+        if args.workers is not None and args.workers < 1:
+            return _bad(f"--workers: expected >= 1, got {args.workers}")
+        if args.seeds is not None and args.seeds < 1:
+            return _bad(f"--seeds: expected >= 1, got {args.seeds}")
+        if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+            return _bad(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+        tasks = tasks_for(args.suite, fams, args.seeds)
+        try:
+            rows = run_tasks(tasks, args.workers, args.scheduler)
+        except OSError as e:
+            return _bad(f"--scheduler: cannot reach {args.scheduler}: {e}")
+        summary = write_results(rows, args.out)
+        from .evaluation import markdown
+
+        print(markdown(summary), end="")
+        print(f"{len(rows)} runs; results in {args.out}/")
         return 0
     if args.command == "plot-gains":
         if Path(args.output).suffix.lower() != ".png":

@@ -86,6 +86,7 @@ class PlanResult:
     closest_distance: float
     wall_time: float
     message: str
+    step_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     settings: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -279,12 +280,13 @@ class Planner:
         side = np.cos(ang) * side + np.sin(ang) * np.cross(g, side)
         return p_e + self.c["detour_distance"] * (1 + 0.5 * (restart - 1)) * side
 
-    def run(self, progress=None) -> PlanResult:
+    def run(self, progress=None, timing: bool = False) -> PlanResult:
         """Plan; ``progress(step, target, n_targets)`` is called after every step (numpy) or every
         chunk of steps (numba) when given."""
         if self.fast is not None:
-            return self._run_fast(progress)
+            return self._run_fast(progress, timing)
         arm, c, sc = self.arm, self.c, self.sc
+        step_times: list[float] = []
         t0 = time.perf_counter()
         dt, tol = c["dt"], c["tolerance"]
         q = arm.start.copy()
@@ -351,6 +353,7 @@ class Planner:
                     closest = best[0]
                     events.append({"step": keep - 1, "t": t, "kind": "failed", "target": k, "distance": best[0]})
                     break
+                ts0 = time.perf_counter() if timing else 0.0
                 q, n_active, nsat = self._advance(q, t, goal)
                 t = t + dt
                 steps_k += 1
@@ -359,6 +362,8 @@ class Planner:
                 rows_target.append(k)
                 rows_tip.append(self._tip(q))
                 rows_clear.append(self._clearance(q, t))
+                if timing:
+                    step_times.append(time.perf_counter() - ts0)
                 rows_active.append(n_active)
                 rows_sat.append(nsat)
                 if progress is not None:
@@ -368,12 +373,13 @@ class Planner:
         return self._result(
             np.array(rows_q), np.array(rows_t), np.array(rows_tip), np.array(rows_target, dtype=int),
             np.array(rows_clear), np.array(rows_active, dtype=int), np.array(rows_sat, dtype=int),
-            events, reached, restarts_total, failed, closest, message, t0,
+            events, reached, restarts_total, failed, closest, message, t0, np.array(step_times),
         )  # fmt: skip
 
     def _result(
-        self, Q, T, tips, target, clear_arr, active, sat, events, reached, restarts, failed, closest, message, t0
-    ):
+        self, Q, T, tips, target, clear_arr, active, sat, events, reached, restarts, failed, closest, message, t0,
+        step_times=None,
+    ):  # fmt: skip
         c, sc = self.c, self.sc
         targets = np.asarray(sc.targets, dtype=float)
         collided = bool(np.any(clear_arr < c["collision_distance"]))
@@ -401,6 +407,7 @@ class Planner:
             closest_distance=closest,
             wall_time=time.perf_counter() - t0,
             message=message,
+            step_times=np.zeros(0) if step_times is None else step_times,
             settings={
                 "law": c["law"],
                 "sensing": sc.sensing["mode"],
@@ -409,7 +416,7 @@ class Planner:
             },
         )
 
-    def _run_fast(self, progress=None) -> PlanResult:
+    def _run_fast(self, progress=None, timing: bool = False) -> PlanResult:
         """:meth:`run` with the per-target loop compiled (:func:`contarm._fast.control.run_inner`);
         the same logic, Python only at events (targets reached, stalls, restarts)."""
         arm, c, sc = self.arm, self.c, self.sc
@@ -434,7 +441,8 @@ class Planner:
         reached = restarts_total = 0
         closest, message, failed = 0.0, "", False
         targets = np.asarray(sc.targets, dtype=float)
-        chunk = 250 if progress is not None else 1 << 30
+        chunk = 1 if timing else (250 if progress is not None else 1 << 30)
+        step_times: list[float] = []
         for k, target in enumerate(targets):
             steps_k = restarts_k = 0
             detour = None
@@ -444,9 +452,12 @@ class Planner:
             resume = False
             while True:
                 row0 = int(R[0])
+                ts0 = time.perf_counter()
                 code, q, t, detour, steps_k = fb.run_inner(
                     q, t, target, detour, hist, hs, steps_k, best, resume, K, R, row0 + 1 + chunk
                 )
+                if timing and R[0] > row0:
+                    step_times.append(time.perf_counter() - ts0)
                 target_rows[row0 + 1 : R[0] + 1] = k
                 resume = False
                 if progress is not None and R[0] > row0:
@@ -487,10 +498,11 @@ class Planner:
         return self._result(
             K[0][:n].copy(), K[1][:n].copy(), K[2][:n].copy(), target_rows[:n].copy(), K[3][:n].copy(),
             K[4][:n].astype(int), K[5][:n].astype(int), events, reached, restarts_total, failed, closest, message, t0,
+            np.array(step_times),
         )  # fmt: skip
 
 
-def plan(scenario, progress=None, backend: str = "auto") -> PlanResult:
+def plan(scenario, progress=None, backend: str = "auto", timing: bool = False) -> PlanResult:
     """Plan a scenario (SPEC section 3).  Never prints.
 
     Parameters
@@ -501,5 +513,8 @@ def plan(scenario, progress=None, backend: str = "auto") -> PlanResult:
     backend : {"auto", "numba", "numpy"}
         The compiled path (numba, the default when it imports) or its readable numpy twin; the
         two give the same trajectories (to rounding).
+    timing : bool
+        Time every control step (``PlanResult.step_times``; the compiled loop then returns to
+        Python after each step, so each time includes one call from Python).
     """
-    return Planner(scenario, backend).run(progress)
+    return Planner(scenario, backend).run(progress, timing)

@@ -1,0 +1,257 @@
+"""Evaluation sweeps (SPEC section 8): scene families x planner variants, metrics, statistics,
+run on the local cores or on a Dask distributed cluster with identical results.
+
+A task is ``(family, seed, variant)``; :func:`run_task` builds the scene from its seed, applies the
+variant, plans with per-step timing and returns one row of metrics.  Rows are sorted by
+``(family, seed, variant)``, so where the tasks ran does not change the results (timings aside).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._families import FAMILIES, generate
+
+#: variant name -> (sensing overrides, controller overrides)
+VARIANTS: dict[str, tuple[dict, dict]] = {
+    "paper": ({}, {"law": "paper"}),
+    "distance": ({}, {"law": "distance"}),
+    "chiaverini": ({}, {"law": "chiaverini"}),
+    "ideal": ({"mode": "ideal"}, {"law": "distance"}),
+    "bands-q4-s4": ({"bands": 4, "sensors_per_band": 4}, {"law": "distance"}),
+    "bands-q12-s12": ({"bands": 12, "sensors_per_band": 12}, {"law": "distance"}),
+    "no-recovery": ({}, {"law": "distance", "recovery": False}),
+    "no-avoidance": ({}, {"avoidance": False}),
+}
+
+SUITES = {
+    "smoke": {"seeds": 2, "variants": ("paper", "distance", "no-avoidance")},
+    "full": {"seeds": 200, "variants": tuple(VARIANTS)},
+}
+
+COLUMNS = [
+    "family", "seed", "variant", "success", "reached", "targets", "collided", "min_clearance", "steps",
+    "step_time_median", "step_time_p99", "restarts", "time_below_rc", "rms_tip_error", "max_tip_error",
+    "tip_path_length", "peak_joint_speed", "sim_time", "wall_time", "message",
+]  # fmt: skip
+
+
+def metrics(result, scenario) -> dict[str, Any]:
+    """The per-run metrics of one plan (see the module docstring of :mod:`contarm.evaluation`)."""
+    c = scenario.controller
+    dt = float(c["dt"])
+    targets = np.asarray(scenario.targets)
+    err = np.linalg.norm(result.tip - targets[np.minimum(result.target, len(targets) - 1)], axis=1)
+    dq = np.abs(np.diff(result.q, axis=0)) / dt if len(result.q) > 1 else np.zeros((1, result.q.shape[1]))
+    st = result.step_times
+    mc = result.min_clearance
+    return {
+        "success": bool(result.success),
+        "reached": int(result.reached),
+        "targets": int(len(targets)),
+        "collided": bool(result.collided),
+        "min_clearance": float(mc) if np.isfinite(mc) else float("nan"),
+        "steps": int(result.steps),
+        "step_time_median": float(np.median(st)) if len(st) else float("nan"),
+        "step_time_p99": float(np.percentile(st, 99)) if len(st) else float("nan"),
+        "restarts": int(result.restarts),
+        "time_below_rc": float(dt * np.sum(result.clearance[1:] < c["critical_distance"])),
+        "rms_tip_error": float(np.sqrt(np.mean(err**2))),
+        "max_tip_error": float(err.max()),
+        "tip_path_length": float(np.sum(np.linalg.norm(np.diff(result.tip, axis=0), axis=1))),
+        "peak_joint_speed": float(dq.max()) if dq.size else 0.0,
+        "sim_time": float(result.t[-1]),
+        "wall_time": float(result.wall_time),
+        "message": result.message,
+    }
+
+
+def scenario_for(family: str, seed: int, variant: str):
+    from ..scenarios import Scenario
+
+    d = generate(family, seed)
+    sens, ctrl = VARIANTS[variant]
+    d["sensing"] = {**d.get("sensing", {}), **sens}
+    d["controller"] = {**d.get("controller", {}), **ctrl}
+    return Scenario.from_dict(d)
+
+
+def run_task(task: tuple[str, int, str]) -> dict[str, Any]:
+    """Plan one ``(family, seed, variant)`` and return its row."""
+    from ..planning import plan
+
+    family, seed, variant = task
+    sc = scenario_for(family, seed, variant)
+    res = plan(sc, timing=True)
+    return {"family": family, "seed": int(seed), "variant": variant, **metrics(res, sc)}
+
+
+def tasks_for(suite: str, families=FAMILIES, seeds: int | None = None, variants=None) -> list[tuple[str, int, str]]:
+    cfg = SUITES[suite]
+    n = cfg["seeds"] if seeds is None else seeds
+    vs = cfg["variants"] if variants is None else variants
+    return [(f, s, v) for f in families for s in range(n) for v in vs]
+
+
+def _progress(done: int, total: int, t0: float) -> None:
+    if not sys.stderr.isatty():
+        return
+    el = time.perf_counter() - t0
+    eta = el / max(done, 1) * (total - done)
+    w = 30
+    k = int(w * done / max(total, 1))
+    sys.stderr.write(f"\rbench [{'#' * k}{'.' * (w - k)}] {done}/{total} runs, {el:.0f} s, ~{eta:.0f} s left ")
+    sys.stderr.flush()
+    if done == total:
+        sys.stderr.write("\n")
+
+
+def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -> list[dict[str, Any]]:
+    """Run tasks locally (a process pool of ``workers``, default the cores) or on the Dask cluster
+    at ``scheduler`` (``tcp://host:port``); rows come back sorted by task."""
+    t0 = time.perf_counter()
+    total = len(tasks)
+    rows: list[dict[str, Any]] = []
+    if scheduler:
+        from dask.distributed import Client, as_completed
+
+        with Client(scheduler, timeout="30s") as client:
+            futures = client.map(run_task, tasks, pure=False)
+            for i, fut in enumerate(as_completed(futures), 1):
+                rows.append(fut.result())
+                _progress(i, total, t0)
+    else:
+        workers = workers or os.cpu_count() or 1
+        if workers <= 1:
+            for i, task in enumerate(tasks, 1):
+                rows.append(run_task(task))
+                _progress(i, total, t0)
+        else:
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                futs = [ex.submit(run_task, t) for t in tasks]
+                for i, fut in enumerate(as_completed(futs), 1):
+                    rows.append(fut.result())
+                    _progress(i, total, t0)
+    order = {t: i for i, t in enumerate(tasks)}
+    rows.sort(key=lambda r: order[(r["family"], r["seed"], r["variant"])])
+    return rows
+
+
+def wilson(k: int, n: int, z: float = 1.959964) -> list[float]:
+    """The Wilson score 95 % interval of a success rate k/n."""
+    if n == 0:
+        return [float("nan"), float("nan")]
+    p = k / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def summarise(rows) -> dict[str, Any]:
+    fams: dict[str, dict[str, Any]] = {}
+    for fam in dict.fromkeys(r["family"] for r in rows):
+        fams[fam] = {}
+        for var in dict.fromkeys(r["variant"] for r in rows if r["family"] == fam):
+            rs = [r for r in rows if r["family"] == fam and r["variant"] == var]
+            k = sum(r["success"] for r in rs)
+
+            def med(key, rs=rs):
+                v = [r[key] for r in rs if r[key] == r[key]]
+                return float(np.median(v)) if v else None
+
+            fams[fam][var] = {
+                "runs": len(rs),
+                "success_rate": k / len(rs),
+                "ci95": wilson(k, len(rs)),
+                "collision_rate": sum(r["collided"] for r in rs) / len(rs),
+                "reached_all_rate": sum(r["reached"] == r["targets"] for r in rs) / len(rs),
+                "median_min_clearance": med("min_clearance"),
+                "median_steps": med("steps"),
+                "median_restarts": med("restarts"),
+                "median_time_below_rc": med("time_below_rc"),
+                "median_step_time": med("step_time_median"),
+                "median_step_time_p99": med("step_time_p99"),
+            }
+    return {"families": fams}
+
+
+def markdown(summary) -> str:
+    lines = [
+        "| family | variant | runs | success | 95% CI | collisions | all reached | median min clearance (mm) | median steps | median step time (µs) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for fam, vs in summary["families"].items():
+        for var, s in vs.items():
+            mc = s["median_min_clearance"]
+            stt = s["median_step_time"]
+            lines.append(
+                f"| {fam} | {var} | {s['runs']} | {s['success_rate']:.1%} | [{s['ci95'][0]:.1%}, {s['ci95'][1]:.1%}] | "
+                f"{s['collision_rate']:.1%} | {s['reached_all_rate']:.1%} | {'-' if mc is None else f'{mc * 1000:.1f}'} | "
+                f"{s['median_steps']:.0f} | {'-' if stt is None else f'{stt * 1e6:.0f}'} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plots(rows, summary, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fams = list(summary["families"])
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    fig, ax = plt.subplots(figsize=(max(6, 1.6 * len(fams) * len(variants) / 3), 4))
+    w = 0.8 / len(variants)
+    for j, v in enumerate(variants):
+        rates = [summary["families"][f].get(v, {}).get("success_rate", np.nan) for f in fams]
+        lo = [summary["families"][f].get(v, {}).get("ci95", [np.nan])[0] for f in fams]
+        hi = [summary["families"][f].get(v, {}).get("ci95", [np.nan, np.nan])[1] for f in fams]
+        x = np.arange(len(fams)) + j * w
+        ax.bar(x, rates, w, label=v)
+        ax.errorbar(x, rates, yerr=[np.subtract(rates, lo), np.subtract(hi, rates)], fmt="none", ecolor="k", lw=0.8)
+    ax.set_xticks(np.arange(len(fams)) + 0.4 - w / 2, fams)
+    ax.set_ylabel("success rate (95% CI)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(out / "success_rate.png", dpi=110)
+    plt.close(fig)
+    fig, axes = plt.subplots(1, len(fams), figsize=(4 * len(fams), 4), squeeze=False)
+    for a, f in zip(axes[0], fams, strict=True):
+        data = [[r["min_clearance"] * 1000 for r in rows if r["family"] == f and r["variant"] == v] for v in variants]
+        a.boxplot(data, tick_labels=variants)
+        a.axhline(5.0, color="tab:red", ls="--", lw=0.8)
+        a.set_title(f)
+        a.set_ylabel("min clearance (mm)")
+        a.tick_params(axis="x", rotation=60, labelsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "clearance.png", dpi=110)
+    plt.close(fig)
+
+
+def write_results(rows, out_dir) -> dict[str, Any]:
+    """``results.csv``, ``summary.json``, ``summary.md`` and the plots into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in COLUMNS})
+    summary = summarise(rows)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(markdown(summary))
+    plots(rows, summary, out)
+    return summary

@@ -1,0 +1,200 @@
+"""Randomised scene families: seeded generators of scenario dicts, each checked feasible.
+
+Every generator maps ``seed -> scenario dict`` deterministically (``numpy.random.default_rng``).
+A scene is *feasible* when the arm, with no obstacles, tracks all its targets from its start
+pose (:func:`feasible`); generators draw again (from the same seed's stream) until a feasible
+scene comes, at most ``MAX_TRIES`` times.
+
+Families
+--------
+tube
+    A straight run (0-0.08 m) and a bend (radius 0.15-0.3 m, angle 45-90 deg, toward a random
+    azimuth), inner radius 0.05-0.08 m, the entrance within 1 cm of the resting tip and tilted up
+    to 0.15 rad; 20 targets along the centerline; wall rings every 0.03927 m, 8 points.
+spheres
+    A straight line of 20 targets (0.25 m) in the workspace, and 2-8 static spheres (radius
+    1.5-3 cm) placed on the body of the obstacle-free trajectory, their centres 0-1.5 cm outside
+    the body's surface line, none within 2 r_c of a target or of the start pose.
+cloud
+    The same kind of line, and a cluttered surface of 10^4 points (0.3 m square, 5 mm waviness)
+    beside the obstacle-free body, 2-4 cm from it, none within 2 r_c of a target.
+moving
+    The same kind of line, and 1-3 spheres (radius 2-3.5 cm) crossing the obstacle-free body at
+    random times (20-80 % of the run), points (s in 1-2.8) and speeds (0.05-0.2 m/s).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from ..scenarios import Scenario, example_dict
+
+FAMILIES = ("tube", "spheres", "cloud", "moving")
+MAX_TRIES = 20
+R_C = 0.025
+
+
+def _base(name: str, targets) -> dict:
+    d = example_dict("paper-tube")
+    d["name"] = name
+    d.pop("description", None)
+    d["obstacles"] = []
+    d["targets"] = np.round(np.asarray(targets, dtype=float), 9).tolist()
+    return d
+
+
+def feasible(d: dict) -> tuple[bool, object]:
+    """Whether the arm tracks every target with no obstacles; returns (ok, the obstacle-free result)."""
+    from ..planning import plan
+
+    free = copy.deepcopy(d)
+    free["obstacles"] = []
+    free["controller"] = dict(free.get("controller", {}), recovery=False)
+    res = plan(Scenario.from_dict(free))
+    return bool(res.reached == len(d["targets"])), res
+
+
+def _line_targets(rng) -> np.ndarray:
+    p0 = np.array([rng.uniform(-0.15, 0.15), rng.uniform(-0.1, 0.1), rng.uniform(0.3, 0.45)])
+    v = rng.normal(size=3)
+    v[2] = abs(v[2]) * 0.5
+    v /= np.linalg.norm(v)
+    u = np.arange(1, 21) / 20
+    return p0[None] + 0.25 * u[:, None] * v[None]
+
+
+def _tube(rng, seed):
+    from ..world import Tube
+
+    tilt_axis = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0])
+    tilt = rng.uniform(0.0, 0.15)
+    direction = np.cos(tilt) * np.array([0, 0, 1.0]) + np.sin(tilt) * np.cross(tilt_axis, [0, 0, 1.0])
+    az = rng.uniform(0, 2 * np.pi)
+    toward = np.array([np.cos(az), np.sin(az), 0.0])
+    entrance = np.array([rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), 0.45])
+    radius = rng.uniform(0.05, 0.08)
+    tube = Tube.bend(
+        radius=radius,
+        bend_radius=rng.uniform(0.15, 0.3),
+        bend_angle=rng.uniform(np.pi / 4, np.pi / 2),
+        straight=rng.uniform(0.0, 0.08),
+        entrance=entrance,
+        direction=direction,
+        toward=toward,
+    )
+    d = _base(f"tube-{seed}", tube.point_at(np.arange(1, 21) / 20 * tube.length))
+    d["obstacles"] = [
+        {"type": "tube", "centerline": np.round(tube.centerline, 9).tolist(), "radius": float(radius),
+         "ring_spacing": 0.03927, "ring_points": 8}
+    ]  # fmt: skip
+    return d, None
+
+
+def _near_targets(p, targets, margin):
+    return np.min(np.linalg.norm(targets - p, axis=1)) < margin
+
+
+def _spheres(rng, seed):
+    targets = _line_targets(rng)
+    d = _base(f"spheres-{seed}", targets)
+    ok, free = feasible(d)
+    if not ok:
+        return d, free
+    from ..kinematics import Arm
+
+    arm = Arm.paper()
+    start_bb = arm.backbone(arm.start, 61)
+    k = int(rng.integers(2, 9))
+    obs = []
+    tries = 0
+    while len(obs) < k and tries < 200:
+        tries += 1
+        i = int(rng.integers(len(free.t) // 5, len(free.t)))
+        s = rng.uniform(0.5, 2.8)
+        T = arm.transform(free.q[i], s)
+        n = np.cross(T[:3, 2], rng.normal(size=3))
+        n /= np.linalg.norm(n)
+        rad = rng.uniform(0.015, 0.03)
+        c = T[:3, 3] + n * (rad + rng.uniform(0.0, 0.015))
+        if _near_targets(c, targets, rad + 2 * R_C) or np.min(np.linalg.norm(start_bb - c, axis=1)) < rad + 2 * R_C:
+            continue
+        obs.append({"type": "sphere", "radius": float(round(rad, 6)), "center": np.round(c, 9).tolist()})
+    d["obstacles"] = obs
+    return d, free
+
+
+def _cloud(rng, seed):
+    targets = _line_targets(rng)
+    d = _base(f"cloud-{seed}", targets)
+    ok, free = feasible(d)
+    if not ok:
+        return d, free
+    from ..kinematics import Arm
+
+    arm = Arm.paper()
+    i = int(rng.integers(len(free.t) // 3, len(free.t)))
+    s = rng.uniform(1.2, 2.6)
+    T = arm.transform(free.q[i], s)
+    t_ax = T[:3, 2]
+    n = np.cross(t_ax, rng.normal(size=3))
+    n /= np.linalg.norm(n)
+    b = np.cross(n, t_ax)
+    centre = T[:3, 3] + n * rng.uniform(0.02, 0.04)
+    uv = rng.uniform(-0.15, 0.15, (10_000, 2))
+    wav = 0.005 * np.sin(40 * uv[:, 0]) * np.cos(35 * uv[:, 1])
+    pts = centre + uv[:, :1] * t_ax + uv[:, 1:] * b + (wav + 0.0)[:, None] * n
+    # keep targets clear: drop points near any target
+    dmin = np.min(np.linalg.norm(pts[:, None, :] - targets[None], axis=2), axis=1)
+    pts = pts[dmin > 2 * R_C]
+    d["obstacles"] = [{"type": "points", "points": np.round(pts, 6).tolist()}]
+    return d, free
+
+
+def _moving(rng, seed):
+    targets = _line_targets(rng)
+    d = _base(f"moving-{seed}", targets)
+    ok, free = feasible(d)
+    if not ok:
+        return d, free
+    from ..kinematics import Arm
+
+    arm = Arm.paper()
+    obs = []
+    for _ in range(int(rng.integers(1, 4))):
+        i = int(rng.uniform(0.2, 0.8) * (len(free.t) - 1))
+        tc = float(free.t[i])
+        T = arm.transform(free.q[i], rng.uniform(1.0, 2.8))
+        side = np.cross(T[:3, 2], rng.normal(size=3))
+        side /= np.linalg.norm(side)
+        speed = rng.uniform(0.05, 0.2)
+        half = 0.25 / speed
+        times = [max(0.0, tc - half), tc, tc + half]
+        p = T[:3, 3]
+        centers = [p - side * speed * (tc - times[0]), p, p + side * speed * half]
+        obs.append(
+            {"type": "sphere", "radius": float(round(rng.uniform(0.02, 0.035), 6)),
+             "path": {"times": [round(x, 9) for x in times], "centers": np.round(centers, 9).tolist()}}
+        )  # fmt: skip
+    d["obstacles"] = obs
+    return d, free
+
+
+_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving}
+
+
+def generate(family: str, seed: int) -> dict:
+    """A feasible scenario dict of ``family`` for ``seed`` (raises if none in ``MAX_TRIES`` draws)."""
+    if family not in _GEN:
+        raise ValueError(f"Expected a family in {FAMILIES}, got {family!r}")
+    rng = np.random.default_rng([FAMILIES.index(family), int(seed)])
+    for _ in range(MAX_TRIES):
+        d, free = _GEN[family](rng, seed)
+        if free is None:
+            ok, free = feasible(d)
+        else:
+            ok = free.reached == len(d["targets"])
+        if ok:
+            return d
+    raise RuntimeError(f"no feasible {family} scene for seed {seed} in {MAX_TRIES} draws")

@@ -1,0 +1,131 @@
+"""Evaluation sweeps: generators, metrics, determinism locally and on a Dask LocalCluster, the CLI."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import contarm
+from contarm.evaluation import (
+    COLUMNS,
+    FAMILIES,
+    feasible,
+    generate,
+    metrics,
+    run_tasks,
+    summarise,
+    tasks_for,
+    wilson,
+)
+from contarm.planning import PlanResult
+
+TIMING = {"step_time_median", "step_time_p99", "wall_time"}
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_generators_are_seeded_and_feasible(family):
+    a, b = generate(family, 3), generate(family, 3)
+    assert a == b
+    assert a != generate(family, 4)
+    ok, free = feasible(a)
+    assert ok and free.reached == 20
+    sc = contarm.Scenario.from_dict(a)  # valid against the schema
+    assert len(sc.targets) == 20 and len(sc.obstacles) >= 1
+
+
+def test_feasibility_check_rejects_unreachable_targets():
+    d = generate("spheres", 0)
+    d["targets"][5] = [1.5, 0.0, 0.3]
+    ok, free = feasible(d)
+    assert not ok and free.reached == 5
+
+
+def test_metrics_against_a_hand_computed_trajectory():
+    d = contarm.scenarios.example_dict("paper-tube")
+    d["targets"] = [[0.0, 0.0, 0.5], [0.1, 0.0, 0.5]]
+    sc = contarm.Scenario.from_dict(d)
+    dt = sc.controller["dt"]
+    q = np.zeros((4, 12))
+    q[1, 0], q[2, 0], q[3, 11] = 0.01, 0.03, 0.05  # joint speeds 0.5, 1.0, 1.5 (l1_1 back) and 2.5 (z)
+    tip = np.array([[0, 0, 0.45], [0, 0, 0.48], [0.04, 0, 0.48], [0.04, 0, 0.51]])
+    res = PlanResult(
+        scenario="hand", joint_names=sc.arm.joint_names, t=dt * np.arange(4), q=q, tip=tip,
+        target=np.array([0, 0, 1, 1]), clearance=np.array([0.06, 0.03, 0.02, 0.004]), active=np.zeros(4, int),
+        saturated=np.zeros(4, int), events=[], targets=np.asarray(sc.targets), reached=1, restarts=2,
+        collided=True, closest_distance=0.06, wall_time=0.1, message="m", step_times=np.array([1e-5, 2e-5, 4e-5]),
+    )  # fmt: skip
+    m = metrics(res, sc)
+    err = np.array([0.05, 0.02, np.hypot(0.06, 0.02), np.hypot(0.06, 0.01)])
+    assert m["rms_tip_error"] == pytest.approx(np.sqrt(np.mean(err**2)))
+    assert m["max_tip_error"] == pytest.approx(err.max())
+    assert m["tip_path_length"] == pytest.approx(0.03 + 0.04 + 0.03)
+    assert m["time_below_rc"] == pytest.approx(2 * dt)  # 0.02 and 0.004 are below r_c = 0.025
+    assert m["peak_joint_speed"] == pytest.approx(0.05 / dt)
+    assert m["min_clearance"] == pytest.approx(0.004) and m["collided"] and not m["success"]
+    assert m["step_time_median"] == pytest.approx(2e-5) and m["steps"] == 3 and m["restarts"] == 2
+
+
+def test_wilson_interval():
+    lo, hi = wilson(0, 2)
+    assert lo == 0.0 and hi == pytest.approx(0.6576, abs=1e-3)
+    lo, hi = wilson(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-3) and hi == pytest.approx(0.5962, abs=1e-3)
+
+
+def test_local_runs_are_deterministic_and_summarised():
+    tasks = tasks_for("smoke", families=("spheres", "moving"), seeds=2)
+    a = run_tasks(tasks, workers=1)
+    b = run_tasks(tasks, workers=2)
+    assert _strip(a) == _strip(b)
+    assert [(r["family"], r["seed"], r["variant"]) for r in a] == tasks
+    s = summarise(a)
+    cell = s["families"]["spheres"]["distance"]
+    assert cell["runs"] == 2 and 0 <= cell["ci95"][0] <= cell["success_rate"] <= cell["ci95"][1] <= 1
+    # the baseline exists to fail: avoidance must make a difference somewhere
+    rate = {v: np.mean([r["success"] for r in a if r["variant"] == v]) for v in ("distance", "no-avoidance")}
+    assert rate["distance"] > rate["no-avoidance"]
+
+
+def test_dask_local_cluster_gives_the_local_results():
+    distributed = pytest.importorskip("dask.distributed")
+    tasks = tasks_for("smoke", families=("tube", "moving"), seeds=1)
+    local = run_tasks(tasks, workers=1)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = run_tasks(tasks, scheduler=cluster.scheduler_address)
+    assert _strip(remote) == _strip(local)
+
+
+def test_bench_command_smoke_suite(tmp_path):
+    out = tmp_path / "bench"
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "bench", "--suite", "smoke", "--out", str(out), "--workers", "2"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    with open(out / "results.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert list(rows[0]) == COLUMNS
+    assert len(rows) == len(FAMILIES) * 2 * 3
+    assert {r["variant"] for r in rows} == {"paper", "distance", "no-avoidance"}
+    summary = json.loads((out / "summary.json").read_text())
+    for fam in FAMILIES:
+        for var in ("paper", "no-avoidance"):
+            cell = summary["families"][fam][var]
+            assert {"runs", "success_rate", "ci95"} <= set(cell)
+    assert (out / "success_rate.png").stat().st_size > 5000 and (out / "clearance.png").stat().st_size > 5000
+    assert "| family | variant |" in (out / "summary.md").read_text()
+    bad = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "bench", "--families", "lava"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "--families" in bad.stderr and "Traceback" not in bad.stderr
