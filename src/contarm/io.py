@@ -13,18 +13,29 @@ from pathlib import Path
 import numpy as np
 
 
-def _atomic_write(path: Path, write) -> None:
+def _atomic(path: Path, write_to, suffix: str = ".tmp") -> None:
+    """Call ``write_to(tmp_path)``, then rename the temporary file into place (removed on failure)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", newline="") as f:
-            write(f)
+        write_to(tmp)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def _atomic_write(path: Path, write) -> None:
+    """A text file written by ``write(f)``, atomically."""
+
+    def to(tmp):
+        with open(tmp, "w", newline="") as f:
+            write(f)
+
+    _atomic(path, to)
 
 
 def write_summary(result, path) -> None:
@@ -74,30 +85,12 @@ def write_npz(result, arm, path) -> None:
     ``s`` (the backbone arc parameters) and ``frames`` (:func:`backbone_frames`)."""
     frames = backbone_frames(result, arm)
     s = np.linspace(0.0, arm.n_sections, frames.shape[1])
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez_compressed(
-            tmp,
-            t=result.t,
-            q=result.q,
-            tip=result.tip,
-            target=result.target,
-            clearance=result.clearance,
-            active=result.active,
-            saturated=result.saturated,
-            joint_names=np.array(result.joint_names),
-            s=s,
-            frames=frames,
-        )
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    arrays = dict(
+        t=result.t, q=result.q, tip=result.tip, target=result.target, clearance=result.clearance,
+        active=result.active, saturated=result.saturated, joint_names=np.array(result.joint_names), s=s,
+        frames=frames,
+    )  # fmt: skip
+    _atomic(Path(path), lambda tmp: np.savez_compressed(tmp, **arrays), suffix=".npz")
 
 
 def write_outputs(result, out_dir, arm=None) -> list[Path]:

@@ -105,6 +105,21 @@ def terms(u, model, coef):
 
 
 @njit(cache=True)
+def curve_parameters(q, L0, r):
+    """``(L, a, b)`` of every section, shapes (N,) (contarm.kinematics.curve_parameters)."""
+    n = L0.shape[0]
+    La = np.empty(n)
+    aa = np.empty(n)
+    ba = np.empty(n)
+    for k in range(n):
+        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
+        La[k] = L0[k] + (l1 + l2 + l3) / 3.0
+        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * r[k])
+        ba[k] = (l3 - l2) / (SQRT3 * r[k])
+    return La, aa, ba
+
+
+@njit(cache=True)
 def mm4(A, B, out):
     """out = A @ B for 4x4 (out must not alias A or B)."""
     for i in range(4):
@@ -234,14 +249,7 @@ def kinematics(q, s, L0, r, offsets, base_idx, model, coef, T_out, J_out, want):
     Tb[2, 2] = ca * cb
     Tb[2, 3] = z
     Tb[3, 3] = 1.0
-    La = np.empty(n)
-    aa = np.empty(n)
-    ba = np.empty(n)
-    for k in range(n):
-        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
-        La[k] = L0[k] + (l1 + l2 + l3) / 3.0
-        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * r[k])
-        ba[k] = (l3 - l2) / (SQRT3 * r[k])
+    La, aa, ba = curve_parameters(q, L0, r)
     Ttip = np.empty((n, 4, 4))
     dTtip = np.empty((n, 3, 4, 4))
     for k in range(n):
@@ -357,7 +365,6 @@ def positions(q, s, L0, r, offsets, base_idx, model, coef, out):
     """Neutral-axis points only, ``out (m, 3)``: the section transforms are evaluated at the
     section tips, and at each point only the position ``P_i (L xi [F xi a, F xi b, S], 1)``."""
     n = L0.shape[0]
-    T1 = np.empty((1, 4, 4))
     J0 = np.empty((0, 6, q.shape[0]))
     # prefix frames: reuse the full kernel on the section bases
     sb = np.empty(n)
@@ -365,15 +372,7 @@ def positions(q, s, L0, r, offsets, base_idx, model, coef, out):
         sb[k] = float(k)
     Pb = np.empty((n, 4, 4))
     kinematics(q, sb, L0, r, offsets, base_idx, model, coef, Pb, J0, False)
-    _ = T1
-    La = np.empty(n)
-    aa = np.empty(n)
-    ba = np.empty(n)
-    for k in range(n):
-        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
-        La[k] = L0[k] + (l1 + l2 + l3) / 3.0
-        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * r[k])
-        ba[k] = (l3 - l2) / (SQRT3 * r[k])
+    La, aa, ba = curve_parameters(q, L0, r)
     for m in range(s.shape[0]):
         i = int(math.floor(s[m]))
         if i > n - 1:

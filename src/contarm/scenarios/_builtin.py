@@ -43,13 +43,9 @@ def _paper_arm_dict() -> dict:
     return Arm.paper().to_dict()
 
 
-def paper_tube_dict() -> dict:
-    tube = Tube.bend(radius=0.06, bend_radius=0.2, bend_angle=np.pi / 2, straight=0.05, entrance=(0.0, 0.0, 0.45))
-    targets = tube.point_at(np.arange(1, 21) / 20 * tube.length)
+def _paper_settings() -> dict:
+    """Sensing and controller settings of Table I (the rest are the documented defaults)."""
     return {
-        "name": "paper-tube",
-        "description": "Paper Fig. 7: the arm snakes through a curved tube (radius 0.06 m, bend radius 0.2 m, 90 deg).",
-        "arm": _paper_arm_dict(),
         "sensing": {"mode": "bands", "bands": 7, "sensors_per_band": 8, "range": 0.05},
         "controller": {
             "critical_distance": 0.025,
@@ -58,6 +54,17 @@ def paper_tube_dict() -> dict:
             "tolerance": 0.01,
             "avoidance": True,
         },
+    }
+
+
+def paper_tube_dict() -> dict:
+    tube = Tube.bend(radius=0.06, bend_radius=0.2, bend_angle=np.pi / 2, straight=0.05, entrance=(0.0, 0.0, 0.45))
+    targets = tube.point_at(np.arange(1, 21) / 20 * tube.length)
+    return {
+        "name": "paper-tube",
+        "description": "Paper Fig. 7: the arm snakes through a curved tube (radius 0.06 m, bend radius 0.2 m, 90 deg).",
+        "arm": _paper_arm_dict(),
+        **_paper_settings(),
         "obstacles": [
             {
                 "type": "tube",
@@ -82,14 +89,7 @@ def _paper_dynamic_cached() -> dict:
         "name": "paper-dynamic",
         "description": "Paper Fig. 8: the tip tracks a line of targets while spheres cross the arm's body.",
         "arm": _paper_arm_dict(),
-        "sensing": {"mode": "bands", "bands": 7, "sensors_per_band": 8, "range": 0.05},
-        "controller": {
-            "critical_distance": 0.025,
-            "collision_distance": 0.005,
-            "repel_gain": 2.0,
-            "tolerance": 0.01,
-            "avoidance": True,
-        },
+        **_paper_settings(),
         "obstacles": [],
         "attractors": [],
         "targets": np.round(targets, 12).tolist(),

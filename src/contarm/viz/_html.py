@@ -15,6 +15,14 @@ def _sphere_mesh(center, radius, n=14):
     return x, y, z
 
 
+def _sphere_trace(ob, t: float):
+    import plotly.graph_objects as go
+
+    x, y, z = _sphere_mesh(ob.center(t), ob.radius)
+    red = [[0, "firebrick"], [1, "firebrick"]]
+    return go.Surface(x=x, y=y, z=z, showscale=False, opacity=0.5, colorscale=red, name="sphere")
+
+
 def html_figure(result, scenario, frames: int = 80):
     """The plotly figure: static obstacles and targets, and per frame the arm, the tip path so far
     and the moving spheres; play/pause buttons and a time slider."""
@@ -53,18 +61,7 @@ def html_figure(result, scenario, frames: int = 80):
                 )
             )
         elif isinstance(ob, Sphere) and not ob.moving:
-            x, y, z = _sphere_mesh(ob.center(0.0), ob.radius)
-            static.append(
-                go.Surface(
-                    x=x,
-                    y=y,
-                    z=z,
-                    showscale=False,
-                    opacity=0.5,
-                    colorscale=[[0, "firebrick"], [1, "firebrick"]],
-                    name="sphere",
-                )
-            )
+            static.append(_sphere_trace(ob, 0.0))
     static.append(
         go.Scatter3d(
             x=tg[:, 0], y=tg[:, 1], z=tg[:, 2], mode="markers", marker=dict(size=3, color="green"), name="targets"
@@ -88,18 +85,7 @@ def html_figure(result, scenario, frames: int = 80):
             ),
         ]
         for ob in moving:
-            x, y, z = _sphere_mesh(ob.center(float(result.t[i])), ob.radius)
-            traces.append(
-                go.Surface(
-                    x=x,
-                    y=y,
-                    z=z,
-                    showscale=False,
-                    opacity=0.5,
-                    colorscale=[[0, "firebrick"], [1, "firebrick"]],
-                    name="sphere",
-                )
-            )
+            traces.append(_sphere_trace(ob, float(result.t[i])))
         return traces
 
     n_static = len(static)
