@@ -281,3 +281,31 @@ def test_html_viewer_renders_in_headless_chromium(tmp_path, small_scene):
     bad.write_text("<html><body><script>throw new Error('boom')</script></body></html>")
     _, errors = _render(bad, tmp_path)
     assert errors
+
+
+def test_progress_display_on_a_terminal_only(tmp_path):
+    """A run longer than a second shows progress on stderr when it is a terminal, and nothing
+    when it is not."""
+    import pty
+
+    master, slave = pty.openpty()
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", "paper-tube", "--backend", "numpy"],
+        stdout=subprocess.PIPE, stderr=slave, timeout=600, text=True,
+    )  # fmt: skip
+    os.close(slave)
+    chunks = []
+    while True:
+        try:
+            data = os.read(master, 65536)
+        except OSError:
+            break
+        if not data:
+            break
+        chunks.append(data)
+    os.close(master)
+    shown = b"".join(chunks).decode(errors="replace")
+    assert r.returncode == 0 and "paper-tube: success" in r.stdout
+    assert "paper-tube [" in shown and "target" in shown
+    code, _, err = run_cli("run", "paper-tube", "--backend", "numpy")
+    assert code == 0 and err == ""

@@ -40,6 +40,9 @@ def _build() -> argparse.ArgumentParser:
     r.add_argument("--plot", metavar="FILE.png", help="write a picture of the plan")
     r.add_argument("--animate", metavar="FILE.gif|.mp4", help="write an animation of the plan")
     r.add_argument("--html", metavar="FILE.html", help="write a self-contained interactive 3-D viewer")
+    r.add_argument(
+        "--backend", choices=("auto", "numba", "numpy"), default="auto", help="compiled path or its numpy twin"
+    )
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     e = sub.add_parser(
@@ -121,7 +124,7 @@ def _run(args) -> int:
         return _bad(str(e))
     bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
     try:
-        res = plan(sc, progress=bar)
+        res = plan(sc, progress=bar, backend=args.backend)
     finally:
         if bar is not None:
             bar.close()
