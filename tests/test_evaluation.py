@@ -40,6 +40,9 @@ def test_generators_are_seeded_and_feasible(family):
     assert ok and free.reached == 20
     sc = contarm.Scenario.from_dict(a)  # valid against the schema
     assert len(sc.targets) == 20 and len(sc.obstacles) >= 1
+    from contarm.world import clearance
+
+    assert clearance(sc.arm, sc.arm.start, sc.obstacles, 0.0).value >= 0.05
 
 
 def test_feasibility_check_rejects_unreachable_targets():

@@ -220,7 +220,8 @@ def plots(rows, summary, out: Path) -> None:
         hi = [summary["families"][f].get(v, {}).get("ci95", [np.nan, np.nan])[1] for f in fams]
         x = np.arange(len(fams)) + j * w
         ax.bar(x, rates, w, label=v)
-        ax.errorbar(x, rates, yerr=[np.subtract(rates, lo), np.subtract(hi, rates)], fmt="none", ecolor="k", lw=0.8)
+        yerr = np.clip([np.subtract(rates, lo), np.subtract(hi, rates)], 0.0, None)  # rounding at 0 and 1
+        ax.errorbar(x, rates, yerr=yerr, fmt="none", ecolor="k", lw=0.8)
     ax.set_xticks(np.arange(len(fams)) + 0.4 - w / 2, fams)
     ax.set_ylabel("success rate (95% CI)")
     ax.set_ylim(0, 1.05)
@@ -239,6 +240,27 @@ def plots(rows, summary, out: Path) -> None:
     fig.tight_layout()
     fig.savefig(out / "clearance.png", dpi=110)
     plt.close(fig)
+
+
+def read_results(path) -> list[dict[str, Any]]:
+    """Rows of a ``results.csv`` with their types back (for re-summarising a finished sweep)."""
+    ints = {"seed", "reached", "targets", "steps", "restarts"}
+    bools = {"success", "collided"}
+    out = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            row: dict[str, Any] = {}
+            for k, v in r.items():
+                if k in ints:
+                    row[k] = int(v)
+                elif k in bools:
+                    row[k] = v == "True"
+                elif k in ("family", "variant", "message"):
+                    row[k] = v
+                else:
+                    row[k] = float(v)
+            out.append(row)
+    return out
 
 
 def write_results(rows, out_dir) -> dict[str, Any]:

@@ -2,7 +2,8 @@
 
 Every generator maps ``seed -> scenario dict`` deterministically (``numpy.random.default_rng``).
 A scene is *feasible* when the arm, with no obstacles, tracks all its targets from its start
-pose (:func:`feasible`); generators draw again (from the same seed's stream) until a feasible
+pose (:func:`feasible`), and that start pose is at least 2 r_c from every obstacle
+(:func:`start_clear`); generators draw again (from the same seed's stream) until a feasible
 scene comes, at most ``MAX_TRIES`` times.
 
 Families
@@ -17,7 +18,9 @@ spheres
     the body's surface line, none within 2 r_c of a target or of the start pose.
 cloud
     The same kind of line, and a cluttered surface of 10^4 points (0.3 m square, 5 mm waviness)
-    beside the obstacle-free body, 2-4 cm from it, none within 2 r_c of a target.
+    beside the obstacle-free body, 2-4 cm from it at one moment, none within 2 r_c of a target or
+    of the start pose (it may lie across the body's path at other moments: then avoidance has to
+    find a way round it, which the reactive law may not).
 moving
     The same kind of line, and 1-3 spheres (radius 2-3.5 cm) crossing the obstacle-free body at
     random times (20-80 % of the run), points (s in 1-2.8) and speeds (0.05-0.2 m/s).
@@ -145,9 +148,11 @@ def _cloud(rng, seed):
     uv = rng.uniform(-0.15, 0.15, (10_000, 2))
     wav = 0.005 * np.sin(40 * uv[:, 0]) * np.cos(35 * uv[:, 1])
     pts = centre + uv[:, :1] * t_ax + uv[:, 1:] * b + (wav + 0.0)[:, None] * n
-    # keep targets clear: drop points near any target
+    # keep the targets and the start pose clear: drop points near them
     dmin = np.min(np.linalg.norm(pts[:, None, :] - targets[None], axis=2), axis=1)
-    pts = pts[dmin > 2 * R_C]
+    start_bb = arm.backbone(arm.start, 61)
+    dstart = np.min(np.linalg.norm(pts[:, None, :] - start_bb[None], axis=2), axis=1)
+    pts = pts[(dmin > 2 * R_C) & (dstart > 2 * R_C)]
     d["obstacles"] = [{"type": "points", "points": np.round(pts, 6).tolist()}]
     return d, free
 
@@ -184,8 +189,17 @@ def _moving(rng, seed):
 _GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving}
 
 
+def start_clear(d: dict) -> bool:
+    """Whether the start pose is at least ``2 r_c`` from every obstacle at ``t = 0``."""
+    from ..world import clearance
+
+    sc = Scenario.from_dict(d)
+    return bool(clearance(sc.arm, sc.arm.start, sc.obstacles, 0.0).value >= 2 * R_C)
+
+
 def generate(family: str, seed: int) -> dict:
-    """A feasible scenario dict of ``family`` for ``seed`` (raises if none in ``MAX_TRIES`` draws)."""
+    """A feasible scenario dict of ``family`` for ``seed`` (raises if none in ``MAX_TRIES`` draws):
+    the arm tracks every target with no obstacles, and its start pose is clear (:func:`start_clear`)."""
     if family not in _GEN:
         raise ValueError(f"Expected a family in {FAMILIES}, got {family!r}")
     rng = np.random.default_rng([FAMILIES.index(family), int(seed)])
@@ -195,6 +209,6 @@ def generate(family: str, seed: int) -> dict:
             ok, free = feasible(d)
         else:
             ok = free.reached == len(d["targets"])
-        if ok:
+        if ok and d["obstacles"] and start_clear(d):
             return d
     raise RuntimeError(f"no feasible {family} scene for seed {seed} in {MAX_TRIES} draws")
