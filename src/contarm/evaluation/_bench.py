@@ -75,24 +75,40 @@ def metrics(result, scenario) -> dict[str, Any]:
     }
 
 
-def scenario_for(family: str, seed: int, variant: str):
+def scenario_for(family: str, seed: int, variant: str, base: dict | None = None):
+    import copy
+
     from ..scenarios import Scenario
 
-    d = generate(family, seed)
+    d = copy.deepcopy(base) if base is not None else generate(family, seed)
     sens, ctrl = VARIANTS[variant]
     d["sensing"] = {**d.get("sensing", {}), **sens}
     d["controller"] = {**d.get("controller", {}), **ctrl}
     return Scenario.from_dict(d)
 
 
-def run_task(task: tuple[str, int, str]) -> dict[str, Any]:
-    """Plan one ``(family, seed, variant)`` and return its row."""
+def run_task(task: tuple[str, int, str], base: dict | None = None) -> dict[str, Any]:
+    """Plan one ``(family, seed, variant)`` and return its row (``base``: the scene, if generated)."""
     from ..planning import plan
 
     family, seed, variant = task
-    sc = scenario_for(family, seed, variant)
+    sc = scenario_for(family, seed, variant, base)
     res = plan(sc, timing=True)
     return {"family": family, "seed": int(seed), "variant": variant, **metrics(res, sc)}
+
+
+def run_scene(tasks: list[tuple[str, int, str]]) -> list[dict[str, Any]]:
+    """All the variants of one scene: the scene is generated once."""
+    family, seed, _ = tasks[0]
+    base = generate(family, seed)
+    return [run_task(t, base) for t in tasks]
+
+
+def _by_scene(tasks):
+    groups: dict[tuple[str, int], list] = {}
+    for t in tasks:
+        groups.setdefault((t[0], t[1]), []).append(t)
+    return list(groups.values())
 
 
 def tasks_for(suite: str, families=FAMILIES, seeds: int | None = None, variants=None) -> list[tuple[str, int, str]]:
@@ -119,30 +135,31 @@ def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -
     """Run tasks locally (a process pool of ``workers``, default the cores) or on the Dask cluster
     at ``scheduler`` (``tcp://host:port``); rows come back sorted by task."""
     t0 = time.perf_counter()
+    groups = _by_scene(tasks)
     total = len(tasks)
     rows: list[dict[str, Any]] = []
     if scheduler:
         from dask.distributed import Client, as_completed
 
         with Client(scheduler, timeout="30s") as client:
-            futures = client.map(run_task, tasks, pure=False)
-            for i, fut in enumerate(as_completed(futures), 1):
-                rows.append(fut.result())
-                _progress(i, total, t0)
+            futures = client.map(run_scene, groups, pure=False)
+            for fut in as_completed(futures):
+                rows.extend(fut.result())
+                _progress(len(rows), total, t0)
     else:
         workers = workers or os.cpu_count() or 1
         if workers <= 1:
-            for i, task in enumerate(tasks, 1):
-                rows.append(run_task(task))
-                _progress(i, total, t0)
+            for g in groups:
+                rows.extend(run_scene(g))
+                _progress(len(rows), total, t0)
         else:
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             with ProcessPoolExecutor(max_workers=workers) as ex:
-                futs = [ex.submit(run_task, t) for t in tasks]
-                for i, fut in enumerate(as_completed(futs), 1):
-                    rows.append(fut.result())
-                    _progress(i, total, t0)
+                futs = [ex.submit(run_scene, g) for g in groups]
+                for fut in as_completed(futs):
+                    rows.extend(fut.result())
+                    _progress(len(rows), total, t0)
     order = {t: i for i, t in enumerate(tasks)}
     rows.sort(key=lambda r: order[(r["family"], r["seed"], r["variant"])])
     return rows

@@ -152,7 +152,7 @@ def _cloud(rng, seed):
     dmin = np.min(np.linalg.norm(pts[:, None, :] - targets[None], axis=2), axis=1)
     start_bb = arm.backbone(arm.start, 61)
     dstart = np.min(np.linalg.norm(pts[:, None, :] - start_bb[None], axis=2), axis=1)
-    pts = pts[(dmin > 2 * R_C) & (dstart > 2 * R_C)]
+    pts = pts[(dmin > 2 * R_C) & (dstart > 2 * R_C + 0.01)]  # margin: the backbone is sampled
     d["obstacles"] = [{"type": "points", "points": np.round(pts, 6).tolist()}]
     return d, free
 
@@ -189,6 +189,10 @@ def _moving(rng, seed):
 _GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving}
 
 
+def _nonempty(o: dict) -> bool:
+    return o["type"] != "points" or len(o["points"]) > 0
+
+
 def start_clear(d: dict) -> bool:
     """Whether the start pose is at least ``2 r_c`` from every obstacle at ``t = 0``."""
     from ..world import clearance
@@ -209,6 +213,6 @@ def generate(family: str, seed: int) -> dict:
             ok, free = feasible(d)
         else:
             ok = free.reached == len(d["targets"])
-        if ok and d["obstacles"] and start_clear(d):
+        if ok and d["obstacles"] and all(_nonempty(o) for o in d["obstacles"]) and start_clear(d):
             return d
     raise RuntimeError(f"no feasible {family} scene for seed {seed} in {MAX_TRIES} draws")
