@@ -68,6 +68,17 @@ def _line_targets(rng) -> np.ndarray:
     return p0[None] + 0.25 * u[:, None] * v[None]
 
 
+def _line_scene(rng, name: str):
+    """A line of targets, its scene dict, the obstacle-free run and the arm (``None`` when the
+    targets cannot be tracked: the caller draws again)."""
+    from ..kinematics import Arm
+
+    targets = _line_targets(rng)
+    d = _base(name, targets)
+    ok, free = feasible(d)
+    return targets, d, free, (Arm.paper() if ok else None)
+
+
 def _tube(rng, seed):
     from ..world import Tube
 
@@ -100,14 +111,9 @@ def _near_targets(p, targets, margin):
 
 
 def _spheres(rng, seed):
-    targets = _line_targets(rng)
-    d = _base(f"spheres-{seed}", targets)
-    ok, free = feasible(d)
-    if not ok:
+    targets, d, free, arm = _line_scene(rng, f"spheres-{seed}")
+    if arm is None:
         return d, free
-    from ..kinematics import Arm
-
-    arm = Arm.paper()
     start_bb = arm.backbone(arm.start, 61)
     k = int(rng.integers(2, 9))
     obs = []
@@ -129,14 +135,9 @@ def _spheres(rng, seed):
 
 
 def _cloud(rng, seed):
-    targets = _line_targets(rng)
-    d = _base(f"cloud-{seed}", targets)
-    ok, free = feasible(d)
-    if not ok:
+    targets, d, free, arm = _line_scene(rng, f"cloud-{seed}")
+    if arm is None:
         return d, free
-    from ..kinematics import Arm
-
-    arm = Arm.paper()
     i = int(rng.integers(len(free.t) // 3, len(free.t)))
     s = rng.uniform(1.2, 2.6)
     T = arm.transform(free.q[i], s)
@@ -158,14 +159,9 @@ def _cloud(rng, seed):
 
 
 def _moving(rng, seed):
-    targets = _line_targets(rng)
-    d = _base(f"moving-{seed}", targets)
-    ok, free = feasible(d)
-    if not ok:
+    targets, d, free, arm = _line_scene(rng, f"moving-{seed}")
+    if arm is None:
         return d, free
-    from ..kinematics import Arm
-
-    arm = Arm.paper()
     obs = []
     for _ in range(int(rng.integers(1, 4))):
         i = int(rng.uniform(0.2, 0.8) * (len(free.t) - 1))
