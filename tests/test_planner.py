@@ -58,7 +58,6 @@ def test_distance_law_meets_feasible_rows():
 
 
 def test_saturation_holds_bounds_and_keeps_tip_task():
-    rng = np.random.default_rng(3)
     arm = contarm.Arm.paper()
     q = 0.5 * (arm.lower + arm.upper)
     q[6:9] = arm.upper[6:9]  # the top section at full extension, z at its floor (NOTES 1)
@@ -79,7 +78,6 @@ def test_saturation_holds_bounds_and_keeps_tip_task():
     # plain clipping of the unconstrained solution would not
     qd_free = solve(v_e, winv, np.zeros((0, 3)))
     assert np.linalg.norm(J_e @ np.clip(qd_free, lo, hi) - v_e) > 1e-3
-    _ = rng
 
 
 # ------------------------------------------------------- paper scenarios

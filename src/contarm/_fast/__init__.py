@@ -31,18 +31,7 @@ class FastBackend:
         arm, s, c = scenario.arm, scenario.sensing, scenario.controller
         pa = pack_arm(arm)
         self.pa = pa
-        self.A = (
-            pa.L0,
-            pa.r,
-            pa.offsets,
-            pa.base_idx,
-            pa.model,
-            pa.coef,
-            pa.lower,
-            pa.upper,
-            pa.body_radius,
-            pa.seg_len_max,
-        )
+        self.A = pa.kernel_args
         self.W = pack_world(scenario.obstacles, float(s["range"]))
         if s["mode"] == "bands":
             from ..sensing import band_arc_parameters

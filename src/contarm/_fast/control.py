@@ -153,20 +153,17 @@ def clearance(q, t, A, W, samples_per_section):
         if D[ob, i0] < D[best_k, i0]:
             best_k = ob
     for ob in range(nob):
+        # intervals whose Lipschitz bound (this obstacle's and all obstacles') may beat the best
+        sel = np.empty(m - 1, dtype=np.int64)
         cnt = 0
         for i in range(m - 1):
             if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v - ACC and 0.5 * (f[i] + f[i + 1] - h) < best_v - ACC:
+                sel[cnt] = i
                 cnt += 1
         if cnt == 0:
             continue
-        lo = np.empty(cnt)
-        hi = np.empty(cnt)
-        c = 0
-        for i in range(m - 1):
-            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v - ACC and 0.5 * (f[i] + f[i + 1] - h) < best_v - ACC:
-                lo[c] = s[i]
-                hi[c] = s[i + 1]
-                c += 1
+        lo = s[sel[:cnt]]
+        hi = s[sel[:cnt] + 1]
         xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), A[9], 5, 8, ACC)
         j = 0
         for r in range(1, cnt):

@@ -41,6 +41,13 @@ class PackedArm:
     body_radius: float
     seg_len_max: float  # largest section length (m): rest length + upper extension
 
+    @property
+    def kernel_args(self) -> tuple:
+        """The arm as the kernels take it: ``(L0, r, offsets, base_idx, model, coef, lower, upper,
+        body_radius, seg_len_max)``; the first six are :func:`kinematics`' arm arguments."""
+        return (self.L0, self.r, self.offsets, self.base_idx, self.model, self.coef, self.lower, self.upper,
+                self.body_radius, self.seg_len_max)  # fmt: skip
+
 
 def pack_arm(arm) -> PackedArm:
     n = arm.n_sections
@@ -213,6 +220,17 @@ def section(L, a, b, xi, r, model, coef, T, dT, want):
 
 
 @njit(cache=True)
+def _base_twist(Gc, w0, w1, w2, z):
+    """The spatial derivative of a base rotation about axis ``w`` through ``(0, 0, z)``:
+    ``[skew(w), -w x (0, 0, z)]`` into ``Gc (3, 4)``."""
+    Gc[0, 1], Gc[0, 2] = -w2, w1
+    Gc[1, 0], Gc[1, 2] = w2, -w0
+    Gc[2, 0], Gc[2, 1] = -w1, w0
+    Gc[0, 3] = -(w1 * z)
+    Gc[1, 3] = w0 * z
+
+
+@njit(cache=True)
 def _inv4(T, rigid, out):
     if rigid:
         for i in range(3):
@@ -266,22 +284,9 @@ def kinematics(q, s, L0, r, offsets, base_idx, model, coef, T_out, J_out, want):
     if want:
         # base joints: G = dTb Tb^-1 (a twist): alpha about x through (0,0,z); beta about Rx e_y; z along e_z
         if base_idx[0] >= 0:
-            w0, w1, w2 = 1.0, 0.0, 0.0
-            c = base_idx[0]
-            G[c, 0, 1], G[c, 0, 2] = -w2, w1
-            G[c, 1, 0], G[c, 1, 2] = w2, -w0
-            G[c, 2, 0], G[c, 2, 1] = -w1, w0
-            # v = -w x (0, 0, z)
-            G[c, 0, 3] = -(w1 * z)
-            G[c, 1, 3] = w0 * z
+            _base_twist(G[base_idx[0]], 1.0, 0.0, 0.0, z)
         if base_idx[1] >= 0:
-            w0, w1, w2 = 0.0, ca, sa
-            c = base_idx[1]
-            G[c, 0, 1], G[c, 0, 2] = -w2, w1
-            G[c, 1, 0], G[c, 1, 2] = w2, -w0
-            G[c, 2, 0], G[c, 2, 1] = -w1, w0
-            G[c, 0, 3] = -(w1 * z)
-            G[c, 1, 3] = w0 * z
+            _base_twist(G[base_idx[1]], 0.0, ca, sa, z)
         if base_idx[2] >= 0:
             G[base_idx[2], 2, 3] = 1.0
         Ti = np.empty((4, 4))
@@ -344,19 +349,7 @@ def evaluate(pa: PackedArm, q, s, want_jacobian: bool = True):
     s = np.ascontiguousarray(s, dtype=np.float64)
     T = np.empty((len(s), 4, 4))
     J = np.empty((len(s), 6, pa.dof)) if want_jacobian else np.empty((0, 6, pa.dof))
-    kinematics(
-        np.ascontiguousarray(q, dtype=np.float64),
-        s,
-        pa.L0,
-        pa.r,
-        pa.offsets,
-        pa.base_idx,
-        pa.model,
-        pa.coef,
-        T,
-        J,
-        want_jacobian,
-    )
+    kinematics(np.ascontiguousarray(q, dtype=np.float64), s, *pa.kernel_args[:6], T, J, want_jacobian)
     return T, J
 
 

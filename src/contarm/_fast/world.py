@@ -247,35 +247,6 @@ def sphere_velocity(W, i, t, out):
 
 
 @njit(cache=True)
-def grid_nearest(W, st, x0, x1, x2):
-    """Nearest point of point set ``st`` to ``x``: (distance, point index)."""
-    pts, origin, h, dims = W[16], W[18][st], W[19][st], W[20][st]
-    start, idx, coff = W[22], W[23], W[21][st]
-    c0 = int(math.floor((x0 - origin[0]) / h))
-    c1 = int(math.floor((x1 - origin[1]) / h))
-    c2 = int(math.floor((x2 - origin[2]) / h))
-    best, bi = np.inf, -1
-    kmax = max(abs(c0) + dims[0], abs(c1) + dims[1], abs(c2) + dims[2]) + 1
-    for k in range(kmax + 1):
-        for i in range(max(c0 - k, 0), min(c0 + k, dims[0] - 1) + 1):
-            for j in range(max(c1 - k, 0), min(c1 + k, dims[1] - 1) + 1):
-                edge_ij = abs(i - c0) == k or abs(j - c1) == k
-                for l in range(max(c2 - k, 0), min(c2 + k, dims[2] - 1) + 1):
-                    if not edge_ij and abs(l - c2) != k:
-                        continue
-                    cell = (i * dims[1] + j) * dims[2] + l
-                    for p in range(start[coff + cell], start[coff + cell + 1]):
-                        q = idx[p]
-                        d0, d1, d2 = x0 - pts[q, 0], x1 - pts[q, 1], x2 - pts[q, 2]
-                        d = d0 * d0 + d1 * d1 + d2 * d2
-                        if d < best or (d == best and q < bi):
-                            best, bi = d, q
-        if bi >= 0 and math.sqrt(best) <= k * h:
-            break
-    return math.sqrt(best), bi
-
-
-@njit(cache=True)
 def kd_nearest(W, st, x0, x1, x2):
     """Nearest point of point set ``st`` to ``x`` through its KD-tree: (distance, point index);
     equally near points go to the lowest index."""
