@@ -18,9 +18,11 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .._input import MAX_SCENARIO_BYTES, InputError, load_yaml, read_input_file, read_points_file
 from ..kinematics import Arm
 from ..world import Points, Sphere, Tube
 from ._schema import CONTROLLER_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
+from ._semantic import check_semantics
 
 
 class ScenarioError(ValueError):
@@ -54,19 +56,44 @@ def _path_str(path) -> str:
     return out
 
 
+MAX_NESTING = 64
+
+
 def _check_finite(obj, path=()):
-    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+    """Numbers finite and ints of a sane size, keys text, text without lone surrogates, nesting
+    bounded (a dict from Python may be anything: deep, recursive, of any key type)."""
+    if len(path) > MAX_NESTING:
+        raise ScenarioError(f"nested deeper than {MAX_NESTING} levels", _path_str(path[:8]) + "...")
+    if isinstance(obj, bool) or obj is None:
         return
-    if isinstance(obj, (int, float)):
+    if isinstance(obj, str):
+        try:
+            obj.encode("utf-8")
+        except UnicodeEncodeError:
+            raise ScenarioError("expected text, got a lone surrogate character", _path_str(path)) from None
+        return
+    if isinstance(obj, int):
+        if abs(obj) > 2**53:
+            raise ScenarioError(f"expected a number of sane size, got an integer of {len(str(abs(obj)))} digits",
+                                _path_str(path))  # fmt: skip
+        return
+    if isinstance(obj, float):
         if not math.isfinite(obj):
             raise ScenarioError(f"expected a finite number, got {obj}", _path_str(path))
         return
     if isinstance(obj, dict):
         for k, v in obj.items():
+            if not isinstance(k, str):
+                raise ScenarioError(f"expected text keys, got {k!r}", _path_str(path))
+            _check_finite(k, (*path, "<key>"))
             _check_finite(v, (*path, k))
     elif isinstance(obj, (list, tuple)):
         for i, v in enumerate(obj):
             _check_finite(v, (*path, i))
+    elif isinstance(obj, (np.floating, np.integer)):
+        _check_finite(obj.item(), path)
+    else:
+        raise ScenarioError(f"expected numbers, text, lists or mappings, got {type(obj).__name__}", _path_str(path))
 
 
 def validate_dict(d: Any) -> None:
@@ -74,7 +101,8 @@ def validate_dict(d: Any) -> None:
     import jsonschema
 
     if not isinstance(d, dict):
-        raise ScenarioError(f"expected a mapping at the top level, got {type(d).__name__}")
+        kind = {list: "a list", str: "text", int: "a number", float: "a number"}.get(type(d), type(d).__name__)
+        raise ScenarioError(f"expected a mapping (key: value lines) at the top level, got {kind}")
     _check_finite(d)
     validator = jsonschema.Draft202012Validator(SCENARIO_SCHEMA)
     errors = sorted(validator.iter_errors(d), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
@@ -214,7 +242,7 @@ class Scenario:
                         float(a.get("max_speed", 0.05)),
                     )
                 )
-        return cls(
+        sc = cls(
             arm=arm,
             targets=np.asarray(d["targets"], dtype=float),
             obstacles=obstacles,
@@ -225,6 +253,8 @@ class Scenario:
             description=d.get("description", ""),
             source=source,
         )
+        check_semantics(sc)
+        return sc
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {"name": self.name}
@@ -255,16 +285,9 @@ def _make_obstacle(ob: dict, base_dir: Path, path: str):
             if not full.exists():
                 raise ScenarioError(f"points file not found: {full}", f"{path}.file")
             try:
-                if full.suffix == ".npy":
-                    pts = np.load(full)
-                elif full.suffix == ".csv":
-                    pts = np.loadtxt(full, delimiter=",", ndmin=2)
-                else:
-                    raise ScenarioError(f"expected a .npy or .csv file, got {full.name}", f"{path}.file")
-            except ScenarioError:
-                raise
-            except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-                raise ScenarioError(f"cannot read points file {full}: {e}", f"{path}.file") from None
+                pts = read_points_file(full)
+            except InputError as e:
+                raise ScenarioError(f"{full}: {e}", f"{path}.file") from None
             return Points(pts, source=ob["file"])
         return Points(ob["points"])
     if kind == "sphere":
@@ -289,11 +312,14 @@ def load_scenario(path: str | Path) -> Scenario:
     if not p.exists():
         raise ScenarioError(f"no such file (and not a built-in scenario: {', '.join(BUILTIN)})", source=str(path))
     try:
-        d = yaml.safe_load(p.read_text())
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"cannot read: {e}", source=str(path)) from None
-    except yaml.YAMLError as e:
-        raise ScenarioError(f"not valid YAML: {str(e).splitlines()[0]}", source=str(path)) from None
+        d = load_yaml(read_input_file(p, MAX_SCENARIO_BYTES))
+    except InputError as e:
+        msg = str(e)
+        if msg[:1].isdigit():  # "line:column: reason"
+            raise ScenarioError(f"{path}:{msg}") from None
+        raise ScenarioError(msg, source=str(path)) from None
+    if d is None:
+        raise ScenarioError("empty file: expected a scenario (a mapping with at least arm and targets)", source=str(path))
     return Scenario.from_dict(d, base_dir=p.parent, source=str(path))
 
 

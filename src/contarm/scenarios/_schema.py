@@ -6,12 +6,72 @@ from __future__ import annotations
 import math
 from typing import Any
 
-NUM = {"type": "number"}
-POS = {"type": "number", "exclusiveMinimum": 0}
-NONNEG = {"type": "number", "minimum": 0}
-VEC3 = {"type": "array", "items": NUM, "minItems": 3, "maxItems": 3}
-RANGE = {"type": "array", "items": NUM, "minItems": 2, "maxItems": 2}
-POINTS = {"type": "array", "items": VEC3, "minItems": 1}
+#: Bounds on every count, size and magnitude of a scenario (also shown by ``contarm schema``).
+#: They keep the cost of a scenario bounded by its declared sizes; the values are far beyond
+#: any arm or scene this project is meant for.
+LIMITS: dict[str, Any] = {
+    "coordinate": 1000.0,  # m: |x|, |y|, |z| of any point, centre, target, base z
+    "length": 10.0,  # m: rest lengths, extensions, distances of the controller and sensing
+    "radius": 100.0,  # m: spheres, tubes, attractors
+    "sections": 20,
+    "modal_order": 40,
+    "bands": 64,
+    "sensors_per_band": 64,
+    "samples": 1024,  # samples_per_section, clearance_samples
+    "obstacles": 1000,
+    "attractors": 100,
+    "targets": 10000,
+    "points": 100000,  # inline points of one obstacle (larger sets: a points file)
+    "polyline": 10000,  # tube centerline vertices, sphere path waypoints
+    "ring_points": 256,
+    "steps": 1000000,  # max_steps_per_target
+    "stall_window": 10000,
+    "restarts": 100,
+    "gain": 1000.0,  # 1/s, and the damping
+    "speed": 100.0,  # m/s
+    "weight": 1e6,
+    "time": 1e6,  # s: sphere path times
+    "text": 200,  # characters of a name
+}
+L = LIMITS
+
+
+def _num(lo=None, hi=None, exclusive_lo: bool = False) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "number"}
+    if lo is not None:
+        out["exclusiveMinimum" if exclusive_lo else "minimum"] = lo
+    if hi is not None:
+        out["maximum"] = hi
+    return out
+
+
+def _int(lo: int, hi: int) -> dict[str, Any]:
+    return {"type": "integer", "minimum": lo, "maximum": hi}
+
+
+def _list(items, lo: int = 0, hi: int | None = None) -> dict[str, Any]:
+    out: dict[str, Any] = {"type": "array", "items": items}
+    if lo:
+        out["minItems"] = lo
+    if hi is not None:
+        out["maxItems"] = hi
+    return out
+
+
+COORD = _num(-L["coordinate"], L["coordinate"])
+NUM = COORD
+POS = _num(0, L["length"], exclusive_lo=True)  # a positive distance (m)
+NONNEG = _num(0, L["length"])
+RADIUS = _num(0, L["radius"], exclusive_lo=True)
+GAIN = _num(0, L["gain"], exclusive_lo=True)
+SPEED = _num(0, L["speed"], exclusive_lo=True)
+VEC3 = {"type": "array", "items": COORD, "minItems": 3, "maxItems": 3}
+RANGE = {"type": "array", "items": COORD, "minItems": 2, "maxItems": 2}
+LEN_RANGE = {"type": "array", "items": _num(-L["length"], L["length"]), "minItems": 2, "maxItems": 2}
+ANGLE_RANGE = {"type": "array", "items": _num(-2 * math.pi, 2 * math.pi), "minItems": 2, "maxItems": 2}
+POINTS = _list(VEC3, 1, L["points"])
+ROW4 = {"type": "array", "items": COORD, "minItems": 4, "maxItems": 4}
+MATRIX4 = {"type": "array", "items": ROW4, "minItems": 4, "maxItems": 4}
 
 SENSING_DEFAULTS: dict[str, Any] = {
     "mode": "bands",
@@ -52,20 +112,20 @@ ARM_SCHEMA = {
     "type": "object",
     "additionalProperties": False,
     "properties": {
-        "sections": {"type": "integer", "minimum": 1},
-        "rest_length": {"oneOf": [POS, {"type": "array", "items": POS, "minItems": 1}]},
-        "actuator_radius": {"oneOf": [POS, {"type": "array", "items": POS, "minItems": 1}]},
-        "extension": {"oneOf": [RANGE, {"type": "array", "items": RANGE, "minItems": 1}]},
+        "sections": _int(1, L["sections"]),
+        "rest_length": {"oneOf": [POS, _list(POS, 1, L["sections"])]},
+        "actuator_radius": {"oneOf": [POS, _list(POS, 1, L["sections"])]},
+        "extension": {"oneOf": [LEN_RANGE, _list(LEN_RANGE, 1, L["sections"])]},
         "body_radius": NONNEG,
         "model": {"enum": ["exact", "modal"]},
-        "modal_order": {"type": "integer", "minimum": 0, "multipleOf": 2},
+        "modal_order": {**_int(0, L["modal_order"]), "multipleOf": 2},
         "base": {
             "type": "object",
             "additionalProperties": False,
-            "properties": {"alpha": RANGE, "beta": RANGE, "z": RANGE},
+            "properties": {"alpha": ANGLE_RANGE, "beta": ANGLE_RANGE, "z": RANGE},
         },
-        "offsets": {"type": "array"},
-        "start": {"type": "array", "items": NUM},
+        "offsets": _list(MATRIX4, 0, L["sections"] - 1),
+        "start": _list(COORD, 0, 3 * L["sections"] + 3),
     },
 }
 
@@ -74,13 +134,13 @@ SENSING_SCHEMA = {
     "additionalProperties": False,
     "properties": {
         "mode": {"enum": ["bands", "ideal"]},
-        "bands": {"type": "integer", "minimum": 1},
-        "sensors_per_band": {"type": "integer", "minimum": 1},
+        "bands": _int(1, L["bands"]),
+        "sensors_per_band": _int(1, L["sensors_per_band"]),
         "range": POS,
         "fov": {"oneOf": [{"type": "null"}, {"type": "number", "exclusiveMinimum": 0, "maximum": 2 * math.pi}]},
         "tip_band": {"type": "boolean"},
         "estimate_velocity": {"type": "boolean"},
-        "samples_per_section": {"type": "integer", "minimum": 2},
+        "samples_per_section": _int(2, L["samples"]),
         "merge": NONNEG,
     },
 }
@@ -91,24 +151,29 @@ CONTROLLER_SCHEMA = {
     "properties": {
         "critical_distance": POS,
         "collision_distance": NONNEG,
-        "repel_gain": NONNEG,
+        "repel_gain": _num(0, L["gain"]),
         "tolerance": POS,
         "avoidance": {"type": "boolean"},
         "law": {"enum": ["paper", "chiaverini", "distance"]},
-        "tip_gain": POS,
-        "max_tip_speed": POS,
-        "repel_speed": NONNEG,
+        "tip_gain": GAIN,
+        "max_tip_speed": SPEED,
+        "repel_speed": _num(0, L["speed"]),
         "obstacle_velocity": {"type": "boolean"},
-        "dt": POS,
-        "weights": {"oneOf": [{"type": "null"}, {"type": "array", "items": POS}]},
-        "damping": NONNEG,
-        "max_steps_per_target": {"type": "integer", "minimum": 1},
-        "stall_window": {"type": "integer", "minimum": 2},
+        "dt": _num(0, 1.0, exclusive_lo=True),
+        "weights": {
+            "oneOf": [
+                {"type": "null"},
+                _list(_num(0, L["weight"], exclusive_lo=True), 0, 3 * L["sections"] + 3),
+            ]
+        },
+        "damping": _num(0, L["gain"]),
+        "max_steps_per_target": _int(1, L["steps"]),
+        "stall_window": _int(2, L["stall_window"]),
         "stall_progress": NONNEG,
         "recovery": {"type": "boolean"},
-        "max_restarts": {"type": "integer", "minimum": 0},
+        "max_restarts": _int(0, L["restarts"]),
         "detour_distance": POS,
-        "clearance_samples": {"type": "integer", "minimum": 4},
+        "clearance_samples": _int(4, L["samples"]),
     },
 }
 
@@ -121,7 +186,7 @@ OBSTACLE_SCHEMA = {
             "if": {"properties": {"type": {"const": "points"}}},
             "then": {
                 "additionalProperties": False,
-                "properties": {"type": {}, "points": POINTS, "file": {"type": "string"}},
+                "properties": {"type": {}, "points": POINTS, "file": {"type": "string", "maxLength": 4096}},
                 "oneOf": [{"required": ["points"]}, {"required": ["file"]}],
             },
         },
@@ -132,13 +197,16 @@ OBSTACLE_SCHEMA = {
                 "required": ["radius"],
                 "properties": {
                     "type": {},
-                    "radius": POS,
+                    "radius": RADIUS,
                     "center": VEC3,
                     "path": {
                         "type": "object",
                         "additionalProperties": False,
                         "required": ["times", "centers"],
-                        "properties": {"times": {"type": "array", "items": NUM, "minItems": 1}, "centers": POINTS},
+                        "properties": {
+                            "times": _list(_num(-L["time"], L["time"]), 1, L["polyline"]),
+                            "centers": _list(VEC3, 1, L["polyline"]),
+                        },
                     },
                 },
                 "oneOf": [{"required": ["center"]}, {"required": ["path"]}],
@@ -151,10 +219,10 @@ OBSTACLE_SCHEMA = {
                 "required": ["centerline", "radius"],
                 "properties": {
                     "type": {},
-                    "centerline": {"type": "array", "items": VEC3, "minItems": 2},
-                    "radius": POS,
-                    "ring_spacing": POS,
-                    "ring_points": {"type": "integer", "minimum": 1},
+                    "centerline": _list(VEC3, 2, L["polyline"]),
+                    "radius": RADIUS,
+                    "ring_spacing": _num(1e-4, L["radius"]),
+                    "ring_points": _int(1, L["ring_points"]),
                 },
             },
         },
@@ -168,7 +236,7 @@ ATTRACTOR_SCHEMA = {
             "type": "object",
             "additionalProperties": False,
             "required": ["center"],
-            "properties": {"center": VEC3, "radius": NONNEG, "gain": POS, "max_speed": POS},
+            "properties": {"center": VEC3, "radius": _num(0, L["radius"]), "gain": GAIN, "max_speed": SPEED},
         },
     ]
 }
@@ -176,17 +244,23 @@ ATTRACTOR_SCHEMA = {
 SCENARIO_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "contarm scenario",
+    "description": (
+        "A contarm scenario (SI units). Every count, size and magnitude is bounded (maximum, maxItems). "
+        "Files are capped too: a scenario file at 1 MiB, a points file at 32 MiB and 2,000,000 points; "
+        "YAML nesting at 32 levels, 100 aliases and 250,000 values with aliases expanded; duplicate keys "
+        "are errors. A tube has at most 1,000,000 wall-ring points."
+    ),
     "type": "object",
     "additionalProperties": False,
     "required": ["arm", "targets"],
     "properties": {
-        "name": {"type": "string"},
-        "description": {"type": "string"},
+        "name": {"type": "string", "maxLength": L["text"]},
+        "description": {"type": "string", "maxLength": 10000},
         "arm": ARM_SCHEMA,
         "sensing": SENSING_SCHEMA,
         "controller": CONTROLLER_SCHEMA,
-        "obstacles": {"type": "array", "items": OBSTACLE_SCHEMA},
-        "attractors": {"type": "array", "items": ATTRACTOR_SCHEMA},
-        "targets": {"type": "array", "items": VEC3, "minItems": 1},
+        "obstacles": _list(OBSTACLE_SCHEMA, 0, L["obstacles"]),
+        "attractors": _list(ATTRACTOR_SCHEMA, 0, L["attractors"]),
+        "targets": _list(VEC3, 1, L["targets"]),
     },
 }

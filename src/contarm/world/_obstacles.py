@@ -26,6 +26,11 @@ from .._checks import check_points, check_positive
 
 FloatArray = NDArray[np.float64]
 
+#: Most surface samples of a sphere (:meth:`Sphere.sensed_points`), whatever its radius.
+MAX_SPHERE_SAMPLES = 8192
+#: Most wall-ring points of a tube (its length / ring_spacing * ring_points).
+MAX_RING_POINTS = 1_000_000
+
 
 def _unit(v: FloatArray, fallback: FloatArray | None = None) -> FloatArray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -124,7 +129,8 @@ class Sphere:
         Timed path (s, m), piecewise linear, held at its ends; ``times``
         strictly increasing.  Give either ``center`` or ``times`` + ``centers``.
     sample_spacing : float
-        Spacing (m) of the surface points the sensors see.
+        Spacing (m) of the surface samples of :meth:`sensed_points` (a picture of the sphere: the
+        sensors read it exactly), at most :data:`MAX_SPHERE_SAMPLES` of them.
     """
 
     kind = "sphere"
@@ -147,7 +153,9 @@ class Sphere:
             if not np.all(np.isfinite(self.times)) or np.any(np.diff(self.times) <= 0):
                 raise ValueError(f"Expected path.times finite and strictly increasing, got {self.times.tolist()}")
         self.moving = len(self.times) > 1
-        n = max(64, int(np.ceil(4 * np.pi * self.radius**2 / sample_spacing**2)))
+        # the sensors read spheres exactly (sector_distances); the samples only picture the sphere,
+        # so their number is bounded whatever the radius (about sample_spacing apart up to a 5 cm radius)
+        n = int(min(max(64.0, np.ceil(4 * np.pi * self.radius**2 / sample_spacing**2)), MAX_SPHERE_SAMPLES))
         self._surface = self.radius * fibonacci_sphere(n)
         self._static_tree = None if self.moving else cKDTree(self._surface + self.centers[0])
 
@@ -264,6 +272,12 @@ class Tube:
         if isinstance(ring_points, bool) or int(ring_points) != ring_points or ring_points < 1:
             raise ValueError(f"Expected ring_points as an integer >= 1, got {ring_points!r}")
         self.ring_points = int(ring_points)
+        n_rings = float(np.sum(seg_len)) / self.ring_spacing + 2
+        if n_rings * self.ring_points > MAX_RING_POINTS:
+            raise ValueError(
+                f"Expected at most {MAX_RING_POINTS} wall-ring points (length / ring_spacing * ring_points), "
+                f"got about {n_rings * self.ring_points:.3g}: increase ring_spacing or reduce ring_points"
+            )
         self._a = c[:-1]
         self._seg = seg
         self._seg_len2 = seg_len**2
