@@ -178,7 +178,7 @@ def test_recovery_and_failure_paths_equal():
     # (2e-12 at step 318), then a stall is detected a few steps apart; the outcome agrees
     np.testing.assert_allclose(a.q[:300], b.q[:300], atol=1e-9)
     assert not a.success and not b.success and a.restarts == b.restarts
-    assert a.message.startswith("target 0 not reached") and b.message.startswith("target 0 not reached")
+    assert a.message.startswith("target 1 not reached") and b.message.startswith("target 1 not reached")
     assert abs(a.closest_distance - b.closest_distance) < 0.01
 
 

@@ -205,7 +205,7 @@ def test_unreachable_target_fails_clearly_with_closest_distance():
     tip_dist = np.linalg.norm(res.tip - [1.0, 0.0, 0.3], axis=1)
     assert res.closest_distance == pytest.approx(tip_dist.min())
     assert tip_dist[-1] == pytest.approx(tip_dist.min())  # ended at the closest pose
-    assert "target 0 not reached" in res.message and f"{res.closest_distance:.4f}" in res.message
+    assert "target 1 not reached" in res.message and f"{res.closest_distance:.4f}" in res.message
     assert res.summary()["closest_distance"] == pytest.approx(res.closest_distance)
 
 

@@ -121,6 +121,16 @@ class PlanResult:
         }
 
 
+def _failure_message(k: int, why: str, closest: float, row: int) -> str:
+    """The message of a run that gives up target ``k`` (0-based; messages number targets from 1).
+    The trajectory is cut at ``row``, the pose closest to the target."""
+    why = "not reached: stalled" if why == "stalled" else why
+    return (
+        f"target {k + 1} {why}, closest {closest:.4f} m; "
+        f"the trajectory ends at that pose (step {row})"
+    )
+
+
 class Planner:
     """Runs one scenario; holds the per-run state that the steps share."""
 
@@ -242,7 +252,7 @@ class Planner:
             weight[:k_obs] = alpha_n(det.distance, c["critical_distance"], self.r0)
             speed = alpha_o(det.distance, c["critical_distance"], c["repel_gain"]) * c["repel_speed"]
             if c["obstacle_velocity"]:
-                speed = speed + np.maximum(0.0, np.einsum("ij,ij->i", det.velocity, det.direction)) * (weight > 0)
+                speed = speed + np.maximum(0.0, np.einsum("ij,ij->i", det.velocity, det.direction)) * (weight[:k_obs] > 0)
             pk[:k_obs] = speed[:, None] * det.direction
         for j, (_, away, speed) in enumerate(att):
             u[k_obs + j] = -away
@@ -340,10 +350,10 @@ class Planner:
                         )
                     else:
                         failed = True
-                        message = f"target {k} not reached: stalled, closest {best[0]:.4f} m"
+                        message = _failure_message(k, "stalled", best[0], best[1])
                 if not failed and steps_k >= c["max_steps_per_target"]:
                     failed = True
-                    message = f"target {k} not reached in {steps_k} steps, closest {best[0]:.4f} m"
+                    message = _failure_message(k, f"not reached in {steps_k} steps", best[0], best[1])
                 if failed:
                     # end at the pose closest to the target
                     keep = best[1] + 1
@@ -483,9 +493,9 @@ class Planner:
                     continue
                 failed = True
                 if code == 2:
-                    message = f"target {k} not reached: stalled, closest {best[0]:.4f} m"
+                    message = _failure_message(k, "stalled", best[0], int(best[1]))
                 else:
-                    message = f"target {k} not reached in {steps_k} steps, closest {best[0]:.4f} m"
+                    message = _failure_message(k, f"not reached in {steps_k} steps", best[0], int(best[1]))
                 keep = int(best[1])
                 R[0] = keep
                 q, t = K[0][keep].copy(), float(K[1][keep])
