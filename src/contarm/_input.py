@@ -243,8 +243,12 @@ def load_yaml(data: bytes | str) -> Any:
         mark = e.problem_mark or e.context_mark
         reason = " ".join(x for x in (e.context, e.problem) if x) or "invalid"
         raise InputError(f"{_where(mark)}: not valid YAML: {reason}") from None
-    except yaml.YAMLError as e:  # ReaderError (control characters) and the like
-        raise InputError(f"not valid YAML: {' '.join(str(e).split())}") from None
+    except yaml.reader.ReaderError as e:  # a control character
+        line = text.count("\n", 0, e.position) + 1
+        col = e.position - (text.rfind("\n", 0, e.position) + 1) + 1
+        raise InputError(f"{line}:{col}: not valid YAML: a control character (#x{e.character:04x}) is not allowed") from None
+    except yaml.YAMLError as e:
+        raise InputError(f"not valid YAML: {' '.join(str(e).split())[:200]}") from None
     except (ValueError, TypeError, OverflowError) as e:  # a constructor's conversion failure
         raise InputError(f"not valid YAML: {' '.join(str(e).split())[:200]}") from None
     finally:

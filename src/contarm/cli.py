@@ -1,15 +1,20 @@
 """The ``contarm`` command line (SPEC section 5).
 
 Exit status: 0 success; 1 the plan failed (a target not reached, or a
-collision); 2 bad input (unreadable or invalid file, bad option), with a
-one-line message and no traceback.  Bad input is found before anything is
-written.
+collision); 2 bad input (unreadable or invalid file, bad option, an output path
+that cannot be written), one line naming the file and the field, and nothing
+written; 3 an internal error (a defect), one line ``internal error: ...``, the
+traceback only with ``--debug``; 130 interrupted (Ctrl-C), one line, the
+outputs as they were before the run.  Every output path is checked before any
+planning, and every output is staged and put in place together
+(:class:`contarm.io.OutputSet`).  A closed pipe on stdout ends the output quietly.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import math
+import os
 import sys
 from pathlib import Path
 
@@ -20,8 +25,17 @@ EXAMPLES = {
     "schema": "example:\n  contarm schema > contarm-scenario.schema.json",
     "plot-gains": "example:\n  contarm plot-gains -o gains.png --critical 0.025 --range 0.05",
     "bench": "example:\n  contarm bench --suite smoke --out out/bench\n  contarm bench --suite full --workers 2 --out out/full\n"
-    "  contarm bench --scheduler tcp://127.0.0.1:8786 --out out/dask",
+    "  contarm bench --scheduler tcp://127.0.0.1:8786 --out out/dask\n\n"
+    "DIR gets results.csv, summary.json, summary.md, success_rate.png and clearance.png\n"
+    "(the columns and fields are explained in docs/outputs.md).",
 }
+EXAMPLES["run"] += (
+    "\n\n--out DIR gets summary.json, trajectory.csv and trajectory.npz (docs/outputs.md);\n"
+    "the folder is replaced as a whole. Exit status: 0 success, 1 the plan failed,\n"
+    "2 bad input, 3 internal error, 130 interrupted."
+)
+MAX_SEEDS = 10000
+MAX_WORKERS = 256
 
 
 class _Parser(argparse.ArgumentParser):
@@ -30,13 +44,37 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _finite(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return v
+
+
 def _build() -> argparse.ArgumentParser:
-    p = _Parser(prog="contarm", description="Kinematics and reactive path planning of multisection continuum arms.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    from . import __version__
+
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an internal error")
+    p = _Parser(
+        prog="contarm",
+        description="Kinematics and reactive path planning of multisection continuum arms.",
+        epilog="Exit status: 0 success, 1 the plan failed, 2 bad input, 3 internal error, 130 interrupted.\n"
+        "Each command's --help shows an example.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"contarm {__version__}")
+    p.add_argument("--debug", action="store_true", help="show the traceback of an internal error")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     fmt = argparse.RawDescriptionHelpFormatter
-    r = sub.add_parser("run", help="plan a scenario", epilog=EXAMPLES["run"], formatter_class=fmt)
+    r = sub.add_parser("run", help="plan a scenario", epilog=EXAMPLES["run"], formatter_class=fmt, parents=[common])
     r.add_argument("scenario", help="a scenario YAML file or a built-in name (see `contarm list`)")
-    r.add_argument("--out", metavar="DIR", help="write summary.json and trajectory.csv into DIR")
+    r.add_argument(
+        "--out", metavar="DIR", help="write summary.json, trajectory.csv and trajectory.npz into DIR (replaced as a whole)"
+    )
     r.add_argument("--plot", metavar="FILE.png", help="write a picture of the plan")
     r.add_argument("--animate", metavar="FILE.gif|.mp4", help="write an animation of the plan")
     r.add_argument("--html", metavar="FILE.html", help="write a self-contained interactive 3-D viewer")
@@ -46,31 +84,41 @@ def _build() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     e = sub.add_parser(
-        "example", help="write a built-in scenario as YAML", epilog=EXAMPLES["example"], formatter_class=fmt
-    )
+        "example", help="write a built-in scenario as YAML", epilog=EXAMPLES["example"], formatter_class=fmt,
+        parents=[common],
+    )  # fmt: skip
     e.add_argument("name")
     e.add_argument("-o", "--output", metavar="FILE", help="file to write (default: stdout)")
-    sub.add_parser("list", help="list the built-in scenarios", epilog=EXAMPLES["list"], formatter_class=fmt)
-    sub.add_parser("schema", help="print the scenario JSON Schema", epilog=EXAMPLES["schema"], formatter_class=fmt)
+    sub.add_parser(
+        "list", help="list the built-in scenarios", epilog=EXAMPLES["list"], formatter_class=fmt, parents=[common]
+    )
+    sub.add_parser(
+        "schema", help="print the scenario JSON Schema (with every limit)", epilog=EXAMPLES["schema"],
+        formatter_class=fmt, parents=[common],
+    )  # fmt: skip
     g = sub.add_parser(
         "plot-gains",
         help="plot the gains of eqs. 8-9 (paper Fig. 6)",
         epilog=EXAMPLES["plot-gains"],
         formatter_class=fmt,
+        parents=[common],
     )
     g.add_argument("-o", "--output", metavar="FILE.png", default="gains.png")
-    g.add_argument("--critical", type=float, default=0.025, help="r_c (m)")
-    g.add_argument("--range", type=float, default=0.05, help="r_0 (m)")
-    g.add_argument("--collision", type=float, default=0.005, help="r_s (m)")
-    g.add_argument("--gain", type=float, default=2.0, help="k_2")
+    g.add_argument("--critical", type=_finite, default=0.025, help="r_c (m)")
+    g.add_argument("--range", type=_finite, default=0.05, help="r_0 (m)")
+    g.add_argument("--collision", type=_finite, default=0.005, help="r_s (m)")
+    g.add_argument("--gain", type=_finite, default=2.0, help="k_2 (>= 0)")
     b = sub.add_parser(
-        "bench", help="evaluation sweep over randomised scene families", epilog=EXAMPLES["bench"], formatter_class=fmt
-    )
+        "bench", help="evaluation sweep over randomised scene families", epilog=EXAMPLES["bench"], formatter_class=fmt,
+        parents=[common],
+    )  # fmt: skip
     b.add_argument("--suite", choices=("smoke", "full"), default="smoke")
     b.add_argument("--out", metavar="DIR", default="out/bench")
-    b.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    b.add_argument(
+        "--workers", type=int, default=None, help=f"local worker processes, 1-{MAX_WORKERS} (default: the cores)"
+    )
     b.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster (tcp://HOST:PORT)")
-    b.add_argument("--seeds", type=int, default=None, help="scenes per family (default: the suite's)")
+    b.add_argument("--seeds", type=int, default=None, help=f"scenes per family, 1-{MAX_SEEDS} (default: the suite's)")
     b.add_argument("--families", default=None, help="comma-separated subset of the families")
     return p
 
@@ -100,126 +148,242 @@ class _Progress:
             sys.stderr.flush()
 
 
+def _one_line(msg: str) -> str:
+    return " ".join(str(msg).split())
+
+
 def _bad(msg: str) -> int:
-    sys.stderr.write(f"contarm: error: {msg}\n")
+    sys.stderr.write(f"contarm: error: {_one_line(msg)}\n")
     return 2
 
 
-def _run(args) -> int:
-    from .io import write_outputs
-    from .planning import plan
-    from .scenarios import ScenarioError, load_scenario
+def _silence_stdout() -> None:
+    """After a closed pipe: send the rest of stdout (and the interpreter's final flush) nowhere."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.stdout.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
+    sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - lives until exit
+
+
+def _print(text: str = "", end: str = "\n") -> None:
+    """Write to stdout; a reader that has gone away (``| head``) ends the output quietly."""
+    try:
+        sys.stdout.write(text + end)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _silence_stdout()
+
+
+class _FrameProgress:
+    """``writing FILE: frame i/n`` on stderr while an animation is written (terminals only)."""
+
+    def __init__(self, path) -> None:
+        self.path = path
+
+    def __call__(self, i: int, n: int) -> None:
+        sys.stderr.write(f"\rwriting {self.path}: frame {i}/{n}")
+        if i >= n:
+            sys.stderr.write("\r" + " " * 79 + "\r")
+        sys.stderr.flush()
+
+
+def _check_run_outputs(args):
+    """Every output path of ``run``, validated before anything is planned."""
+    from .io import OUTPUT_NAMES, OutputPathError, check_output_dir, check_output_file
 
     if args.plot and Path(args.plot).suffix.lower() != ".png":
-        return _bad(f"--plot: expected a .png file, got {args.plot!r}")
+        raise OutputPathError(f"--plot: expected a .png file, got {args.plot!r}")
     if args.animate and Path(args.animate).suffix.lower() not in (".gif", ".mp4"):
-        return _bad(f"--animate: expected a .gif or .mp4 file, got {args.animate!r}")
+        raise OutputPathError(f"--animate: expected a .gif or .mp4 file, got {args.animate!r}")
     if args.html and Path(args.html).suffix.lower() != ".html":
-        return _bad(f"--html: expected a .html file, got {args.html!r}")
-    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-        return _bad(f"--out: expected a directory, got the file {args.out!r}")
-    try:
-        sc = load_scenario(args.scenario)
-    except ScenarioError as e:
-        return _bad(str(e))
-    bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
+        raise OutputPathError(f"--html: expected a .html file, got {args.html!r}")
+    out = check_output_dir(args.out, "--out", OUTPUT_NAMES) if args.out else None
+    files = {}
+    for opt in ("plot", "animate", "html"):
+        value = getattr(args, opt)
+        if not value:
+            continue
+        p = check_output_file(value, f"--{opt}")
+        if out is not None and (p == out or out in p.parents):
+            raise OutputPathError(f"--{opt}: {value} lies inside --out {args.out}, which is replaced as a whole")
+        if p in files.values():
+            raise OutputPathError(f"--{opt}: {value} is also given to another option")
+        files[opt] = p
+    return out, files
+
+
+def _run(args) -> int:
+    from .io import OutputSet, dumps_json, write_outputs
+    from .planning import plan
+    from .scenarios import load_scenario
+    from .scenarios._semantic import reach_warnings
+
+    out, files = _check_run_outputs(args)
+    sc = load_scenario(args.scenario)
+    if not args.quiet:
+        for w in reach_warnings(sc):
+            sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")
+    tty = sys.stderr.isatty() and not args.quiet and not args.json
+    bar = _Progress(sc.name) if tty else None
     try:
         res = plan(sc, progress=bar, backend=args.backend)
     finally:
         if bar is not None:
             bar.close()
-    if args.out:
-        write_outputs(res, args.out, sc.arm)
-    if args.plot:
-        from .viz import plot_result
+    with OutputSet() as staged:
+        if out is not None:
+            write_outputs(res, staged.folder(out), sc.arm)
+        if "plot" in files:
+            from .viz import plot_result
 
-        plot_result(res, sc, args.plot)
-    if args.animate:
-        from .viz import animate_result
+            plot_result(res, sc, staged.file(files["plot"]))
+        if "animate" in files:
+            from .viz import animate_result
 
-        animate_result(res, sc, args.animate)
-    if args.html:
-        from .viz import write_html
+            animate_result(res, sc, staged.file(files["animate"]), progress=_FrameProgress(args.animate) if tty else None)
+        if "html" in files:
+            from .viz import write_html
 
-        write_html(res, sc, args.html)
+            write_html(res, sc, staged.file(files["html"]))
     summary = res.summary()
     if args.json:
-        print(json.dumps(summary, indent=2))
+        _print(dumps_json(summary), end="")
     elif not args.quiet or not res.success:
         mc = summary["min_clearance"]
         mc_s = "n/a (no obstacles)" if mc is None else f"{mc * 1000:.1f} mm"
-        print(
-            f"{sc.name}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} targets, "
-            f"min clearance {mc_s}, {res.restarts} restarts, {res.steps} steps, "
+        _print(
+            f"{_one_line(sc.name)}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} "
+            f"targets, min clearance {mc_s}, {res.restarts} restarts, {res.steps} steps, "
             f"{summary['sim_time']:.2f} s simulated in {res.wall_time:.2f} s"
         )
         if not res.success:
-            print(f"  {res.message}")
+            _print(f"  {res.message}")
     return 0 if res.success else 1
 
 
-def main(argv=None) -> int:
-    args = _build().parse_args(argv)
+def _bench(args) -> int:
+    from .evaluation import FAMILIES, run_tasks, tasks_for, write_results
+    from .io import OutputSet, check_output_dir
+
+    fams = FAMILIES if not args.families else tuple(f.strip() for f in args.families.split(","))
+    bad = [f for f in fams if f not in FAMILIES]
+    if bad:
+        return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {bad[0]!r}")
+    if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
+        return _bad(f"--workers: expected 1 to {MAX_WORKERS}, got {args.workers}")
+    if args.seeds is not None and not 1 <= args.seeds <= MAX_SEEDS:
+        return _bad(f"--seeds: expected 1 to {MAX_SEEDS}, got {args.seeds}")
+    if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+        return _bad(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+    names = ("results.csv", "summary.json", "summary.md", "success_rate.png", "clearance.png")
+    out = check_output_dir(args.out, "--out", names)
+    tasks = tasks_for(args.suite, fams, args.seeds)
+    try:
+        rows = run_tasks(tasks, args.workers, args.scheduler)
+    except OSError as e:
+        if not args.scheduler:
+            raise
+        return _bad(f"--scheduler: cannot reach {args.scheduler}: {e}")
+    with OutputSet() as staged:
+        summary = write_results(rows, staged.folder(out))
+    from .evaluation import markdown
+
+    _print(markdown(summary), end="")
+    _print(f"{len(rows)} runs; results in {args.out}/")
+    return 0
+
+
+def _dispatch(args, parser) -> int:
+    if args.command is None:
+        parser.print_help()
+        return 0
     if args.command == "list":
         from .scenarios import BUILTIN, example_dict
 
         for name in BUILTIN:
-            print(f"{name}\t{example_dict(name).get('description', '')}")
+            _print(f"{name}\t{example_dict(name).get('description', '')}")
         return 0
     if args.command == "schema":
+        from .io import dumps_json
         from .scenarios import SCENARIO_SCHEMA
 
-        print(json.dumps(SCENARIO_SCHEMA, indent=2))
+        _print(dumps_json(SCENARIO_SCHEMA), end="")
         return 0
     if args.command == "bench":
-        from .evaluation import FAMILIES, run_tasks, tasks_for, write_results
-
-        fams = FAMILIES if not args.families else tuple(f.strip() for f in args.families.split(","))
-        bad = [f for f in fams if f not in FAMILIES]
-        if bad:
-            return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {bad[0]!r}")
-        if args.workers is not None and args.workers < 1:
-            return _bad(f"--workers: expected >= 1, got {args.workers}")
-        if args.seeds is not None and args.seeds < 1:
-            return _bad(f"--seeds: expected >= 1, got {args.seeds}")
-        if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
-            return _bad(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
-        tasks = tasks_for(args.suite, fams, args.seeds)
-        try:
-            rows = run_tasks(tasks, args.workers, args.scheduler)
-        except OSError as e:
-            return _bad(f"--scheduler: cannot reach {args.scheduler}: {e}")
-        summary = write_results(rows, args.out)
-        from .evaluation import markdown
-
-        print(markdown(summary), end="")
-        print(f"{len(rows)} runs; results in {args.out}/")
-        return 0
+        return _bench(args)
     if args.command == "plot-gains":
+        from .io import check_output_file
+
         if Path(args.output).suffix.lower() != ".png":
             return _bad(f"--output: expected a .png file, got {args.output!r}")
         if not (0 <= args.collision < args.critical < args.range):
             return _bad(
                 f"expected 0 <= --collision < --critical < --range, got {args.collision}, {args.critical}, {args.range}"
             )
+        if not 0 <= args.gain <= 1e6:
+            return _bad(f"--gain: expected 0 to 1e6, got {args.gain}")
+        if args.range > 100:
+            return _bad(f"--range: expected at most 100 m, got {args.range}")
+        check_output_file(args.output, "--output")
         from .viz import plot_gains
 
         plot_gains(args.output, args.critical, args.range, args.collision, args.gain)
         return 0
     if args.command == "example":
+        from .io import OutputSet, check_output_file
         from .scenarios import BUILTIN, dump_yaml, example_dict
 
         if args.name not in BUILTIN:
             return _bad(f"unknown built-in scenario {args.name!r} (expected one of {', '.join(BUILTIN)})")
         text = dump_yaml(example_dict(args.name))
         if args.output:
-            from .io import _atomic_write
-
-            _atomic_write(Path(args.output), lambda f: f.write(text))
+            path = check_output_file(args.output, "--output")
+            with OutputSet() as staged, open(staged.file(path), "w") as f:
+                f.write(text)
         else:
-            sys.stdout.write(text)
+            _print(text, end="")
         return 0
     return _run(args)
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (argparse's own exits, ``--help``,
+    ``--version`` and bad options, raise ``SystemExit`` as usual)."""
+    parser = _build()
+    args = parser.parse_args(argv)
+    debug = bool(getattr(args, "debug", False))
+    from ._input import InputError
+    from .io import OutputPathError
+    from .scenarios import ScenarioError
+
+    try:
+        return _dispatch(args, parser)
+    except KeyboardInterrupt:
+        sys.stderr.write("contarm: interrupted\n")
+        return 130
+    except BrokenPipeError:
+        _silence_stdout()
+        return 0
+    except (ScenarioError, InputError, OutputPathError) as e:
+        return _bad(str(e))
+    except OSError as e:  # writing an output failed (disk full, permissions changed meanwhile)
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+        where = f" {e.filename}" if e.filename else ""
+        return _bad(f"cannot write{where}: {e.strerror or e}")
+    except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
+        if debug:
+            import traceback
+
+            traceback.print_exc()
+        hint = "" if debug else " (run with --debug for the traceback)"
+        sys.stderr.write(f"contarm: internal error: {type(e).__name__}: {_one_line(e)[:300]}{hint}\n")
+        return 3
 
 
 if __name__ == "__main__":

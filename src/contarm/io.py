@@ -1,31 +1,264 @@
-"""Writing a plan's outputs (SPEC section 6): summary.json and trajectory.csv.
+"""Writing outputs safely (SPEC sections 5-6): summary.json, trajectory.csv/.npz, and the
+staging every output of the command line goes through.
 
-Every file is written to a temporary name beside it and renamed into place,
-so a failure never leaves a half-written file."""
+* :func:`check_output_file` / :func:`check_output_dir` -- validate an output path before any
+  work is done: not a directory (or a file), its folder writable (a probe file is created and
+  removed), no folder on the way that is a file.  They raise :class:`OutputPathError`.
+* :class:`OutputSet` -- every file is written to a random temporary name in its own folder
+  (``tempfile``: created exclusively, so never through an existing file or symlink) and renamed
+  into place only when every output of the set is complete; a folder (``--out DIR``) is written
+  as a temporary folder and swapped in as a whole (``renameat2(RENAME_EXCHANGE)`` where Linux has
+  it).  On any failure or interrupt every temporary file or folder is removed (and folders the
+  set created on the way); the renames themselves run with Ctrl-C deferred, so an interrupt
+  leaves the old outputs or the new ones.
+* :func:`dumps_json` -- strict JSON: non-finite numbers become ``null``, a final newline.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import math
 import os
+import shutil
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
 
 
+class OutputPathError(ValueError):
+    """An output path that cannot be written; the message is one line for a person."""
+
+
+# ----------------------------------------------------------------- JSON
+def to_jsonable(obj):
+    """Plain JSON values: numpy scalars and arrays converted, non-finite floats as ``None``."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def dumps_json(obj, indent: int | None = 2) -> str:
+    """Strict JSON text (RFC 8259: ``null`` for NaN and infinities) ending in a newline."""
+    return json.dumps(to_jsonable(obj), indent=indent, allow_nan=False) + "\n"
+
+
+# ------------------------------------------------------------ validation
+def _existing_ancestor(folder: Path, what: str) -> Path:
+    """The nearest folder on the way to ``folder`` that exists (a file on the way is an error)."""
+    p = folder
+    while True:
+        try:
+            if p.exists():
+                break
+        except OSError as e:
+            raise OutputPathError(f"{what}: cannot use {p}: {e.strerror or e}") from None
+        if p.parent == p:
+            break
+        p = p.parent
+    if not p.is_dir():
+        raise OutputPathError(f"{what}: {p} is a file, not a folder")
+    return p
+
+
+def _probe(folder: Path, what: str) -> None:
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".contarm-probe.")
+    except OSError as e:
+        raise OutputPathError(f"{what}: cannot write in {folder}: {e.strerror or e}") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_output_file(path, what: str) -> Path:
+    """Validate a file to be written (see the module docstring); returns it as a ``Path``."""
+    try:
+        p = Path(os.path.abspath(os.fspath(path)))
+    except (TypeError, ValueError) as e:
+        raise OutputPathError(f"{what}: not a usable path: {e}") from None
+    if p.is_dir():
+        raise OutputPathError(f"{what}: {path} is a folder; expected a file name")
+    if p.exists() and not p.is_file():
+        raise OutputPathError(f"{what}: {path} exists and is not a regular file")
+    _probe(_existing_ancestor(p.parent, what), what)
+    return p
+
+
+def check_output_dir(path, what: str, names=()) -> Path:
+    """Validate a folder to be replaced as a whole: if it exists it may hold only ``names``
+    (the files a previous run wrote), so nothing else is ever deleted."""
+    try:
+        p = Path(os.path.abspath(os.fspath(path)))
+    except (TypeError, ValueError) as e:
+        raise OutputPathError(f"{what}: not a usable path: {e}") from None
+    if p.exists() and not p.is_dir():
+        raise OutputPathError(f"{what}: {path} is a file; expected a folder")
+    if p.is_dir():
+        try:
+            extra = sorted(set(os.listdir(p)) - set(names))
+        except OSError as e:
+            raise OutputPathError(f"{what}: cannot read {path}: {e.strerror or e}") from None
+        if extra:
+            raise OutputPathError(
+                f"{what}: {path} holds {extra[0]!r}, not an output of contarm; the folder is replaced "
+                "as a whole, so give a new or empty folder (or one a previous run wrote)"
+            )
+    if p.parent == p:
+        raise OutputPathError(f"{what}: cannot replace the root folder")
+    _probe(_existing_ancestor(p.parent, what), what)
+    return p
+
+
+# ------------------------------------------------------------- staging
+@contextlib.contextmanager
+def deferred_interrupt():
+    """Hold Ctrl-C (SIGINT) until the block ends, then raise ``KeyboardInterrupt`` (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got = []
+    old = signal.signal(signal.SIGINT, lambda *a: got.append(a))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        if got:
+            raise KeyboardInterrupt
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where unavailable."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    AT_FDCWD, RENAME_EXCHANGE = -100, 2
+    rc = fn(AT_FDCWD, os.fsencode(a), AT_FDCWD, os.fsencode(b), RENAME_EXCHANGE)
+    return rc == 0
+
+
+def _umask() -> int:
+    m = os.umask(0o022)
+    os.umask(m)
+    return m
+
+
+class OutputSet:
+    """Outputs staged under temporary names and put in place together (see the module docstring).
+
+    >>> with OutputSet() as out:          # doctest: +SKIP
+    ...     write_png(out.file("a.png"))  # a temporary path beside a.png
+    ...     write_all(out.folder("run"))  # a temporary folder beside run/
+    ... # here both are in place; on an exception (or Ctrl-C) neither is, and no temporary is left
+    """
+
+    def __init__(self) -> None:
+        self._staged: list[tuple[Path, Path, bool]] = []  # (temporary, final, is_folder)
+        self._made: list[Path] = []
+        self.committed = False
+
+    def _parent(self, final: Path) -> Path:
+        missing = []
+        p = final.parent
+        while not p.exists():
+            missing.append(p)
+            p = p.parent
+        for d in reversed(missing):
+            d.mkdir()
+            self._made.append(d)
+        return final.parent
+
+    def file(self, path) -> Path:
+        """A new empty temporary file beside ``path`` (same suffix) to write ``path``'s content to."""
+        final = Path(os.path.abspath(os.fspath(path)))
+        parent = self._parent(final)
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{final.name}.", suffix=final.suffix)
+        os.close(fd)
+        self._staged.append((Path(tmp), final, False))
+        return Path(tmp)
+
+    def folder(self, path) -> Path:
+        """A new empty temporary folder beside ``path`` to fill with ``path``'s content."""
+        final = Path(os.path.abspath(os.fspath(path)))
+        parent = self._parent(final)
+        tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{final.name}."))
+        self._staged.append((tmp, final, True))
+        return tmp
+
+    def commit(self) -> None:
+        """Rename every staged output into place (Ctrl-C deferred meanwhile)."""
+        mode = 0o666 & ~_umask()
+        with deferred_interrupt():
+            for tmp, final, is_folder in self._staged:
+                if not is_folder:
+                    os.chmod(tmp, mode)
+                    os.replace(tmp, final)
+                    continue
+                os.chmod(tmp, 0o777 & ~_umask())
+                for f in tmp.iterdir():
+                    os.chmod(f, mode)
+                if final.is_dir() and not final.is_symlink():
+                    if not _exchange(tmp, final):
+                        old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old."))
+                        os.rmdir(old)
+                        os.rename(final, old)
+                        os.rename(tmp, final)
+                        tmp = old
+                    shutil.rmtree(tmp, ignore_errors=True)  # now the old set
+                else:
+                    if final.is_symlink() or final.exists():
+                        os.unlink(final)
+                    os.rename(tmp, final)
+            self._staged.clear()
+            self._made.clear()
+            self.committed = True
+
+    def rollback(self) -> None:
+        """Remove every staged temporary and the folders made for them."""
+        for tmp, _, is_folder in self._staged:
+            with contextlib.suppress(OSError):
+                if is_folder:
+                    shutil.rmtree(tmp)
+                else:
+                    os.unlink(tmp)
+        self._staged.clear()
+        for d in reversed(self._made):
+            with contextlib.suppress(OSError):
+                d.rmdir()
+        self._made.clear()
+
+    def __enter__(self) -> OutputSet:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            try:
+                self.commit()
+            except BaseException:
+                self.rollback()
+                raise
+        else:
+            self.rollback()
+
+
 def _atomic(path: Path, write_to, suffix: str = ".tmp") -> None:
     """Call ``write_to(tmp_path)``, then rename the temporary file into place (removed on failure)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.close(fd)
-    try:
-        write_to(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with OutputSet() as out:
+        write_to(str(out.file(path)))
 
 
 def _atomic_write(path: Path, write) -> None:
@@ -40,7 +273,7 @@ def _atomic_write(path: Path, write) -> None:
 
 def write_summary(result, path) -> None:
     """``summary.json``: the dict of :meth:`PlanResult.summary`."""
-    _atomic_write(Path(path), lambda f: json.dump(result.summary(), f, indent=2))
+    _atomic_write(Path(path), lambda f: f.write(dumps_json(result.summary())))
 
 
 def trajectory_header(result) -> list[str]:
@@ -90,11 +323,15 @@ def write_npz(result, arm, path) -> None:
         active=result.active, saturated=result.saturated, joint_names=np.array(result.joint_names), s=s,
         frames=frames,
     )  # fmt: skip
-    _atomic(Path(path), lambda tmp: np.savez_compressed(tmp, **arrays), suffix=".npz")
+    _atomic(Path(path), lambda tmp: np.savez_compressed(tmp, **arrays))
+
+
+OUTPUT_NAMES = ("summary.json", "trajectory.csv", "trajectory.npz")
 
 
 def write_outputs(result, out_dir, arm=None) -> list[Path]:
-    """Write ``summary.json``, ``trajectory.csv`` and (given the arm) ``trajectory.npz`` into ``out_dir``."""
+    """Write ``summary.json``, ``trajectory.csv`` and (given the arm) ``trajectory.npz`` into ``out_dir``
+    (each file atomically; the command line stages the whole folder, see :class:`OutputSet`)."""
     out = Path(out_dir)
     paths = [out / "summary.json", out / "trajectory.csv"]
     write_summary(result, paths[0])

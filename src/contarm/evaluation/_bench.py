@@ -9,7 +9,6 @@ variant, plans with per-step timing and returns one row of metrics.  Rows are so
 from __future__ import annotations
 
 import csv
-import json
 import math
 import os
 import sys
@@ -290,7 +289,9 @@ def write_results(rows, out_dir) -> dict[str, Any]:
         for r in rows:
             w.writerow({k: r[k] for k in COLUMNS})
     summary = summarise(rows)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    from ..io import dumps_json
+
+    (out / "summary.json").write_text(dumps_json(summary))
     (out / "summary.md").write_text(markdown(summary))
     plots(rows, summary, out)
     return summary

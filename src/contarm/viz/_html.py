@@ -148,9 +148,9 @@ def html_figure(result, scenario, frames: int = 80):
 def write_html(result, scenario, path, frames: int = 80) -> Path:
     """Write the viewer as one HTML file with plotly's script embedded."""
     fig = html_figure(result, scenario, frames)
+    from ..io import OutputSet
+
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.write_html(tmp, include_plotlyjs=True, full_html=True, auto_play=False)
-    tmp.replace(path)
+    with OutputSet() as out:
+        fig.write_html(out.file(path), include_plotlyjs=True, full_html=True, auto_play=False)
     return path

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io import OutputSet
+
 
 def _set_equal_3d(ax, pts: np.ndarray) -> None:
     lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -106,16 +108,17 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     a3.legend(fontsize=5, ncol=4, loc="upper left")
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=dpi)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with OutputSet() as out:
+            fig.savefig(out.file(path), dpi=dpi, format="png")
+    finally:
+        plt.close(fig)
     return path
 
 
-def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> Path:
-    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles."""
+def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, progress=None) -> Path:
+    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles;
+    ``progress(frame, n_frames)`` is called as each frame is written, when given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -146,22 +149,24 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> P
         return []
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    if path.suffix.lower() == ".gif":
-        anim.save(tmp, writer=PillowWriter(fps=fps))
-    else:
-        from matplotlib.animation import FFMpegWriter
+    cb = None if progress is None else (lambda i, n: progress(i + 1, n))
+    try:
+        with OutputSet() as out:
+            tmp = out.file(path)
+            if path.suffix.lower() == ".gif":
+                anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=cb)
+            else:
+                from matplotlib.animation import FFMpegWriter
 
-        try:
-            import imageio_ffmpeg
+                try:
+                    import imageio_ffmpeg
 
-            matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-        except ImportError:
-            pass
-        anim.save(tmp, writer=FFMpegWriter(fps=fps))
-    plt.close(fig)
-    tmp.replace(path)
+                    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+                except ImportError:
+                    pass
+                anim.save(tmp, writer=FFMpegWriter(fps=fps), progress_callback=cb)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -190,9 +195,9 @@ def plot_gains(path, critical: float = 0.025, sensor_range: float = 0.05, collis
     ax.legend()
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with OutputSet() as out:
+            fig.savefig(out.file(path), dpi=110, format="png")
+    finally:
+        plt.close(fig)
     return path
