@@ -1,0 +1,164 @@
+"""The compiled step held equal to its numpy twin, one step at a time, on random scenes that use
+every feature: point clouds, static and moving spheres, tubes, attractors, band and ideal
+sensing, every law, base subsets, section offsets, both section models, N = 1-5.
+
+Along a trajectory made by the compiled step (the goal switching to the next target when one is
+reached), the numpy step is taken from the same state -- the same ``q`` and ``t``, and band
+state built from the same history of poses -- and the next states must agree within 1e-9.
+Whole trajectories are not compared: a stall or restart decision sitting within rounding of its
+threshold may legitimately send two equal steppers different ways (NOTES item 12).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from contarm import _fast
+from contarm.kinematics import Arm
+from contarm.planning._planner import Planner
+from contarm.scenarios import Scenario, ScenarioError
+from contarm.world._clearance import ACCURACY
+
+pytestmark = pytest.mark.skipif(not _fast.available(), reason="numba not installed")
+
+SEEDS = range(30)
+STEPS = 30
+LAWS = ("paper", "chiaverini", "distance")
+KINDS = ("points", "sphere", "moving", "tube")
+
+
+def _unit(rng, n=3):
+    v = rng.normal(size=n)
+    return v / np.linalg.norm(v)
+
+
+def random_scene(seed: int) -> tuple[Scenario, set[str]]:
+    """A random scenario dict near the arm's body (so that its obstacles are sensed) and the set
+    of features it uses."""
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        n = int(rng.integers(1, 6))
+        joints = [j for j in ("alpha", "beta", "z") if rng.random() < 0.5]
+        lim = {"alpha": [-0.6, 0.6], "beta": [-0.6, 0.6], "z": [0.0, 0.3]}
+        arm_d = {
+            "sections": n,
+            "rest_length": float(rng.uniform(0.08, 0.15)),
+            "actuator_radius": float(rng.uniform(0.01, 0.015)),
+            "extension": [0.0, float(rng.uniform(0.03, 0.06))],
+            "model": "modal" if rng.random() < 0.3 else "exact",
+            "base": {j: lim[j] for j in joints},
+        }
+        if n > 1 and rng.random() < 0.3:
+            off = np.tile(np.eye(4), (n - 1, 1, 1))
+            off[:, 2, 3] = rng.uniform(0.0, 0.02, n - 1)
+            arm_d["offsets"] = off.tolist()
+        arm = Arm(**{k: (v if k != "base" else {j: tuple(x) for j, x in v.items()}) for k, v in arm_d.items()})
+        start = arm.lower + (arm.upper - arm.lower) * rng.uniform(0.2, 0.8, arm.dof)
+        arm_d["start"] = start.tolist()
+        qs = [np.clip(start + rng.normal(0, 0.15, arm.dof) * (arm.upper - arm.lower), arm.lower, arm.upper)
+              for _ in range(3)]  # fmt: skip
+        targets = [arm.position(q, float(n)).tolist() for q in qs]
+        feats = {f"N={n}", arm_d["model"], *joints}
+        obstacles = []
+        for kind in rng.choice(KINDS, size=int(rng.integers(1, 4)), replace=True):
+            s = float(rng.uniform(0.3 * n, n))
+            p = arm.position(start, s)
+            u = _unit(rng)
+            gap = float(rng.uniform(0.012, 0.045))
+            if kind == "points":
+                c = p + gap * u
+                e1 = np.cross(u, _unit(rng))
+                e1 /= np.linalg.norm(e1)
+                e2 = np.cross(u, e1)
+                a, b = rng.uniform(-0.03, 0.03, (2, 300))
+                obstacles.append({"type": "points", "points": (c + a[:, None] * e1 + b[:, None] * e2).tolist()})
+            elif kind in ("sphere", "moving"):
+                r = float(rng.uniform(0.01, 0.03))
+                c = p + (gap + r) * u
+                if kind == "sphere":
+                    obstacles.append({"type": "sphere", "radius": r, "center": c.tolist()})
+                else:
+                    v = _unit(rng) * rng.uniform(0.05, 0.2)
+                    obstacles.append({"type": "sphere", "radius": r,
+                                      "path": {"times": [0.0, 0.3, 0.6], "centers": [(c - 0.3 * v).tolist(),
+                                               c.tolist(), (c + 0.3 * v).tolist()]}})  # fmt: skip
+            else:
+                line = arm.position(start, np.linspace(max(0.0, n - 1.5), float(n), 4))
+                shift = np.cross(line[-1] - line[0], _unit(rng))
+                shift *= rng.uniform(0.0, 0.02) / max(np.linalg.norm(shift), 1e-12)
+                obstacles.append({"type": "tube", "centerline": (line + shift).tolist(),
+                                  "radius": float(rng.uniform(0.045, 0.07)), "ring_points": int(rng.integers(6, 12))})  # fmt: skip
+            feats.add(kind)
+        attractors = []
+        for _ in range(int(rng.integers(0, 3))):
+            attractors.append({"center": (arm.position(start, float(rng.uniform(0, n))) + 0.05 * _unit(rng)).tolist(),
+                               "radius": float(rng.uniform(0, 0.02)), "gain": float(rng.uniform(0.5, 3))})  # fmt: skip
+        if attractors:
+            feats.add("attractors")
+        mode = "ideal" if rng.random() < 0.4 else "bands"
+        law = str(rng.choice(LAWS))
+        sensing = {"mode": mode, "bands": int(rng.integers(2, 9)), "sensors_per_band": int(rng.integers(4, 12)),
+                   "tip_band": bool(rng.random() < 0.7), "estimate_velocity": bool(rng.random() < 0.7),
+                   "samples_per_section": int(rng.integers(8, 40))}  # fmt: skip
+        controller = {"law": law, "obstacle_velocity": bool(rng.random() < 0.6), "clearance_samples": 32}
+        feats |= {mode, law}
+        d = {"name": f"twin-{seed}", "arm": arm_d, "sensing": sensing, "controller": controller,
+             "obstacles": obstacles, "attractors": attractors, "targets": targets}  # fmt: skip
+        try:
+            return Scenario.from_dict(d), feats
+        except ScenarioError:  # a target too near an obstacle: draw again
+            continue
+    raise AssertionError(f"no scene for seed {seed}")
+
+
+def _pair(sc):
+    """The compiled backend and the numpy planner of one scene, each with fresh band state.
+    (If the compiled backend's step state ever needs setting by hand, it is done here only.)"""
+    fast = Planner(sc, backend="numba").fast
+    fast.reset()
+    twin = Planner(sc, backend="numpy")
+    return fast, twin
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_one_step_at_a_time_equal(seed):
+    sc, _ = random_scene(seed)
+    fast, twin = _pair(sc)
+    q, t = sc.arm.start.copy(), 0.0
+    dt, tol = sc.controller["dt"], sc.controller["tolerance"]
+    targets = list(np.asarray(sc.targets))
+    worst = 0.0
+    for i in range(STEPS):
+        np.testing.assert_allclose(fast.tip(q), twin._tip(q), atol=1e-12, rtol=0)
+        # the recorded clearance is not step state; both are within ACCURACY of the true minimum
+        assert abs(fast.clearance(q, t) - twin._clearance(q, t)) <= ACCURACY, f"clearance at step {i}"
+        while len(targets) > 1 and np.linalg.norm(fast.tip(q) - targets[0]) <= tol:
+            targets.pop(0)
+        q_fast, n_fast, sat_fast = fast.step(q, t, targets[0])
+        q_np, n_np, sat_np = twin._advance(q, t, targets[0])
+        err = float(np.max(np.abs(q_fast - q_np)))
+        worst = max(worst, err)
+        assert err < 1e-9, f"step {i}: the twins part by {err:.3g} (seed {seed})"
+        assert (n_fast, sat_fast) == (n_np, sat_np), f"step {i}: active/saturated {n_fast, sat_fast} vs {n_np, sat_np}"
+        q, t = q_fast, t + dt  # along the compiled trajectory
+    assert worst < 1e-9
+
+
+def test_the_random_scenes_cover_every_feature():
+    seen = set()
+    for seed in SEEDS:
+        seen |= random_scene(seed)[1]
+    want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal"}
+    want |= {f"N={n}" for n in range(1, 6)}
+    assert want <= seen, sorted(want - seen)
+
+
+def test_the_comparison_can_fail():
+    """A twin with a slightly different gain parts from the compiled step: the test above is not vacuous."""
+    sc, _ = random_scene(0)
+    fast, _ = _pair(sc)
+    other = Planner(sc.with_settings(controller={"tip_gain": sc.controller["tip_gain"] * 1.001}), backend="numpy")
+    q = sc.arm.start.copy()
+    goal = fast.tip(q) + [0.01, 0.0, 0.0]  # near: the tip speed is not at its cap
+    assert np.max(np.abs(fast.step(q, 0.0, goal)[0] - other._advance(q, 0.0, goal)[0])) > 1e-9
