@@ -289,6 +289,8 @@ def _csv_points(raw: bytes) -> np.ndarray:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise InputError(f"not UTF-8 text (byte {e.start})") from None
+    if not text.strip():
+        return np.zeros((0, 3))
     try:
         return np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2, dtype=float)
     except ValueError as e:
@@ -307,10 +309,10 @@ def read_points_file(path: str | Path, max_bytes: int = MAX_DATA_BYTES) -> np.nd
     if reader is None:
         raise InputError(f"expected a {' or '.join(sorted(POINT_READERS))} file, got {p.name}")
     pts = reader(read_input_file(p, max_bytes))
+    if pts.size == 0:
+        raise InputError("expected at least one point, got none")
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise InputError(f"expected points of shape (m, 3), got shape {pts.shape}")
-    if len(pts) == 0:
-        raise InputError("expected at least one point, got none")
     if len(pts) > MAX_POINTS:
         raise InputError(f"expected at most {MAX_POINTS} points, got {len(pts)}")
     pts = pts.astype(float)

@@ -1,0 +1,372 @@
+"""Hostile input: every case ends with exit 2 and one line naming the file (or option) and the
+field, no traceback, nothing written, within 2 s; all of them together in one process stay
+far below 1 GB.  Cases run in-process through :func:`contarm.cli.main` (fast); one subprocess
+measures peak memory over all of them."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from contarm._input import MAX_DATA_BYTES, MAX_SCENARIO_BYTES, InputError, load_yaml
+from contarm.cli import main
+from contarm.scenarios import ScenarioError, example_dict, load_scenario
+
+
+def _scene(**edits) -> dict:
+    d = example_dict("paper-tube")
+    d["targets"] = d["targets"][:3]
+    for path, value in edits.items():
+        node = d
+        keys = path.split("__")
+        for k in keys[:-1]:
+            node = node[int(k)] if k.isdigit() else node[k]
+        last = keys[-1]
+        node[int(last) if last.isdigit() else last] = value
+    return d
+
+
+def _y(d) -> str:
+    return yaml.safe_dump(d, sort_keys=False)
+
+
+BASE = _y(_scene())
+RIGID = np.eye(4).tolist()
+
+# name -> (file content: str, bytes, or a callable(dir) -> content, expected part of the message)
+CASES: dict[str, tuple] = {
+    # YAML structure
+    "duplicate key": (BASE + "name: again\n", "duplicate key 'name'"),
+    "duplicate nested key": (BASE.replace("  bands: 7\n", "  bands: 7\n  bands: 8\n"), "duplicate key 'bands'"),
+    "recursive alias": ("arm: &a\n  x: *a\ntargets: []\n", "recursive alias"),
+    "alias bomb": (
+        "a: &a [1,1,1,1,1,1,1,1,1,1]\n"
+        + "".join(f"{c}: &{c} [{', '.join(['*' + p] * 10)}]\n" for p, c in zip("abcdefgh", "bcdefghi", strict=True)),
+        "with aliases expanded",
+    ),
+    "many aliases": ("a: &a 1\nb: [" + ", ".join(["*a"] * 150) + "]\n", "more than 100 aliases"),
+    "deep list": ("[" * 20000, "nested deeper than 32"),
+    "deep mapping": ("".join(" " * i + f"k{i}:\n" for i in range(60)), "nested deeper than 32"),
+    "integer key": ("1: 2\n", "expected a text key"),
+    "null key": ("? null\n: 1\n", "expected a text key"),
+    "list key": ("? [1, 2]\n: 1\n", "expected a text key"),
+    "bool key": ("true: 1\n", "expected a text key"),
+    "huge integer": (BASE.replace("sections: 3", "sections: " + "9" * 5000), "a number of 5000 characters"),
+    "big integer": (BASE.replace("sections: 3", "sections: 99999999999999999999999999"), "arm.sections"),
+    "empty file": ("", "empty file"),
+    "only a comment": ("# nothing\n", "empty file"),
+    "top-level list": ("- 1\n- 2\n", "expected a mapping"),
+    "top-level text": ("hello\n", "expected a mapping"),
+    "two documents": (BASE + "---\n" + BASE, "not valid YAML"),
+    "syntax error": ("arm: [1, 2\n", ":2:1: not valid YAML"),
+    "tab indentation": ("arm:\n\t- 1\n", ":2:1: not valid YAML"),
+    "NUL byte": ("name: a\x00b\n", ":1:8: not valid YAML: a control character"),
+    "invalid UTF-8": (b"name: \xff\xfe\n", "not UTF-8"),
+    "long scalar": ("name: " + "x" * 20000 + "\n", "longer than 10000"),
+    "lone surrogate in name": (BASE.replace("name: paper-tube", 'name: "\\ud800"'), "name: expected text"),
+    "python tag": ("name: !!python/object:os.system ls\n", "not valid YAML"),
+    "binary value": (BASE.replace("name: paper-tube", "name: !!binary aGVsbG8="), "name: expected numbers, text, lists or mappings, got bytes"),
+    "a date": (BASE.replace("rest_length: 0.15", "rest_length: 2020-01-01"), "arm.rest_length: expected numbers, text, lists or mappings, got date"),
+    "a set": (BASE.replace("model: exact", "model: !!set {a, b}"), "arm.model"),
+    # numbers and sizes
+    "nan radius": (_y(_scene(obstacles__0__radius=float("nan"))), "obstacles[0].radius: expected a finite number"),
+    "radius 1e300": (_y(_scene(obstacles__0__radius=1e300)), "obstacles[0].radius: expected <= 100"),
+    "rest_length 1e300": (_y(_scene(arm__rest_length=1e300)), "arm.rest_length"),
+    "coordinate 1e300": (_y(_scene(targets__0__0=1e300)), "targets[0][0]: expected <= 1000"),
+    "modal order 170": (_y(_scene(arm__model="modal", arm__modal_order=170)), "arm.modal_order: expected <= 40"),
+    "odd modal order": (_y(_scene(arm__model="modal", arm__modal_order=7)), "arm.modal_order"),
+    "a billion sections": (_y(_scene(arm__sections=10**9)), "arm.sections: expected <= 20"),
+    "bands x sensors": (_y(_scene(sensing__bands=100000)), "sensing.bands: expected <= 64"),
+    "sensors": (_y(_scene(sensing__sensors_per_band=10**6)), "sensing.sensors_per_band"),
+    "ideal samples": (_y(_scene(sensing__samples_per_section=10**7)), "sensing.samples_per_section"),
+    "clearance samples": (_y(_scene(controller__clearance_samples=10**8)), "controller.clearance_samples"),
+    "stall window": (_y(_scene(controller__stall_window=10**9)), "controller.stall_window"),
+    "steps": (_y(_scene(controller__max_steps_per_target=10**12)), "controller.max_steps_per_target"),
+    "restarts": (_y(_scene(controller__max_restarts=10**6)), "controller.max_restarts"),
+    "ring points": (_y(_scene(obstacles__0__ring_points=10**6)), "obstacles[0].ring_points"),
+    "ring spacing": (_y(_scene(obstacles__0__ring_spacing=1e-9)), "obstacles[0].ring_spacing"),
+    "ring total": (
+        _y(_scene(obstacles__0__centerline=[[0, 0, 0.5], [0, 0, 500]], obstacles__0__ring_spacing=1e-4)),
+        "wall-ring points",
+    ),
+    "dt": (_y(_scene(controller__dt=100.0)), "controller.dt"),
+    "zero weight": (_y(_scene(controller__weights=[0.0] * 12)), "controller.weights[0]"),
+    "malformed offsets": (_y(_scene(arm__offsets=[1, 2])), "arm.offsets[0]"),
+    "offsets of the wrong count": (_y(_scene(arm__offsets=[RIGID])), "arm: Expected offsets with shape (2, 4, 4)"),
+    "offsets not rigid": (_y(_scene(arm__offsets=[[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], RIGID])),
+                          "rigid"),  # fmt: skip
+    "path times": (_y(_scene(obstacles=[{"type": "sphere", "radius": 0.01,
+                                         "path": {"times": [1, 0], "centers": [[1, 0, 0], [1, 1, 0]]}}])),
+                   "strictly increasing"),  # fmt: skip
+    "path lengths": (_y(_scene(obstacles=[{"type": "sphere", "radius": 0.01,
+                                           "path": {"times": [0, 1, 2], "centers": [[1, 0, 0], [1, 1, 0]]}}])),
+                     "equal length"),  # fmt: skip
+    "start outside": (_y(_scene(arm__start=[1.0] * 12)), "arm.start"),
+    "repeated centerline point": (_y(_scene(obstacles__0__centerline=[[0, 0, 0.5], [0, 0, 0.5]])), "repeated"),
+    # semantics
+    "r_s above r_c": (_y(_scene(controller__collision_distance=0.03)), "controller.collision_distance: expected"),
+    "r_s equal to r_c": (_y(_scene(controller__collision_distance=0.025)), "collision_distance (r_s) <"),
+    "range below r_c": (_y(_scene(sensing__range=0.01)), "sensing.range"),
+    "target inside a sphere": (
+        _y(_scene(obstacles=[{"type": "sphere", "radius": 0.02, "center": [0.0, 0.0, 0.5]}], targets=[[0, 0, 0.51]])),
+        "targets[0]: target 1 [0.0, 0.0, 0.51] lies inside obstacles[0]",
+    ),
+    "target near a tube wall": (_y(_scene(targets=[[0.058, 0.0, 0.47]])), "targets[0]: target 1"),
+    "target on a point": (
+        _y(_scene(obstacles=[{"type": "points", "points": [[0.1, 0.0, 0.3]]}], targets=[[0.1, 0.001, 0.3]])),
+        "within collision_distance",
+    ),
+}
+
+
+def _file_cases(d: Path) -> dict[str, tuple]:
+    """Cases that need files beside the scenario."""
+    out = {}
+    # a points file of each bad kind
+    np.save(d / "complex.npy", np.zeros((4, 3), dtype=complex))
+    np.save(d / "objects.npy", np.array([[1, 2, 3]], dtype=object), allow_pickle=True)
+    np.save(d / "flat.npy", np.zeros(6))
+    np.save(d / "nan.npy", np.full((2, 3), np.nan))
+    np.save(d / "far.npy", np.full((2, 3), 1e9))
+    np.save(d / "good.npy", np.ones((5, 3)))
+    raw = (d / "good.npy").read_bytes()
+    (d / "lie.npy").write_bytes(raw.replace(b"(5, 3)", b"(9999999999, 3)".ljust(6)))
+    (d / "cut.npy").write_bytes(raw[:-8])
+    (d / "text.csv").write_text("x,y,z\n1,2,3\n")
+    (d / "cols.csv").write_text("1,2\n3,4\n")
+    (d / "empty.csv").write_text("")
+    (d / "cloud.ply").write_text("ply\n")
+    (d / "folder.npy").mkdir()
+    with open(d / "big.npy", "wb") as f:
+        f.truncate(MAX_DATA_BYTES + 1)
+    with open(d / "big.yaml", "wb") as f:
+        f.truncate(MAX_SCENARIO_BYTES + 1)
+    os.mkfifo(d / "fifo.yaml")
+    os.mkfifo(d / "fifo.npy")
+    os.symlink("/dev/zero", d / "zero.npy")
+
+    def pts(name):
+        return _y(_scene(obstacles=[{"type": "points", "file": name}], targets=[[0.0, 0.0, 0.5]]))
+
+    for name, msg in {
+        "complex.npy": "real numbers",
+        "objects.npy": "Python objects",
+        "flat.npy": "shape (m, 3)",
+        "nan.npy": "finite",
+        "far.npy": "within +-1000",
+        "lie.npy": "the .npy header announces",
+        "cut.npy": "the .npy header announces",
+        "text.csv": "x,y,z numbers",
+        "cols.csv": "shape (m, 3)",
+        "empty.csv": "at least one point",
+        "cloud.ply": "expected a .csv or .npy file",
+        "folder.npy": "a directory",
+        "big.npy": "file too large",
+        "fifo.npy": "a FIFO",
+        "zero.npy": "a character device",
+    }.items():
+        out[f"points file {name}"] = (pts(name), msg)
+    out["points file with a NUL in its name"] = (pts("a\x00b.npy"), "obstacles[0].file")
+    return out
+
+
+def _cli(argv, capsys):
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:
+        code = e.code
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _tree(d: Path) -> set[str]:
+    return {str(p.relative_to(d)) for p in d.rglob("*")}
+
+
+def _check_rejected(code, out, err, expected, t):
+    assert code == 2, (code, err)
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("contarm: error: "), err
+    assert expected in err, err
+    assert t < 2.0, f"{t:.2f} s"
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_hostile_scenario_rejected(tmp_path, capsys, case):
+    content, expected = CASES[case]
+    f = tmp_path / "bad.yaml"
+    (f.write_bytes if isinstance(content, bytes) else f.write_text)(content)
+    before = _tree(tmp_path)
+    t0 = time.perf_counter()
+    code, out, err = _cli(["run", f, "--out", tmp_path / "o", "--plot", tmp_path / "p.png"], capsys)
+    _check_rejected(code, out, err, expected, time.perf_counter() - t0)
+    assert "bad.yaml" in err
+    assert _tree(tmp_path) == before  # nothing written
+    with pytest.raises(ScenarioError):
+        load_scenario(f)
+
+
+def test_hostile_files_rejected(tmp_path, capsys):
+    cases = _file_cases(tmp_path)
+    cases["scenario /dev/zero"] = (None, "/dev/zero: expected a regular file, got a character device")
+    cases["scenario is a folder"] = (None, "expected a regular file, got a directory")
+    cases["scenario is a FIFO"] = (None, "a FIFO")
+    cases["scenario too large"] = (None, "file too large")
+    targets = {"scenario /dev/zero": "/dev/zero", "scenario is a folder": tmp_path / "folder.npy",
+               "scenario is a FIFO": tmp_path / "fifo.yaml", "scenario too large": tmp_path / "big.yaml"}  # fmt: skip
+    for name, (content, expected) in cases.items():
+        f = targets.get(name)
+        if f is None:
+            f = tmp_path / "bad.yaml"
+            f.write_text(content)
+        before = _tree(tmp_path)
+        t0 = time.perf_counter()
+        code, out, err = _cli(["run", f, "--out", tmp_path / "o"], capsys)
+        try:
+            _check_rejected(code, out, err, expected, time.perf_counter() - t0)
+        except AssertionError as e:
+            raise AssertionError(f"{name}: {e}") from None
+        assert _tree(tmp_path) == before, name
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["run", "paper-tube", "--out", "{f}/x"], "--out: {f} is a file, not a folder"),
+        (["run", "paper-tube", "--out", "{f}"], "--out: {f} is a file; expected a folder"),
+        (["run", "paper-tube", "--plot", "{f}/x.png"], "--plot: {f} is a file, not a folder"),
+        (["run", "paper-tube", "--plot", "{d}/sub"], "expected a .png"),
+        (["run", "paper-tube", "--plot", "{d}/dir.png"], "--plot: {d}/dir.png is a folder"),
+        (["run", "paper-tube", "--html", "/proc/contarm.html"], "--html: cannot write in /proc"),
+        (["run", "paper-tube", "--animate", "/proc/1/x/y.gif"], "--animate:"),
+        (["run", "paper-tube", "--out", "{d}/foreign"], "holds 'mine.txt', not an output of contarm"),
+        (["run", "paper-tube", "--out", "{d}/o", "--plot", "{d}/o/p.png"], "inside --out"),
+        (["example", "paper-tube", "-o", "{d}"], "--output: {d} is a folder"),
+        (["example", "paper-tube", "-o", "{f}/x.yaml"], "--output: {f} is a file, not a folder"),
+        (["example", "nope"], "unknown built-in scenario"),
+        (["bench", "--out", "{f}/b"], "--out: {f} is a file, not a folder"),
+        (["bench", "--seeds", "1000000000"], "--seeds: expected 1 to 10000"),
+        (["bench", "--workers", "0"], "--workers"),
+        (["bench", "--families", "cubes"], "--families"),
+        (["plot-gains", "--gain", "nan"], "argument --gain: expected a finite number"),
+        (["plot-gains", "--range", "inf"], "argument --range: expected a finite number"),
+        (["plot-gains", "--gain", "-1"], "--gain: expected 0 to 1e6"),
+        (["plot-gains", "-o", "{d}/dir.png"], "--output: {d}/dir.png is a folder"),
+        (["run", "paper-tube", "--backend", "cuda"], "argument --backend"),
+        (["run"], "the following arguments are required"),
+        (["frobnicate"], "invalid choice"),
+    ],
+)
+def test_bad_options_and_output_paths(tmp_path, capsys, argv, expected):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    (tmp_path / "dir.png").mkdir()
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "mine.txt").write_text("keep")
+    sub = {"{f}": str(f), "{d}": str(tmp_path)}
+
+    def fill(s):
+        for k, v in sub.items():
+            s = s.replace(k, v)
+        return s
+
+    before = _tree(tmp_path)
+    t0 = time.perf_counter()
+    code, out, err = _cli([fill(a) for a in argv], capsys)
+    _check_rejected(code, out, err, fill(expected), time.perf_counter() - t0)
+    assert _tree(tmp_path) == before
+
+
+def test_a_large_sphere_costs_little(tmp_path):
+    """A 3 m sphere (2.6 GB and 30 s before the samples were bounded) loads and plans at once."""
+    d = _scene(obstacles=[{"type": "sphere", "radius": 3.0, "center": [4.0, 0.0, 0.3]}])
+    f = tmp_path / "big-sphere.yaml"
+    f.write_text(_y(d))
+    t0 = time.perf_counter()
+    sc = load_scenario(f)
+    assert len(sc.obstacles[0].sensed_points()) <= 8192
+    import contarm
+
+    res = contarm.plan(sc, backend="numpy")
+    assert res.success and time.perf_counter() - t0 < 10
+
+
+def test_reach_warning(tmp_path, capsys):
+    d = _scene(targets=[[0.0, 0.0, 0.5], [0.0, 0.0, 3.0]], controller={"max_steps_per_target": 20})
+    d["obstacles"] = []
+    f = tmp_path / "far.yaml"
+    f.write_text(_y(d))
+    code, out, err = _cli(["run", f], capsys)
+    assert code == 1 and "FAILED" in out
+    assert "contarm: warning:" in err and "target 2 [0.0, 0.0, 3.0] is beyond the arm's reach" in err
+
+
+def test_yaml_loader_units():
+    assert load_yaml("a: 1\nb: [1, 2]\n") == {"a": 1, "b": [1, 2]}
+    assert load_yaml("base: &b {x: 1}\nc:\n  <<: *b\n  y: 2\n") == {"base": {"x": 1}, "c": {"x": 1, "y": 2}}
+    assert load_yaml("") is None
+    with pytest.raises(InputError, match=r"^3:1: duplicate key 'a' \(first at 1:1\)$"):
+        load_yaml("a: 1\nb: 2\na: 3\n")
+
+
+def test_python_dicts_are_checked_too():
+    """The same boundary for dicts built in Python: recursion, odd keys and odd values."""
+    from contarm import Scenario
+
+    d = _scene()
+    d["arm"]["loop"] = d["arm"]
+    with pytest.raises(ScenarioError, match="nested deeper"):
+        Scenario.from_dict(d)
+    d = _scene()
+    d["sensing"][3] = 1
+    with pytest.raises(ScenarioError, match="expected text keys"):
+        Scenario.from_dict(d)
+    d = _scene(arm__sections=10**400)
+    with pytest.raises(ScenarioError, match="sane size"):
+        Scenario.from_dict(d)
+    d = _scene(name=object())
+    with pytest.raises(ScenarioError, match="got object"):
+        Scenario.from_dict(d)
+
+
+_MEMORY_SCRIPT = r"""
+import json, resource, sys, time
+from contarm.cli import main
+times = {}
+for f in sys.argv[1:]:
+    t0 = time.perf_counter()
+    try:
+        code = main(["run", f])
+    except SystemExit as e:
+        code = e.code
+    times[f] = (code, time.perf_counter() - t0)
+print(json.dumps({"maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "times": times}))
+"""
+
+
+def test_peak_memory_over_every_rejected_file(tmp_path):
+    files = []
+    for i, (content, _) in enumerate(CASES.values()):
+        f = tmp_path / f"c{i}.yaml"
+        (f.write_bytes if isinstance(content, bytes) else f.write_text)(content)
+        files.append(str(f))
+    for i, (content, _) in enumerate(_file_cases(tmp_path).values()):
+        f = tmp_path / f"f{i}.yaml"
+        f.write_text(content)
+        files.append(str(f))
+    files += ["/dev/zero", str(tmp_path / "big.yaml")]
+    r = subprocess.run([sys.executable, "-c", _MEMORY_SCRIPT, *files], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert "Traceback" not in r.stderr
+    assert res["maxrss_kb"] < 1 << 20, res["maxrss_kb"]  # < 1 GiB
+    slow = {f: v for f, v in res["times"].items() if v[0] != 2 or v[1] > 2.0}
+    assert not slow, slow
