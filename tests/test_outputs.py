@@ -1,0 +1,225 @@
+"""Output paths: staged writes (never through a planted symlink, nothing left behind on a failure
+or an interrupt, the --out set replaced as a whole), strict JSON, exit codes 3 and 130, a closed
+pipe, --version and a bare ``contarm``."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import contarm
+from contarm.cli import main
+from contarm.io import OutputSet, deferred_interrupt, dumps_json
+from contarm.scenarios import example_dict
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    d = example_dict("paper-tube")
+    d["name"] = "short"
+    d["targets"] = d["targets"][:2]
+    p = tmp_path_factory.mktemp("scene") / "short.yaml"
+    p.write_text(yaml.safe_dump(d))
+    return p
+
+
+def _cli(argv, capsys):
+    try:
+        code = main([str(a) for a in argv])
+    except SystemExit as e:
+        code = e.code
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _old_set(out: Path) -> dict[str, str]:
+    out.mkdir()
+    files = {"summary.json": '{"old": true}\n', "trajectory.csv": "old\n"}
+    for k, v in files.items():
+        (out / k).write_text(v)
+    return files
+
+
+def _listing(d: Path) -> list[str]:
+    return sorted(str(p.relative_to(d)) for p in d.rglob("*"))
+
+
+def test_planted_symlinks_are_not_followed(tmp_path, short, capsys):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "summary.json").symlink_to(victim)
+    plot = tmp_path / "p.png"
+    plot.symlink_to(victim)  # the output itself a symlink
+    (tmp_path / ".p.png.tmp.png").symlink_to(victim)  # the old fixed temporary name
+    (tmp_path / ".a.gif.tmp.gif").symlink_to(victim)
+    code, _, err = _cli(["run", short, "--out", out, "--plot", plot, "--animate", tmp_path / "a.gif"], capsys)
+    assert code == 0, err
+    assert victim.read_text() == "precious"
+    assert not plot.is_symlink() and plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not (out / "summary.json").is_symlink() and json.loads((out / "summary.json").read_text())["success"]
+    # nothing but the outputs (and the planted links) beside them
+    assert sorted(os.listdir(tmp_path)) == sorted([".a.gif.tmp.gif", ".p.png.tmp.png", "a.gif", "o", "p.png",
+                                                   "victim.txt"])  # fmt: skip
+
+
+def test_a_failed_output_leaves_the_old_set_and_no_leftovers(tmp_path, short, capsys, monkeypatch):
+    out = tmp_path / "o"
+    old = _old_set(out)
+    import contarm.viz as viz
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device", str(tmp_path / "p.png"))
+
+    monkeypatch.setattr(viz, "plot_result", broken)
+    before = _listing(tmp_path)
+    code, _, err = _cli(["run", short, "--out", out, "--plot", tmp_path / "p.png", "--html", tmp_path / "new/v.html"],
+                        capsys)  # fmt: skip
+    assert code == 2 and "No space left on device" in err and len(err.strip().splitlines()) == 1
+    assert _listing(tmp_path) == before  # no temporaries, no half set, no new folder
+    assert {k: (out / k).read_text() for k in old} == old
+
+
+def test_an_interrupt_while_writing_leaves_the_old_set(tmp_path, short, capsys, monkeypatch):
+    out = tmp_path / "o"
+    old = _old_set(out)
+    import contarm.viz as viz
+
+    def interrupted(res, sc, path, **k):
+        Path(path).write_bytes(b"half a gif")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(viz, "animate_result", interrupted)
+    before = _listing(tmp_path)
+    code, _, err = _cli(["run", short, "--out", out, "--animate", tmp_path / "a.gif"], capsys)
+    assert code == 130 and err == "contarm: interrupted\n"
+    assert _listing(tmp_path) == before
+    assert {k: (out / k).read_text() for k in old} == old
+
+
+def test_out_is_replaced_as_a_whole(tmp_path, short, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "trajectory.npz").write_text("stale")
+    code, _, _ = _cli(["run", short, "--out", out], capsys)
+    assert code == 0
+    assert sorted(os.listdir(out)) == ["summary.json", "trajectory.csv", "trajectory.npz"]
+    assert sorted(os.listdir(tmp_path)) == ["o"]  # the old set is gone, no temporaries
+    import numpy as np
+
+    assert "frames" in np.load(out / "trajectory.npz")
+
+
+def test_output_set_rolls_back_and_removes_made_folders(tmp_path):
+    with pytest.raises(RuntimeError), OutputSet() as s:
+        (s.file(tmp_path / "a/b/c.txt")).write_text("x")
+        (s.folder(tmp_path / "d") / "e").write_text("y")
+        raise RuntimeError
+    assert os.listdir(tmp_path) == []
+    with OutputSet() as s:
+        s.file(tmp_path / "a/b/c.txt").write_text("x")
+    assert (tmp_path / "a/b/c.txt").read_text() == "x" and _listing(tmp_path) == ["a", "a/b", "a/b/c.txt"]
+
+
+def test_ctrl_c_is_held_during_the_renames():
+    with pytest.raises(KeyboardInterrupt):
+        with deferred_interrupt():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.05)
+            reached = True  # the block ran to its end
+    assert reached
+
+
+def test_strict_json():
+    text = dumps_json({"a": float("inf"), "b": [float("nan"), 1.5], "c": -float("inf")})
+    assert text.endswith("\n") and json.loads(text) == {"a": None, "b": [None, 1.5], "c": None}
+
+
+def test_summary_is_strict_json_with_a_final_newline(tmp_path, capsys):
+    d = example_dict("paper-tube")
+    d["obstacles"] = []  # min_clearance is infinite
+    d["targets"] = d["targets"][:1]
+    f = tmp_path / "free.yaml"
+    f.write_text(yaml.safe_dump(d))
+    code, out, _ = _cli(["run", f, "--out", tmp_path / "o", "--json"], capsys)
+    assert code == 0
+
+    def strict(s):
+        raise ValueError(f"not JSON: {s}")
+
+    for text in (out, (tmp_path / "o" / "summary.json").read_text()):
+        assert text.endswith("}\n")
+        s = json.loads(text, parse_constant=strict)
+        assert s["min_clearance"] is None
+
+
+def test_internal_error_exit_3_one_line_and_debug(tmp_path, short, capsys, monkeypatch):
+    import contarm.planning as planning
+
+    def defect(*a, **k):
+        raise ZeroDivisionError("a defect\nover two lines")
+
+    monkeypatch.setattr(planning, "plan", defect)
+    code, _, err = _cli(["run", short, "--out", tmp_path / "o"], capsys)
+    assert code == 3 and len(err.strip().splitlines()) == 1
+    assert err.startswith("contarm: internal error: ZeroDivisionError: a defect over two lines")
+    assert "--debug" in err and not (tmp_path / "o").exists()
+    code, _, err = _cli(["run", short, "--debug"], capsys)
+    assert code == 3 and "Traceback" in err
+
+
+def test_version_bare_command_and_run_help(capsys):
+    code, out, _ = _cli(["--version"], capsys)
+    assert code == 0 and out.strip() == f"contarm {contarm.__version__}"
+    code, out, _ = _cli([], capsys)
+    assert code == 0 and "usage: contarm" in out and "run" in out
+    code, out, _ = _cli(["run", "--help"], capsys)
+    assert code == 0 and "trajectory.npz" in out and "130 interrupted" in out
+
+
+# ------------------------------------------------------------------ subprocesses
+def _child(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "contarm.cli", *map(str, args)], **kw)
+
+
+def test_sigint_exit_130_one_line_old_set_intact(tmp_path):
+    """Ctrl-C in the middle of a run: exit 130, one line, the old --out set as it was, nothing left."""
+    d = example_dict("paper-tube")
+    d["obstacles"] = []
+    d["targets"] = [[0.0, 0.0, 1.0]]
+    d["controller"] = {"max_steps_per_target": 1000000, "stall_window": 10000, "max_restarts": 100}
+    d["arm"]["base"] = {}  # the target is out of reach (a warning): the run goes on until stopped
+    d["arm"].pop("start", None)
+    f = tmp_path / "long.yaml"
+    f.write_text(yaml.safe_dump(d))
+    out = tmp_path / "o"
+    old = _old_set(out)
+    before = _listing(tmp_path)
+    p = _child("run", f, "--out", out, "--backend", "numpy", "--quiet", stdout=subprocess.PIPE,
+               stderr=subprocess.PIPE, text=True)  # fmt: skip
+    time.sleep(4.0)
+    assert p.poll() is None, p.communicate()
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 130, stderr
+    assert stderr == "contarm: interrupted\n" and stdout == ""
+    assert _listing(tmp_path) == before
+    assert {k: (out / k).read_text() for k in old} == old
+
+
+def test_closed_pipe_ends_quietly():
+    r, w = os.pipe()
+    os.close(r)  # the reader has gone before a byte is written (`contarm schema | head -0`)
+    p = _child("schema", stdout=w, stderr=subprocess.PIPE)
+    os.close(w)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 0 and err == b""
