@@ -73,8 +73,14 @@ CASES: dict[str, tuple] = {
     "long scalar": ("name: " + "x" * 20000 + "\n", "longer than 10000"),
     "lone surrogate in name": (BASE.replace("name: paper-tube", 'name: "\\ud800"'), "name: expected text"),
     "python tag": ("name: !!python/object:os.system ls\n", "not valid YAML"),
-    "binary value": (BASE.replace("name: paper-tube", "name: !!binary aGVsbG8="), "name: expected numbers, text, lists or mappings, got bytes"),
-    "a date": (BASE.replace("rest_length: 0.15", "rest_length: 2020-01-01"), "arm.rest_length: expected numbers, text, lists or mappings, got date"),
+    "binary value": (
+        BASE.replace("name: paper-tube", "name: !!binary aGVsbG8="),
+        "name: expected numbers, text, lists or mappings, got bytes",
+    ),
+    "a date": (
+        BASE.replace("rest_length: 0.15", "rest_length: 2020-01-01"),
+        "arm.rest_length: expected numbers, text, lists or mappings, got date",
+    ),
     "a set": (BASE.replace("model: exact", "model: !!set {a, b}"), "arm.model"),
     # numbers and sizes
     "nan radius": (_y(_scene(obstacles__0__radius=float("nan"))), "obstacles[0].radius: expected a finite number"),
@@ -101,14 +107,30 @@ CASES: dict[str, tuple] = {
     "zero weight": (_y(_scene(controller__weights=[0.0] * 12)), "controller.weights[0]"),
     "malformed offsets": (_y(_scene(arm__offsets=[1, 2])), "arm.offsets[0]"),
     "offsets of the wrong count": (_y(_scene(arm__offsets=[RIGID])), "arm: Expected offsets with shape (2, 4, 4)"),
-    "offsets not rigid": (_y(_scene(arm__offsets=[[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], RIGID])),
-                          "rigid"),  # fmt: skip
-    "path times": (_y(_scene(obstacles=[{"type": "sphere", "radius": 0.01,
-                                         "path": {"times": [1, 0], "centers": [[1, 0, 0], [1, 1, 0]]}}])),
-                   "strictly increasing"),  # fmt: skip
-    "path lengths": (_y(_scene(obstacles=[{"type": "sphere", "radius": 0.01,
-                                           "path": {"times": [0, 1, 2], "centers": [[1, 0, 0], [1, 1, 0]]}}])),
-                     "equal length"),  # fmt: skip
+    "offsets not rigid": (
+        _y(_scene(arm__offsets=[[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], RIGID])),
+        "rigid",
+    ),  # fmt: skip
+    "path times": (
+        _y(
+            _scene(
+                obstacles=[
+                    {"type": "sphere", "radius": 0.01, "path": {"times": [1, 0], "centers": [[1, 0, 0], [1, 1, 0]]}}
+                ]
+            )
+        ),
+        "strictly increasing",
+    ),  # fmt: skip
+    "path lengths": (
+        _y(
+            _scene(
+                obstacles=[
+                    {"type": "sphere", "radius": 0.01, "path": {"times": [0, 1, 2], "centers": [[1, 0, 0], [1, 1, 0]]}}
+                ]
+            )
+        ),
+        "equal length",
+    ),  # fmt: skip
     "start outside": (_y(_scene(arm__start=[1.0] * 12)), "arm.start"),
     "repeated centerline point": (_y(_scene(obstacles__0__centerline=[[0, 0, 0.5], [0, 0, 0.5]])), "repeated"),
     # semantics

@@ -246,7 +246,9 @@ def load_yaml(data: bytes | str) -> Any:
     except yaml.reader.ReaderError as e:  # a control character
         line = text.count("\n", 0, e.position) + 1
         col = e.position - (text.rfind("\n", 0, e.position) + 1) + 1
-        raise InputError(f"{line}:{col}: not valid YAML: a control character (#x{e.character:04x}) is not allowed") from None
+        raise InputError(
+            f"{line}:{col}: not valid YAML: a control character (#x{e.character:04x}) is not allowed"
+        ) from None
     except yaml.YAMLError as e:
         raise InputError(f"not valid YAML: {' '.join(str(e).split())[:200]}") from None
     except (ValueError, TypeError, OverflowError) as e:  # a constructor's conversion failure
@@ -321,4 +323,3 @@ def read_points_file(path: str | Path, max_bytes: int = MAX_DATA_BYTES) -> np.nd
     if np.max(np.abs(pts)) > MAX_COORDINATE:
         raise InputError(f"expected coordinates within +-{MAX_COORDINATE:g} m, got {np.max(np.abs(pts)):g}")
     return pts
-

@@ -58,7 +58,9 @@ def _build() -> argparse.ArgumentParser:
     from . import __version__
 
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an internal error")
+    common.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help="show the traceback of an internal error"
+    )
     p = _Parser(
         prog="contarm",
         description="Kinematics and reactive path planning of multisection continuum arms.",
@@ -73,7 +75,9 @@ def _build() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="plan a scenario", epilog=EXAMPLES["run"], formatter_class=fmt, parents=[common])
     r.add_argument("scenario", help="a scenario YAML file or a built-in name (see `contarm list`)")
     r.add_argument(
-        "--out", metavar="DIR", help="write summary.json, trajectory.csv and trajectory.npz into DIR (replaced as a whole)"
+        "--out",
+        metavar="DIR",
+        help="write summary.json, trajectory.csv and trajectory.npz into DIR (replaced as a whole)",
     )
     r.add_argument("--plot", metavar="FILE.png", help="write a picture of the plan")
     r.add_argument("--animate", metavar="FILE.gif|.mp4", help="write an animation of the plan")
@@ -243,7 +247,9 @@ def _run(args) -> int:
         if "animate" in files:
             from .viz import animate_result
 
-            animate_result(res, sc, staged.file(files["animate"]), progress=_FrameProgress(args.animate) if tty else None)
+            animate_result(
+                res, sc, staged.file(files["animate"]), progress=_FrameProgress(args.animate) if tty else None
+            )
         if "html" in files:
             from .viz import write_html
 

@@ -125,10 +125,7 @@ def _failure_message(k: int, why: str, closest: float, row: int) -> str:
     """The message of a run that gives up target ``k`` (0-based; messages number targets from 1).
     The trajectory is cut at ``row``, the pose closest to the target."""
     why = "not reached: stalled" if why == "stalled" else why
-    return (
-        f"target {k + 1} {why}, closest {closest:.4f} m; "
-        f"the trajectory ends at that pose (step {row})"
-    )
+    return f"target {k + 1} {why}, closest {closest:.4f} m; the trajectory ends at that pose (step {row})"
 
 
 class Planner:
@@ -252,7 +249,9 @@ class Planner:
             weight[:k_obs] = alpha_n(det.distance, c["critical_distance"], self.r0)
             speed = alpha_o(det.distance, c["critical_distance"], c["repel_gain"]) * c["repel_speed"]
             if c["obstacle_velocity"]:
-                speed = speed + np.maximum(0.0, np.einsum("ij,ij->i", det.velocity, det.direction)) * (weight[:k_obs] > 0)
+                speed = speed + np.maximum(0.0, np.einsum("ij,ij->i", det.velocity, det.direction)) * (
+                    weight[:k_obs] > 0
+                )
             pk[:k_obs] = speed[:, None] * det.direction
         for j, (_, away, speed) in enumerate(att):
             u[k_obs + j] = -away

@@ -319,7 +319,9 @@ def load_scenario(path: str | Path) -> Scenario:
             raise ScenarioError(f"{path}:{msg}") from None
         raise ScenarioError(msg, source=str(path)) from None
     if d is None:
-        raise ScenarioError("empty file: expected a scenario (a mapping with at least arm and targets)", source=str(path))
+        raise ScenarioError(
+            "empty file: expected a scenario (a mapping with at least arm and targets)", source=str(path)
+        )
     return Scenario.from_dict(d, base_dir=p.parent, source=str(path))
 
 

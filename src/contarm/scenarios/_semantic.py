@@ -25,7 +25,8 @@ def check_semantics(sc) -> None:
     rs, rc = float(c["collision_distance"]), float(c["critical_distance"])
     if not rs < rc:
         raise _error(
-            f"expected collision_distance (r_s) < critical_distance (r_c, {rc}), got {rs}", "controller.collision_distance"
+            f"expected collision_distance (r_s) < critical_distance (r_c, {rc}), got {rs}",
+            "controller.collision_distance",
         )
     targets = np.asarray(sc.targets, dtype=float)
     for i, ob in enumerate(sc.obstacles):
