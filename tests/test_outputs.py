@@ -191,7 +191,8 @@ def _child(*args, **kw):
     return subprocess.Popen([sys.executable, "-m", "contarm.cli", *map(str, args)], **kw)
 
 
-def test_sigint_exit_130_one_line_old_set_intact(tmp_path):
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend):
     """Ctrl-C in the middle of a run: exit 130, one line, the old --out set as it was, nothing left."""
     d = example_dict("paper-tube")
     d["obstacles"] = []
@@ -204,7 +205,7 @@ def test_sigint_exit_130_one_line_old_set_intact(tmp_path):
     out = tmp_path / "o"
     old = _old_set(out)
     before = _listing(tmp_path)
-    p = _child("run", f, "--out", out, "--backend", "numpy", "--quiet", stdout=subprocess.PIPE,
+    p = _child("run", f, "--out", out, "--backend", backend, "--quiet", stdout=subprocess.PIPE,
                stderr=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(4.0)
     assert p.poll() is None, p.communicate()
@@ -223,3 +224,15 @@ def test_closed_pipe_ends_quietly():
     os.close(w)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 0 and err == b""
+
+
+def test_animation_reports_its_frames(tmp_path, short):
+    from contarm.scenarios import load_scenario
+    from contarm.viz import animate_result
+
+    sc = load_scenario(short)
+    res = contarm.plan(sc)
+    seen = []
+    animate_result(res, sc, tmp_path / "a.gif", frames=4, progress=lambda i, n: seen.append((i, n)))
+    assert seen and seen[-1] == (len(seen), len(seen)) and (tmp_path / "a.gif").stat().st_size > 0
+    assert os.listdir(tmp_path) == ["a.gif"]

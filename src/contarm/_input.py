@@ -43,7 +43,7 @@ MAX_NODES = 250_000
 #: Longest scalar (characters) in a YAML file.
 MAX_SCALAR = 10_000
 #: Most points read from one points file.
-MAX_POINTS = 2_000_000
+MAX_POINTS = 1_000_000
 #: Largest coordinate (m) anywhere in a scenario (the schema's bound on lengths and positions).
 MAX_COORDINATE = 1000.0
 

@@ -355,6 +355,26 @@ def _dispatch(args, parser) -> int:
     return _run(args)
 
 
+def _interrupt_in_chain(e: BaseException) -> bool:
+    """Whether a Ctrl-C lies behind ``e`` (a compiled call interrupted by SIGINT returns with the
+    ``KeyboardInterrupt`` set, which Python reports as a ``SystemError`` caused by it)."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that staged outputs are removed on the way out."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated
+
+
 def main(argv=None) -> int:
     """Run the command line; returns the exit status (argparse's own exits, ``--help``,
     ``--version`` and bad options, raise ``SystemExit`` as usual)."""
@@ -365,10 +385,19 @@ def main(argv=None) -> int:
     from .io import OutputPathError
     from .scenarios import ScenarioError
 
+    import signal
+    import threading
+
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return _dispatch(args, parser)
     except KeyboardInterrupt:
         sys.stderr.write("contarm: interrupted\n")
+        return 130
+    except _Terminated:  # SPEC's codes: a termination is an interruption too
+        sys.stderr.write("contarm: interrupted (terminated)\n")
         return 130
     except BrokenPipeError:
         _silence_stdout()
@@ -383,6 +412,9 @@ def main(argv=None) -> int:
         where = f" {e.filename}" if e.filename else ""
         return _bad(f"cannot write{where}: {e.strerror or e}")
     except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
+        if _interrupt_in_chain(e):
+            sys.stderr.write("contarm: interrupted\n")
+            return 130
         if debug:
             import traceback
 
@@ -390,6 +422,9 @@ def main(argv=None) -> int:
         hint = "" if debug else " (run with --debug for the traceback)"
         sys.stderr.write(f"contarm: internal error: {type(e).__name__}: {_one_line(e)[:300]}{hint}\n")
         return 3
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -84,6 +84,13 @@ def _probe(folder: Path, what: str) -> None:
 def check_output_file(path, what: str) -> Path:
     """Validate a file to be written (see the module docstring); returns it as a ``Path``."""
     try:
+        return _check_output_file(path, what)
+    except OSError as e:  # a name too long, a loop of symlinks...
+        raise OutputPathError(f"{what}: cannot use {path}: {e.strerror or e}") from None
+
+
+def _check_output_file(path, what: str) -> Path:
+    try:
         p = Path(os.path.abspath(os.fspath(path)))
     except (TypeError, ValueError) as e:
         raise OutputPathError(f"{what}: not a usable path: {e}") from None
@@ -98,6 +105,13 @@ def check_output_file(path, what: str) -> Path:
 def check_output_dir(path, what: str, names=()) -> Path:
     """Validate a folder to be replaced as a whole: if it exists it may hold only ``names``
     (the files a previous run wrote), so nothing else is ever deleted."""
+    try:
+        return _check_output_dir(path, what, names)
+    except OSError as e:
+        raise OutputPathError(f"{what}: cannot use {path}: {e.strerror or e}") from None
+
+
+def _check_output_dir(path, what: str, names=()) -> Path:
     try:
         p = Path(os.path.abspath(os.fspath(path)))
     except (TypeError, ValueError) as e:

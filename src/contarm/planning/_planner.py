@@ -450,7 +450,8 @@ class Planner:
         reached = restarts_total = 0
         closest, message, failed = 0.0, "", False
         targets = np.asarray(sc.targets, dtype=float)
-        chunk = 1 if timing else (250 if progress is not None else 1 << 30)
+        # back in Python every few thousand steps at least, so that Ctrl-C is seen within ~0.1 s
+        chunk = 1 if timing else (250 if progress is not None else 4096)
         step_times: list[float] = []
         for k, target in enumerate(targets):
             steps_k = restarts_k = 0

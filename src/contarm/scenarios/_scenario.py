@@ -21,6 +21,7 @@ import yaml
 from .._input import MAX_SCENARIO_BYTES, InputError, load_yaml, read_input_file, read_points_file
 from ..kinematics import Arm
 from ..world import Points, Sphere, Tube
+from ..world._obstacles import MAX_RING_POINTS, MAX_SPHERE_SAMPLES
 from ._schema import CONTROLLER_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
 from ._semantic import check_semantics
 
@@ -57,6 +58,21 @@ def _path_str(path) -> str:
 
 
 MAX_NESTING = 64
+#: Most points that all the obstacles of a scenario may hold together (the sensors' point sets).
+MAX_OBSTACLE_POINTS = 1_500_000
+
+
+def _declared_points(ob: dict) -> int:
+    """The points an obstacle will hold, from its declaration alone (0 for a file: counted when read)."""
+    if ob["type"] == "points":
+        return len(ob.get("points", ()))
+    if ob["type"] == "sphere":
+        return min(int(4 * math.pi * ob["radius"] ** 2 / 0.002**2) + 1, MAX_SPHERE_SAMPLES)
+    if ob["type"] == "tube":
+        c = np.asarray(ob["centerline"], dtype=float)
+        length = float(np.sum(np.linalg.norm(np.diff(c, axis=0), axis=1)))
+        return int(length / ob.get("ring_spacing", 0.03927) + 2) * int(ob.get("ring_points", 8))
+    return 0
 
 
 def _check_finite(obj, path=()):
@@ -136,9 +152,13 @@ def validate_dict(d: Any) -> None:
         raise ScenarioError(f"expected at least {v} items, got {len(inst)}", path)
     if err.validator == "maxItems":
         raise ScenarioError(f"expected at most {v} items, got {len(inst)}", path)
+    if err.validator == "maxLength":
+        raise ScenarioError(f"expected at most {v} characters, got {len(inst)}", path)
+    if err.validator == "pattern":
+        raise ScenarioError(f"expected text without control characters, got {inst!r}", path)
     if err.validator == "multipleOf":
         raise ScenarioError(f"expected a multiple of {v}, got {inst!r}", path)
-    raise ScenarioError(f"{err.message}", path)
+    raise ScenarioError(" ".join(err.message.split())[:300], path)
 
 
 @dataclass
@@ -221,14 +241,26 @@ class Scenario:
             )
 
         obstacles = []
+        budget = MAX_OBSTACLE_POINTS
         for i, ob in enumerate(d.get("obstacles") or []):
             path = f"obstacles[{i}]"
+            too_many = ScenarioError(
+                f"the obstacles hold more than {MAX_OBSTACLE_POINTS} points in all (cloud points, tube wall "
+                "rings and sphere samples)",
+                path,
+            )
+            declared = _declared_points(ob)
+            if budget < declared <= MAX_RING_POINTS:  # before anything is built (a larger tube: its own message)
+                raise too_many
             try:
-                obstacles.append(_make_obstacle(ob, base_dir, path))
+                obstacles.append(_make_obstacle(ob, base_dir, path, budget))
             except ScenarioError:
                 raise
             except ValueError as e:
                 raise ScenarioError(str(e), path) from None
+            budget -= len(obstacles[-1].sensed_points(0.0))
+            if budget < 0:
+                raise too_many
         attractors = []
         for a in d.get("attractors") or []:
             if isinstance(a, list):
@@ -276,18 +308,27 @@ class Scenario:
         return Scenario.from_dict(d, source=self.source)
 
 
-def _make_obstacle(ob: dict, base_dir: Path, path: str):
+def _make_obstacle(ob: dict, base_dir: Path, path: str, budget: int | None = None):
     kind = ob["type"]
     if kind == "points":
         if "file" in ob:
             f = Path(ob["file"])
             full = f if f.is_absolute() else base_dir / f
-            if not full.exists():
+            try:
+                found = full.exists()
+            except (OSError, ValueError) as e:  # a name too long, a NUL in it
+                raise ScenarioError(f"cannot use the path {str(full)!r}: {getattr(e, 'strerror', None) or e}",
+                                    f"{path}.file") from None  # fmt: skip
+            if not found:
                 raise ScenarioError(f"points file not found: {full}", f"{path}.file")
             try:
                 pts = read_points_file(full)
             except InputError as e:
                 raise ScenarioError(f"{full}: {e}", f"{path}.file") from None
+            if budget is not None and len(pts) > budget:
+                raise ScenarioError(
+                    f"{full}: {len(pts)} points; the obstacles may hold {MAX_OBSTACLE_POINTS} in all", f"{path}.file"
+                )
             return Points(pts, source=ob["file"])
         return Points(ob["points"])
     if kind == "sphere":
@@ -307,9 +348,13 @@ def load_scenario(path: str | Path) -> Scenario:
     from ._builtin import BUILTIN, example
 
     p = Path(path)
-    if not p.exists() and str(path) in BUILTIN:
+    try:
+        found = p.exists()
+    except (OSError, ValueError) as e:
+        raise ScenarioError(f"cannot use the path: {getattr(e, 'strerror', None) or e}", source=str(path)) from None
+    if not found and str(path) in BUILTIN:
         return example(str(path))
-    if not p.exists():
+    if not found:
         raise ScenarioError(f"no such file (and not a built-in scenario: {', '.join(BUILTIN)})", source=str(path))
     try:
         d = load_yaml(read_input_file(p, MAX_SCENARIO_BYTES))

@@ -246,15 +246,15 @@ SCENARIO_SCHEMA: dict[str, Any] = {
     "title": "contarm scenario",
     "description": (
         "A contarm scenario (SI units). Every count, size and magnitude is bounded (maximum, maxItems). "
-        "Files are capped too: a scenario file at 1 MiB, a points file at 32 MiB and 2,000,000 points; "
+        "Files are capped too: a scenario file at 1 MiB, a points file at 32 MiB and 1,000,000 points; "
         "YAML nesting at 32 levels, 100 aliases and 250,000 values with aliases expanded; duplicate keys "
-        "are errors. A tube has at most 1,000,000 wall-ring points."
+        "are errors. A tube has at most 500,000 wall-ring points, all obstacles together 1,500,000 points."
     ),
     "type": "object",
     "additionalProperties": False,
     "required": ["arm", "targets"],
     "properties": {
-        "name": {"type": "string", "maxLength": L["text"]},
+        "name": {"type": "string", "maxLength": L["text"], "pattern": "^[^\\x00-\\x1f\\x7f]*$"},
         "description": {"type": "string", "maxLength": 10000},
         "arm": ARM_SCHEMA,
         "sensing": SENSING_SCHEMA,

@@ -29,7 +29,7 @@ FloatArray = NDArray[np.float64]
 #: Most surface samples of a sphere (:meth:`Sphere.sensed_points`), whatever its radius.
 MAX_SPHERE_SAMPLES = 8192
 #: Most wall-ring points of a tube (its length / ring_spacing * ring_points).
-MAX_RING_POINTS = 1_000_000
+MAX_RING_POINTS = 500_000  # (about 0.4 s to build)
 
 
 def _unit(v: FloatArray, fallback: FloatArray | None = None) -> FloatArray:
@@ -157,7 +157,7 @@ class Sphere:
         # so their number is bounded whatever the radius (about sample_spacing apart up to a 5 cm radius)
         n = int(min(max(64.0, np.ceil(4 * np.pi * self.radius**2 / sample_spacing**2)), MAX_SPHERE_SAMPLES))
         self._surface = self.radius * fibonacci_sphere(n)
-        self._static_tree = None if self.moving else cKDTree(self._surface + self.centers[0])
+        self._static_tree = None  # built when first asked for
 
     def center(self, t: float = 0.0) -> FloatArray:
         if not self.moving:
@@ -214,6 +214,10 @@ class Sphere:
         return out
 
     def sensed_tree(self, t: float = 0.0):
+        if self.moving:
+            return None
+        if self._static_tree is None:
+            self._static_tree = cKDTree(self._surface + self.centers[0])
         return self._static_tree
 
     def to_dict(self) -> dict[str, Any]:
@@ -349,12 +353,10 @@ class Tube:
         seg = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
         centers = self.point_at(s)
         ang = 2 * np.pi * np.arange(self.ring_points) / self.ring_points
-        rings = []
-        for c, k in zip(centers, seg, strict=True):
-            t, n1 = self._tan[k], normals[k]
-            n2 = np.cross(t, n1)
-            rings.append(c + self.radius * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))
-        return np.concatenate(rings)
+        n1 = normals[seg][:, None, :]  # (rings, 1, 3)
+        n2 = np.cross(self._tan[seg], normals[seg])[:, None, :]
+        rings = centers[:, None, :] + self.radius * (np.cos(ang)[None, :, None] * n1 + np.sin(ang)[None, :, None] * n2)
+        return rings.reshape(-1, 3)
 
     @property
     def rings(self) -> FloatArray:
