@@ -133,13 +133,33 @@ CASES: dict[str, tuple] = {
     ),  # fmt: skip
     "start outside": (_y(_scene(arm__start=[1.0] * 12)), "arm.start"),
     "repeated centerline point": (_y(_scene(obstacles__0__centerline=[[0, 0, 0.5], [0, 0, 0.5]])), "repeated"),
-    "escape sequence in name": (BASE.replace("name: paper-tube", 'name: "\\e[2J"'), "name: expected text without control"),
+    "escape sequence in name": (
+        BASE.replace("name: paper-tube", 'name: "\\e[2J"'),
+        "name: expected text without control",
+    ),
     "long name": (_y(_scene(name="n" * 5000)), "name: expected at most 200 characters, got 5000"),
-    "one file many times": (_y(_scene(obstacles=[{"type": "tube", "centerline": [[0, 0, 0.5], [0, 0, 40]],
-                                                  "radius": 0.1, "ring_spacing": 0.01, "ring_points": 120}] * 4,
-                                      targets=[[0.0, 0.0, 0.3]])), "more than 1500000 points in all"),  # fmt: skip
-    "points file name too long": (_y(_scene(obstacles=[{"type": "points", "file": "x" * 4000 + ".npy"}])),
-                                  "obstacles[0].file: cannot use the path"),  # fmt: skip
+    "one file many times": (
+        _y(
+            _scene(
+                obstacles=[
+                    {
+                        "type": "tube",
+                        "centerline": [[0, 0, 0.5], [0, 0, 40]],
+                        "radius": 0.1,
+                        "ring_spacing": 0.01,
+                        "ring_points": 120,
+                    }
+                ]
+                * 4,
+                targets=[[0.0, 0.0, 0.3]],
+            )
+        ),
+        "more than 1500000 points in all",
+    ),  # fmt: skip
+    "points file name too long": (
+        _y(_scene(obstacles=[{"type": "points", "file": "x" * 4000 + ".npy"}])),
+        "obstacles[0].file: cannot use the path",
+    ),  # fmt: skip
     # semantics
     "r_s above r_c": (_y(_scene(controller__collision_distance=0.03)), "controller.collision_distance: expected"),
     "r_s equal to r_c": (_y(_scene(controller__collision_distance=0.025)), "collision_distance (r_s) <"),

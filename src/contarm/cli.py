@@ -381,12 +381,12 @@ def main(argv=None) -> int:
     parser = _build()
     args = parser.parse_args(argv)
     debug = bool(getattr(args, "debug", False))
+    import signal
+    import threading
+
     from ._input import InputError
     from .io import OutputPathError
     from .scenarios import ScenarioError
-
-    import signal
-    import threading
 
     old_term = None
     if threading.current_thread() is threading.main_thread():
