@@ -87,6 +87,7 @@ CASES: dict[str, tuple] = {
     "radius 1e300": (_y(_scene(obstacles__0__radius=1e300)), "obstacles[0].radius: expected <= 100"),
     "rest_length 1e300": (_y(_scene(arm__rest_length=1e300)), "arm.rest_length"),
     "coordinate 1e300": (_y(_scene(targets__0__0=1e300)), "targets[0][0]: expected <= 1000"),
+    "actuator radius 1e-300": (_y(_scene(arm__actuator_radius=1e-300)), "arm.actuator_radius"),
     "modal order 170": (_y(_scene(arm__model="modal", arm__modal_order=170)), "arm.modal_order: expected <= 40"),
     "odd modal order": (_y(_scene(arm__model="modal", arm__modal_order=7)), "arm.modal_order"),
     "a billion sections": (_y(_scene(arm__sections=10**9)), "arm.sections: expected <= 20"),

@@ -61,15 +61,16 @@ def test_planted_symlinks_are_not_followed(tmp_path, short, capsys):
     plot = tmp_path / "p.png"
     plot.symlink_to(victim)  # the output itself a symlink
     (tmp_path / ".p.png.tmp.png").symlink_to(victim)  # the old fixed temporary name
-    (tmp_path / ".a.gif.tmp.gif").symlink_to(victim)
-    code, _, err = _cli(["run", short, "--out", out, "--plot", plot, "--animate", tmp_path / "a.gif"], capsys)
+    (tmp_path / ".v.html.tmp").symlink_to(victim)
+    code, _, err = _cli(["run", short, "--out", out, "--plot", plot, "--html", tmp_path / "v.html"], capsys)
     assert code == 0, err
     assert victim.read_text() == "precious"
     assert not plot.is_symlink() and plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not (out / "summary.json").is_symlink() and json.loads((out / "summary.json").read_text())["success"]
     # nothing but the outputs (and the planted links) beside them
-    assert sorted(os.listdir(tmp_path)) == sorted([".a.gif.tmp.gif", ".p.png.tmp.png", "a.gif", "o", "p.png",
-                                                   "victim.txt"])  # fmt: skip
+    assert sorted(os.listdir(tmp_path)) == sorted(
+        [".p.png.tmp.png", ".v.html.tmp", "o", "p.png", "v.html", "victim.txt"]
+    )
 
 
 def test_a_failed_output_leaves_the_old_set_and_no_leftovers(tmp_path, short, capsys, monkeypatch):
@@ -191,8 +192,15 @@ def _child(*args, **kw):
     return subprocess.Popen([sys.executable, "-m", "contarm.cli", *map(str, args)], **kw)
 
 
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend):
+@pytest.mark.parametrize(
+    "backend, sig, line",
+    [
+        ("numpy", signal.SIGINT, "contarm: interrupted\n"),
+        ("numba", signal.SIGINT, "contarm: interrupted\n"),
+        ("numpy", signal.SIGTERM, "contarm: interrupted (terminated)\n"),
+    ],
+)
+def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend, sig, line):
     """Ctrl-C in the middle of a run: exit 130, one line, the old --out set as it was, nothing left."""
     d = example_dict("paper-tube")
     d["obstacles"] = []
@@ -209,10 +217,10 @@ def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend):
                stderr=subprocess.PIPE, text=True)  # fmt: skip
     time.sleep(4.0)
     assert p.poll() is None, p.communicate()
-    p.send_signal(signal.SIGINT)
+    p.send_signal(sig)
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 130, stderr
-    assert stderr == "contarm: interrupted\n" and stdout == ""
+    assert stderr == line and stdout == ""
     assert _listing(tmp_path) == before
     assert {k: (out / k).read_text() for k in old} == old
 

@@ -157,7 +157,10 @@ def _one_line(msg: str) -> str:
 
 
 def _bad(msg: str) -> int:
-    sys.stderr.write(f"contarm: error: {_one_line(msg)}\n")
+    msg = _one_line(msg)
+    if len(msg) > 600:  # a very long path or value: keep both ends (the file, and the reason)
+        msg = msg[:200] + " ... " + msg[-400:]
+    sys.stderr.write(f"contarm: error: {msg}\n")
     return 2
 
 
@@ -391,8 +394,13 @@ def main(argv=None) -> int:
     old_term = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+    import warnings
+
     try:
-        return _dispatch(args, parser)
+        with warnings.catch_warnings():
+            if not debug:  # numerical warnings (an overflow in an extreme scene) would break the one-line contract
+                warnings.simplefilter("ignore", RuntimeWarning)
+            return _dispatch(args, parser)
     except KeyboardInterrupt:
         sys.stderr.write("contarm: interrupted\n")
         return 130

@@ -58,6 +58,17 @@ def _path_str(path) -> str:
 
 
 MAX_NESTING = 64
+
+
+def _short(value) -> str:
+    """``repr`` cut to a readable length (a message quotes what came, not all of it)."""
+    import reprlib
+
+    r = reprlib.Repr()
+    r.maxstring, r.maxother, r.maxlist, r.maxdict, r.maxlevel = 60, 60, 6, 6, 3
+    return r.repr(value)
+
+
 #: Most points that all the obstacles of a scenario may hold together (the sensors' point sets).
 MAX_OBSTACLE_POINTS = 1_500_000
 
@@ -140,14 +151,14 @@ def validate_dict(d: Any) -> None:
         raise ScenarioError(err.message, path)
     if err.validator in ("type", "enum", "const"):
         want = err.schema.get("type") or err.schema.get("enum") or err.schema.get("const")
-        raise ScenarioError(f"expected {want}, got {inst!r}", path)
+        raise ScenarioError(f"expected {want}, got {_short(inst)}", path)
     v = err.validator_value
     if err.validator == "minimum":
-        raise ScenarioError(f"expected >= {v}, got {inst!r}", path)
+        raise ScenarioError(f"expected >= {v}, got {_short(inst)}", path)
     if err.validator == "exclusiveMinimum":
-        raise ScenarioError(f"expected > {v}, got {inst!r}", path)
+        raise ScenarioError(f"expected > {v}, got {_short(inst)}", path)
     if err.validator in ("maximum", "exclusiveMaximum"):
-        raise ScenarioError(f"expected {'<=' if err.validator == 'maximum' else '<'} {v}, got {inst!r}", path)
+        raise ScenarioError(f"expected {'<=' if err.validator == 'maximum' else '<'} {v}, got {_short(inst)}", path)
     if err.validator == "minItems":
         raise ScenarioError(f"expected at least {v} items, got {len(inst)}", path)
     if err.validator == "maxItems":
@@ -155,9 +166,9 @@ def validate_dict(d: Any) -> None:
     if err.validator == "maxLength":
         raise ScenarioError(f"expected at most {v} characters, got {len(inst)}", path)
     if err.validator == "pattern":
-        raise ScenarioError(f"expected text without control characters, got {inst!r}", path)
+        raise ScenarioError(f"expected text without control characters, got {_short(inst)}", path)
     if err.validator == "multipleOf":
-        raise ScenarioError(f"expected a multiple of {v}, got {inst!r}", path)
+        raise ScenarioError(f"expected a multiple of {v}, got {_short(inst)}", path)
     raise ScenarioError(" ".join(err.message.split())[:300], path)
 
 
@@ -242,6 +253,16 @@ class Scenario:
 
         obstacles = []
         budget = MAX_OBSTACLE_POINTS
+        declared = [_declared_points(ob) for ob in d.get("obstacles") or []]
+        total = 0
+        for i, n_i in enumerate(declared):  # before anything is built (a tube too large: its own message)
+            total += n_i
+            if total > budget and n_i <= MAX_RING_POINTS:
+                raise ScenarioError(
+                    f"the obstacles hold more than {MAX_OBSTACLE_POINTS} points in all (cloud points, tube wall "
+                    "rings and sphere samples)",
+                    f"obstacles[{i}]",
+                )
         for i, ob in enumerate(d.get("obstacles") or []):
             path = f"obstacles[{i}]"
             too_many = ScenarioError(
@@ -249,9 +270,6 @@ class Scenario:
                 "rings and sphere samples)",
                 path,
             )
-            declared = _declared_points(ob)
-            if budget < declared <= MAX_RING_POINTS:  # before anything is built (a larger tube: its own message)
-                raise too_many
             try:
                 obstacles.append(_make_obstacle(ob, base_dir, path, budget))
             except ScenarioError:

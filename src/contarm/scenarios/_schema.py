@@ -63,6 +63,8 @@ NUM = COORD
 POS = _num(0, L["length"], exclusive_lo=True)  # a positive distance (m)
 NONNEG = _num(0, L["length"])
 RADIUS = _num(0, L["radius"], exclusive_lo=True)
+REST = _num(1e-3, L["length"])  # m: a section's rest length
+ACT_R = _num(1e-4, 1.0)  # m: actuator radius (the curvature is a length difference over it)
 GAIN = _num(0, L["gain"], exclusive_lo=True)
 SPEED = _num(0, L["speed"], exclusive_lo=True)
 VEC3 = {"type": "array", "items": COORD, "minItems": 3, "maxItems": 3}
@@ -113,8 +115,8 @@ ARM_SCHEMA = {
     "additionalProperties": False,
     "properties": {
         "sections": _int(1, L["sections"]),
-        "rest_length": {"oneOf": [POS, _list(POS, 1, L["sections"])]},
-        "actuator_radius": {"oneOf": [POS, _list(POS, 1, L["sections"])]},
+        "rest_length": {"oneOf": [REST, _list(REST, 1, L["sections"])]},
+        "actuator_radius": {"oneOf": [ACT_R, _list(ACT_R, 1, L["sections"])]},
         "extension": {"oneOf": [LEN_RANGE, _list(LEN_RANGE, 1, L["sections"])]},
         "body_radius": NONNEG,
         "model": {"enum": ["exact", "modal"]},
