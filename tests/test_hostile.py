@@ -422,3 +422,69 @@ def test_peak_memory_over_every_rejected_file(tmp_path):
     assert res["maxrss_kb"] < 1 << 20, res["maxrss_kb"]  # < 1 GiB
     slow = {f: v for f, v in res["times"].items() if v[0] != 2 or v[1] > 2.0}
     assert not slow, slow
+
+
+# ------------------------------------------------------------------ property tests
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_HOSTILE_VALUES = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(10**30), max_value=10**30),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=20),
+    st.lists(st.floats(-1e6, 1e6), max_size=5),
+    st.lists(st.lists(st.floats(-2, 2), min_size=3, max_size=3), max_size=4),
+    st.dictionaries(st.text(max_size=5), st.integers(), max_size=3),
+)
+
+
+def _paths(d, prefix=()):
+    """Every (path) to a value in a nested dict/list."""
+    out = []
+    items = d.items() if isinstance(d, dict) else enumerate(d) if isinstance(d, list) else []
+    for k, v in items:
+        out.append((*prefix, k))
+        out += _paths(v, (*prefix, k))
+    return out
+
+
+_BASE_DICT = _scene()
+_BASE_DICT["attractors"] = [{"center": [-0.08, 0.0, 0.3], "radius": 0.01}]
+_BASE_DICT["obstacles"].append(
+    {"type": "sphere", "radius": 0.02, "path": {"times": [0, 1], "centers": [[1, 0, 0], [1, 1, 0]]}}
+)
+_ALL_PATHS = _paths(_BASE_DICT)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(edits=st.lists(st.tuples(st.sampled_from(_ALL_PATHS), _HOSTILE_VALUES), min_size=1, max_size=3))
+def test_property_any_edit_is_a_scenario_or_a_scenario_error(edits):
+    """Any value anywhere in a scenario: it loads, or it raises ScenarioError (nothing else)."""
+    import copy
+
+    from contarm import Scenario
+
+    d = copy.deepcopy(_BASE_DICT)
+    for path, value in edits:
+        node = d
+        try:
+            for k in path[:-1]:
+                node = node[k]
+            node[path[-1]] = value
+        except (KeyError, IndexError, TypeError):
+            continue
+    try:
+        Scenario.from_dict(d)
+    except ScenarioError:
+        pass
+
+
+@settings(max_examples=300, deadline=None)
+@given(text=st.text(max_size=200))
+def test_property_yaml_loader_raises_only_input_error(text):
+    try:
+        load_yaml(text)
+    except InputError as e:
+        assert "\n" not in str(e)
