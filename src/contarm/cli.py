@@ -207,6 +207,11 @@ def _check_run_outputs(args):
         raise OutputPathError(f"--animate: expected a .gif or .mp4 file, got {args.animate!r}")
     if args.html and Path(args.html).suffix.lower() != ".html":
         raise OutputPathError(f"--html: expected a .html file, got {args.html!r}")
+    if args.animate and Path(args.animate).suffix.lower() == ".mp4":
+        from .viz._plot import mp4_available
+
+        if not mp4_available():
+            raise OutputPathError("--animate: writing .mp4 needs ffmpeg (pip install imageio-ffmpeg), or use .gif")
     out = check_output_dir(args.out, "--out", OUTPUT_NAMES) if args.out else None
     files = {}
     for opt in ("plot", "animate", "html"):

@@ -269,7 +269,7 @@ class OutputSet:
             self.rollback()
 
 
-def _atomic(path: Path, write_to, suffix: str = ".tmp") -> None:
+def _atomic(path: Path, write_to) -> None:
     """Call ``write_to(tmp_path)``, then rename the temporary file into place (removed on failure)."""
     with OutputSet() as out:
         write_to(str(out.file(path)))

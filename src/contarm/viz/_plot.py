@@ -116,6 +116,21 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     return path
 
 
+def mp4_available() -> bool:
+    """Whether an ffmpeg is at hand for .mp4 animations (imageio-ffmpeg's, or one on the PATH)."""
+    import matplotlib
+
+    try:
+        import imageio_ffmpeg
+
+        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError):
+        pass
+    from matplotlib.animation import writers
+
+    return writers.is_available("ffmpeg")
+
+
 def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, progress=None) -> Path:
     """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles;
     ``progress(frame, n_frames)`` is called as each frame is written, when given."""
@@ -158,12 +173,8 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, prog
             else:
                 from matplotlib.animation import FFMpegWriter
 
-                try:
-                    import imageio_ffmpeg
-
-                    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
-                except ImportError:
-                    pass
+                if not mp4_available():
+                    raise RuntimeError("writing .mp4 needs ffmpeg (pip install imageio-ffmpeg)")
                 anim.save(tmp, writer=FFMpegWriter(fps=fps), progress_callback=cb)
     finally:
         plt.close(fig)
