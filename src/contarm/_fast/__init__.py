@@ -52,7 +52,7 @@ class FastBackend:
             int(s["samples_per_section"]),
             float(s["merge"]),
         )
-        law = {"paper": 0, "chiaverini": 1, "distance": 2}[c["law"]]
+        law = {"paper": 0, "chiaverini": 1, "distance": 2, "qp": 2}[c["law"]]  # qp: the step runs in Python
         self.C = (
             law,
             float(c["critical_distance"]),
@@ -69,6 +69,9 @@ class FastBackend:
             float(c["tolerance"]),
             float(c["stall_progress"]),
             int(c["max_steps_per_target"]),
+            float(c["damper_gain"]),
+            float(s["range"]) if c["damper_start"] is None else float(c["damper_start"]),
+            float(c["collision_distance"]) if c["tip_damper_stop"] is None else float(c["tip_damper_stop"]),
         )
         att = scenario.attractors
         self.AT = (

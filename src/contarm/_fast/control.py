@@ -681,22 +681,22 @@ def step(q, t, goal, A, W, S, C, AT, ST):
     if sp > vmax:
         for a_ in range(3):
             ve[a_] *= vmax / sp
+    xi, d_i, d_s = C[15], C[16], C[17]
     for i in range(ds_.shape[0]):
         if ds_[i] < n - 1e-9:
             continue
+        # the tip's velocity damper on this distance (Planner.step)
         uu, d = du_[i], dd_[i]
-        toward = -(uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2])
-        if toward > 0:
-            an = alpha_n(d, rc, r0)
-            for a_ in range(3):
-                ve[a_] = ve[a_] + an * toward * uu[a_]
-        push = alpha_o(d, rc, k2) * vrep
+        if d >= d_i:
+            continue
+        least = -xi * (d - d_s) / (d_i - d_s)
         if use_vel:
             vv = dv_[i]
-            appr = max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
-            push += appr * (1.0 if alpha_n(d, rc, r0) > 0 else 0.0)
-        for a_ in range(3):
-            ve[a_] = ve[a_] + push * uu[a_]
+            least += max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
+        rate = uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2]
+        if rate < least:
+            for a_ in range(3):
+                ve[a_] = ve[a_] + (least - rate) * uu[a_]
     nt = ko + nat
     u = np.zeros((nt, 3))
     pk = np.zeros((nt, 3))

@@ -45,6 +45,7 @@ from ..sensing import BandSensing, Detections, IdealSensing, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
 from ._laws import saturate_limits, solve_tasks
+from ._qp import QP_OK, build_qp, solve_qp
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 
@@ -144,6 +145,13 @@ class Planner:
         else:
             self.sensing = IdealSensing(s["range"], s["samples_per_section"], s["merge"])
         self.r0 = float(s["range"])
+        # the velocity dampers (the tip under every law; every detection under the qp law)
+        self.xi = float(c["damper_gain"])
+        self.d_i = self.r0 if c["damper_start"] is None else float(c["damper_start"])
+        rc, rs = float(c["critical_distance"]), float(c["collision_distance"])
+        self.d_s_body = rc if c["damper_stop"] is None else float(c["damper_stop"])
+        self.d_s_tip = rs if c["tip_damper_stop"] is None else float(c["tip_damper_stop"])
+        self.qp_failures = 0
         if hasattr(self.sensing, "reset"):
             self.sensing.reset()
         self.obstacles = list(scenario.obstacles)
@@ -157,6 +165,9 @@ class Planner:
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
         self.fast = _fast.FastBackend(scenario, self.winv) if backend != "numpy" and _fast.available() else None
         self.backend = "numba" if self.fast is not None else "numpy"
+        # the qp law's step runs in Python (the QP solver is a C library called from Python); the
+        # compiled kernels still give the tip and the recorded clearance
+        self.compiled_step = self.fast is not None and c["law"] != "qp"
 
     # the per-step work, on either path
     def _tip(self, q):
@@ -166,7 +177,7 @@ class Planner:
 
     def _advance(self, q, t, goal):
         """``(q_new, n_active, n_saturated)`` of one step."""
-        if self.fast is not None:
+        if self.compiled_step:
             return self.fast.step(q, t, goal)
         q_new, det, nsat = self.step(q, t, goal)
         return q_new, int(np.sum(alpha_n(det.distance, self.c["critical_distance"], self.r0) > 0)), nsat
@@ -177,6 +188,14 @@ class Planner:
         return clearance(self.arm, q, self.obstacles, t, self.c["clearance_samples"]).value
 
     # ------------------------------------------------------------------ step
+    def _damper_rate(self, d, v_obs, u, d_s) -> float:
+        """The least allowed rate of a sensed distance ``d`` (m/s): ``-xi (d - d_s)/(d_i - d_s)``,
+        plus the obstacle's approach speed along ``u`` when that is fed forward."""
+        least = -self.xi * (float(d) - d_s) / (self.d_i - d_s)
+        if self.c["obstacle_velocity"]:
+            least += max(0.0, float(np.dot(v_obs, u)))
+        return least
+
     def _attractor_tasks(self, q):
         n = self.arm.n_sections
         s = np.linspace(0.0, n, 16 * n + 1)
@@ -221,18 +240,14 @@ class Planner:
         if sp > c["max_tip_speed"]:
             v_e *= c["max_tip_speed"] / sp
         if at_tip.any():
-            # obstacles at the tip act on the tip task itself: the approach toward each is
-            # taken out of v_e (weighted by alpha_n) and the repelling velocity added
-            rc, k2 = c["critical_distance"], c["repel_gain"]
+            # obstacles at the tip act on the tip task itself, through a velocity damper on each
+            # distance: the tip may approach at most at xi (d - d_s)/(d_i - d_s) (less the
+            # obstacle's own approach speed), so it comes to rest at d_s instead of stopping short
             for d, uu, vv in zip(tip_det.distance, tip_det.direction, tip_det.velocity, strict=True):
-                toward = -float(np.dot(uu, v_e))
-                if toward > 0:
-                    v_e = v_e + float(alpha_n(d, rc, self.r0)) * toward * uu
-                push = float(alpha_o(d, rc, k2)) * c["repel_speed"]
-                if c["obstacle_velocity"]:
-                    push += max(0.0, float(np.dot(vv, uu))) * float(alpha_n(d, rc, self.r0) > 0)
-                v_e = v_e + push * uu
-
+                rate = float(np.dot(uu, v_e))
+                least = self._damper_rate(d, vv, uu, self.d_s_tip)
+                if d < self.d_i and rate < least:
+                    v_e = v_e + (least - rate) * uu
         k_obs = len(det)
         u = np.zeros((len(s_tasks) - 1, 3))
         pk = np.zeros_like(u)
@@ -250,14 +265,47 @@ class Planner:
             weight[k_obs + j] = 1.0
 
         law, lam = c["law"], c["damping"]
+        dt = c["dt"]
+        qd_lo, qd_hi = (self.lower - q) / dt, (self.upper - q) / dt
+        if law == "qp":
+            qd, nsat = self._qp_step(J_e, v_e, A, det, tip_det if at_tip.any() else None, att, qd_lo, qd_hi)
+            q_new = np.clip(q + qd * dt, self.lower, self.upper)
+            return q_new, det, nsat
 
         def solve(v, winv, shift):
             return solve_tasks(law, J_e, v, A, u, pk - shift, weight, winv, lam)
 
-        dt = c["dt"]
-        qd, nsat = saturate_limits(solve, J_e, v_e, A, self.winv, (self.lower - q) / dt, (self.upper - q) / dt)
+        qd, nsat = saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi)
         q_new = np.clip(q + qd * dt, self.lower, self.upper)
         return q_new, det, nsat
+
+    def _qp_step(self, J_e, v_e, A, det, tip_det, att, qd_lo, qd_hi):
+        """The qp law (:mod:`._qp`): ``(qdot, n_at_bounds)``; a failed QP stops the arm."""
+        c = self.c
+        rows, least = [], []
+        k_obs = len(det)
+        for k in range(k_obs):
+            if det.distance[k] < self.d_i:
+                rows.append(det.direction[k] @ A[k])
+                least.append(self._damper_rate(det.distance[k], det.velocity[k], det.direction[k], self.d_s_body))
+        if tip_det is not None:
+            for d, uu, vv in zip(tip_det.distance, tip_det.direction, tip_det.velocity, strict=True):
+                if d < self.d_i:
+                    rows.append(uu @ J_e)
+                    least.append(self._damper_rate(d, vv, uu, self.d_s_tip))
+        dof = len(qd_lo)
+        att_rows = np.array([-away @ A[k_obs + j] for j, (_, away, _) in enumerate(att)]).reshape(-1, dof)
+        att_speed = np.array([speed for (_, _, speed) in att])
+        H, f, G, g_lo, lb, ub = build_qp(
+            J_e, v_e, 1.0 / self.winv, c["qp_tip_weight"], np.array(rows).reshape(-1, dof), np.array(least),
+            qd_lo, qd_hi, att_rows, att_speed, c["qp_attractor_weight"],
+        )  # fmt: skip
+        qd, status = solve_qp(H, f, G, g_lo, lb, ub)
+        if status != QP_OK:
+            self.qp_failures += 1
+        tol = 1e-9 * np.maximum(1.0, np.abs(qd))
+        nsat = int(np.sum((qd <= lb + tol) | (qd >= ub - tol)))
+        return np.clip(qd, lb, ub), nsat
 
     # ------------------------------------------------------------------- run
     def _detour(self, q, t, target, restart: int):
@@ -283,7 +331,7 @@ class Planner:
     def run(self, progress=None, timing: bool = False) -> PlanResult:
         """Plan; ``progress(step, target, n_targets)`` is called after every step (numpy) or every
         chunk of steps (numba) when given."""
-        if self.fast is not None:
+        if self.compiled_step:
             return self._run_fast(progress, timing)
         arm, c, sc = self.arm, self.c, self.sc
         step_times: list[float] = []
@@ -413,6 +461,7 @@ class Planner:
                 "sensing": sc.sensing["mode"],
                 "avoidance": bool(c["avoidance"]),
                 "backend": self.backend,
+                **({"qp_failures": int(self.qp_failures)} if c["law"] == "qp" else {}),
             },
         )
 

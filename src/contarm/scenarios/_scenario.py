@@ -187,6 +187,17 @@ class Scenario:
                 f"got {sensing['range']}",
                 "sensing.range",
             )
+        d_i = sensing["range"] if controller["damper_start"] is None else controller["damper_start"]
+        for key, default, what in (
+            ("damper_stop", controller["critical_distance"], "critical_distance"),
+            ("tip_damper_stop", controller["collision_distance"], "collision_distance"),
+        ):
+            d_s = default if controller[key] is None else controller[key]
+            if d_i <= d_s:
+                raise ScenarioError(
+                    f"expected damper_start ({d_i}; default: the sensing range) > {key} ({d_s}; default: {what})",
+                    "controller.damper_start",
+                )
         if controller["weights"] is not None and len(controller["weights"]) != arm.dof:
             raise ScenarioError(
                 f"expected {arm.dof} weights (the arm's dof), got {len(controller['weights'])}", "controller.weights"

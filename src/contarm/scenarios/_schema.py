@@ -31,7 +31,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "repel_gain": 2.0,  # k_2
     "tolerance": 0.01,  # d_T
     "avoidance": True,
-    "law": "distance",  # paper | chiaverini | distance
+    "law": "distance",  # paper | chiaverini | distance | qp
     "tip_gain": 2.0,  # eta, 1/s
     "max_tip_speed": 0.1,  # m/s
     "repel_speed": 0.1,  # m/s: the repelling velocity is alpha_o * repel_speed
@@ -46,6 +46,12 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "max_restarts": 3,
     "detour_distance": 0.08,  # m: first restart's detour, grows with each restart
     "clearance_samples": 64,  # per section
+    "damper_gain": 0.1,  # xi, m/s: the approach speed a velocity damper allows at damper_start
+    "damper_start": None,  # d_i, m: where a damper starts acting (default: the sensing range r_0)
+    "damper_stop": None,  # d_s, m: where a body damper (qp law) allows no approach (default: r_c)
+    "tip_damper_stop": None,  # d_s at the tip (every law), m (default: collision_distance)
+    "qp_tip_weight": 1.0e4,  # mu: weight of the tip-task slack in the qp law (1/damping^2)
+    "qp_attractor_weight": 100.0,  # mu_a: weight of the attractor terms in the qp law
 }
 
 ARM_SCHEMA = {
@@ -94,7 +100,7 @@ CONTROLLER_SCHEMA = {
         "repel_gain": NONNEG,
         "tolerance": POS,
         "avoidance": {"type": "boolean"},
-        "law": {"enum": ["paper", "chiaverini", "distance"]},
+        "law": {"enum": ["paper", "chiaverini", "distance", "qp"]},
         "tip_gain": POS,
         "max_tip_speed": POS,
         "repel_speed": NONNEG,
@@ -109,6 +115,12 @@ CONTROLLER_SCHEMA = {
         "max_restarts": {"type": "integer", "minimum": 0},
         "detour_distance": POS,
         "clearance_samples": {"type": "integer", "minimum": 4},
+        "damper_gain": POS,
+        "damper_start": {"oneOf": [{"type": "null"}, POS]},
+        "damper_stop": {"oneOf": [{"type": "null"}, NONNEG]},
+        "tip_damper_stop": {"oneOf": [{"type": "null"}, NONNEG]},
+        "qp_tip_weight": POS,
+        "qp_attractor_weight": NONNEG,
     },
 }
 
