@@ -13,7 +13,9 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for name in contarm.BUILTIN:
         sc = contarm.example(name)
-        variants = [(law, mode, True) for law in ("distance", "paper", "chiaverini") for mode in ("bands", "ideal")]
+        variants = [
+            (law, mode, True) for law in ("distance", "paper", "chiaverini", "qp") for mode in ("bands", "ideal")
+        ]
         variants.append(("-", sc.sensing["mode"], False))
         for law, mode, avoid in variants:
             ctrl = {"avoidance": avoid} if not avoid else {"law": law}

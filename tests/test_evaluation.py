@@ -14,6 +14,7 @@ import contarm
 from contarm.evaluation import (
     COLUMNS,
     FAMILIES,
+    SUITES,
     feasible,
     generate,
     metrics,
@@ -112,15 +113,17 @@ def test_dask_local_cluster_gives_the_local_results():
 def test_bench_command_smoke_suite(tmp_path):
     out = tmp_path / "bench"
     r = subprocess.run(
-        [sys.executable, "-m", "contarm.cli", "bench", "--suite", "smoke", "--out", str(out), "--workers", "2"],
+        [sys.executable, "-m", "contarm.cli", "bench", "--suite", "smoke", "--out", str(out), "--workers", "2",
+         "--seeds", "1"],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == COLUMNS
-    assert len(rows) == len(FAMILIES) * 2 * 3
-    assert {r["variant"] for r in rows} == {"paper", "distance", "no-avoidance"}
+    smoke = SUITES["smoke"]["variants"]
+    assert len(rows) == len(FAMILIES) * len(smoke)
+    assert {r["variant"] for r in rows} == set(smoke) >= {"paper", "qp", "qp-ideal", "no-avoidance"}
     summary = json.loads((out / "summary.json").read_text())
     for fam in FAMILIES:
         for var in ("paper", "no-avoidance"):

@@ -161,7 +161,7 @@ def _documented_variants():
 
 
 @pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
-@pytest.mark.parametrize("law", ["paper", "chiaverini", "distance"])
+@pytest.mark.parametrize("law", ["paper", "chiaverini", "distance", "qp"])
 @pytest.mark.parametrize("mode", ["bands", "ideal"])
 def test_every_variant_runs_as_documented(name, law, mode):
     res = contarm.plan(contarm.example(name).with_settings(sensing={"mode": mode}, controller={"law": law}))

@@ -31,10 +31,12 @@ VARIANTS: dict[str, tuple[dict, dict]] = {
     "bands-q12-s12": ({"bands": 12, "sensors_per_band": 12}, {"law": "distance"}),
     "no-recovery": ({}, {"law": "distance", "recovery": False}),
     "no-avoidance": ({}, {"avoidance": False}),
+    "qp": ({}, {"law": "qp"}),
+    "qp-ideal": ({"mode": "ideal"}, {"law": "qp"}),
 }
 
 SUITES = {
-    "smoke": {"seeds": 2, "variants": ("paper", "distance", "no-avoidance")},
+    "smoke": {"seeds": 2, "variants": ("paper", "distance", "qp", "qp-ideal", "no-avoidance")},
     "full": {"seeds": 200, "variants": tuple(VARIANTS)},
 }
 

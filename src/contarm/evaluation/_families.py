@@ -21,6 +21,13 @@ cloud
     beside the obstacle-free body, 2-4 cm from it at one moment, none within 2 r_c of a target or
     of the start pose (it may lie across the body's path at other moments: then avoidance has to
     find a way round it, which the reactive law may not).
+near
+    The same kind of line with a surface 1-3 cm from its targets: a plate across the tip's way at
+    the last target, a wall beside the line, a sphere beside one target, or a wavy cloud surface
+    beside the line (the kind by ``seed % 4``), on the side away from the arm's body; accepted
+    when obstacle-free tracking reaches every target without coming within r_s of the surface
+    (:func:`near_accepted`): a law that keeps the arm away from every sensed surface by more than
+    the gap cannot succeed.
 moving
     The same kind of line, and 1-3 spheres (radius 2-3.5 cm) crossing the obstacle-free body at
     random times (20-80 % of the run), points (s in 1-2.8) and speeds (0.05-0.2 m/s).
@@ -34,9 +41,11 @@ import numpy as np
 
 from ..scenarios import Scenario, example_dict
 
-FAMILIES = ("tube", "spheres", "cloud", "moving")
+FAMILIES = ("tube", "spheres", "cloud", "moving", "near")
 MAX_TRIES = 20
 R_C = 0.025
+R_S = 0.005
+NEAR_KINDS = ("plate", "wall", "sphere", "cloud")
 
 
 def _base(name: str, targets) -> dict:
@@ -182,7 +191,69 @@ def _moving(rng, seed):
     return d, free
 
 
-_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving}
+def _grid(centre, e1, e2, half1, half2, h=0.005):
+    a = np.arange(-half1, half1 + 1e-12, h)
+    b = np.arange(-half2, half2 + 1e-12, h)
+    A, B = np.meshgrid(a, b, indexing="ij")
+    return centre + A.reshape(-1, 1) * e1 + B.reshape(-1, 1) * e2
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _near(rng, seed):
+    targets, d, free, arm = _line_scene(rng, f"near-{seed}")
+    if arm is None:
+        return d, free
+    kind = NEAR_KINDS[seed % len(NEAR_KINDS)]
+    gap = rng.uniform(0.01, 0.03)
+    v = _unit(targets[-1] - targets[0])
+    # the side of the line away from the arm's body (its upper half, over the run)
+    body = np.concatenate([arm.backbone(q, 13)[6:] for q in free.q[:: max(1, len(free.q) // 20)]])
+    mid = targets[len(targets) // 2]
+    off = body.mean(axis=0) - mid
+    off -= np.dot(off, v) * v
+    side = -_unit(off) if np.linalg.norm(off) > 1e-6 else _unit(np.cross(v, [0.0, 0.0, 1.0]))
+    ang = rng.uniform(-np.pi / 4, np.pi / 4)
+    n = np.cos(ang) * side + np.sin(ang) * np.cross(v, side)
+    w = np.cross(n, v)
+    if kind == "plate":
+        tip = arm.transform(free.q[-1], float(arm.n_sections))
+        ax = tip[:3, 2]
+        e1 = _unit(np.cross(ax, rng.normal(size=3)))
+        pts = _grid(targets[-1] + ax * gap, e1, np.cross(ax, e1), 0.06, 0.06)
+        obs = [{"type": "points", "points": np.round(pts, 6).tolist()}]
+    elif kind == "wall":
+        pts = _grid(mid + n * gap, v, w, 0.16, 0.06)
+        obs = [{"type": "points", "points": np.round(pts, 6).tolist()}]
+    elif kind == "sphere":
+        rad = rng.uniform(0.03, 0.05)
+        k = int(rng.integers(3, len(targets) - 3))
+        obs = [{"type": "sphere", "radius": float(round(rad, 6)),
+                "center": np.round(targets[k] + n * (gap + rad), 9).tolist()}]  # fmt: skip
+    else:
+        uv = rng.uniform(-1.0, 1.0, (6000, 2)) * [0.16, 0.06]
+        wav = 0.003 * np.sin(40 * uv[:, 0]) * np.cos(35 * uv[:, 1])
+        pts = mid + n * (gap + 0.003) + uv[:, :1] * v + uv[:, 1:] * w + wav[:, None] * n
+        obs = [{"type": "points", "points": np.round(pts, 6).tolist()}]
+    d["obstacles"] = obs
+    return d, None
+
+
+def near_accepted(d: dict) -> bool:
+    """Whether obstacle-free tracking of ``d`` reaches every target while keeping at least r_s
+    from its obstacles (the acceptance of the ``near`` family)."""
+    from ..planning import plan
+
+    blind = copy.deepcopy(d)
+    blind["controller"] = dict(blind.get("controller", {}), avoidance=False, recovery=False)
+    res = plan(Scenario.from_dict(blind))
+    return bool(res.reached == len(d["targets"]) and res.min_clearance >= R_S)
+
+
+_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving, "near": _near}
+_ACCEPT = {"near": near_accepted}
 
 
 def _nonempty(o: dict) -> bool:
@@ -209,6 +280,7 @@ def generate(family: str, seed: int) -> dict:
             ok, free = feasible(d)
         else:
             ok = free.reached == len(d["targets"])
-        if ok and d["obstacles"] and all(_nonempty(o) for o in d["obstacles"]) and start_clear(d):
+        ok = ok and bool(d["obstacles"]) and all(_nonempty(o) for o in d["obstacles"]) and start_clear(d)
+        if ok and (family not in _ACCEPT or _ACCEPT[family](d)):
             return d
     raise RuntimeError(f"no feasible {family} scene for seed {seed} in {MAX_TRIES} draws")

@@ -1,0 +1,131 @@
+"""The tip's velocity damper (every law), the qp law and its solver, targets close to surfaces."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import contarm
+from contarm.planning import _qp
+from contarm.planning._planner import Planner
+from contarm.scenarios import Scenario, example_dict
+
+
+def _plate_dict(gap: float, law: str, mode: str, targets=None) -> dict:
+    """A square plate of points (5 mm grid) ``gap`` above the target, across the tip's way."""
+    d = example_dict("paper-tube")
+    d["name"] = "plate"
+    d.pop("description", None)
+    g = np.linspace(-0.1, 0.1, 41)
+    X, Y = np.meshgrid(g, g)
+    z = 0.5 + gap
+    d["obstacles"] = [{"type": "points", "points": np.c_[X.ravel() + 0.03, Y.ravel(), np.full(X.size, z)].tolist()}]
+    d["targets"] = targets if targets is not None else [[0.03, 0.0, 0.5]]
+    d["controller"] = dict(d.get("controller", {}), law=law)
+    d["sensing"] = dict(d.get("sensing", {}), mode=mode)
+    return d
+
+
+def _independent_clearance(arm, Q, pts) -> float:
+    """Backbone (1,201 points) to the plate points, brute force; not the planner's clearance."""
+    s = np.linspace(0.0, arm.n_sections, 1201)
+    best = np.inf
+    for q in Q:
+        P = arm.position(q, s)
+        d2 = ((P[:, None, :] - pts[None]) ** 2).sum(axis=2)
+        best = min(best, float(np.sqrt(d2.min())))
+    return best
+
+
+# ------------------------------------------------------------------ the QP and its solver
+def test_qp_matches_a_hand_solved_case():
+    # min x1^2 + x2^2 - 2 x1 - 5 x2  s.t.  x1 + x2 <= 2  (written -x1 - x2 >= -2):
+    # KKT: x2 - x1 = 1.5, x1 + x2 = 2  ->  (0.25, 1.75)
+    H, f = np.diag([2.0, 2.0]), np.array([-2.0, -5.0])
+    x, status = _qp.solve_qp(H, f, np.array([[-1.0, -1.0]]), np.array([-2.0]), np.full(2, -10.0), np.full(2, 10.0))
+    assert status == _qp.QP_OK
+    np.testing.assert_allclose(x, [0.25, 1.75], atol=1e-9)
+    # a bound that binds instead: x2 <= 1 -> x1 = 1 (unconstrained in x1), x2 = 1
+    x, status = _qp.solve_qp(H, f, np.zeros((0, 2)), np.zeros(0), np.full(2, -10.0), np.array([10.0, 1.0]))
+    np.testing.assert_allclose(x, [1.0, 1.0], atol=1e-9)
+
+
+def test_eliminated_slack_gives_the_kkt_solution_of_the_full_problem():
+    # min 1/2 x'Wx + mu/2 |d|^2, J x + d = v, with no inequality: x = (W + mu J'J)^-1 mu J' v
+    rng = np.random.default_rng(3)
+    J, v, W, mu = rng.normal(size=(3, 8)), rng.normal(size=3), rng.uniform(1, 70, 8), 1e4
+    H, f, G, g, lb, ub = _qp.build_qp(J, v, W, mu, np.zeros((0, 8)), np.zeros(0), np.full(8, -1e3), np.full(8, 1e3))
+    x, status = _qp.solve_qp(H, f, G, g, lb, ub)
+    assert status == _qp.QP_OK
+    np.testing.assert_allclose(x, np.linalg.solve(np.diag(W) + mu * J.T @ J, mu * J.T @ v), atol=1e-9)
+    # a damper row holds, and binds when the unconstrained motion would break it
+    row = -(x / np.linalg.norm(x))
+    H, f, G, g, lb, ub = _qp.build_qp(J, v, W, mu, row[None], np.array([0.0]), np.full(8, -1e3), np.full(8, 1e3))
+    y, _ = _qp.solve_qp(H, f, G, g, lb, ub)
+    assert row @ y >= -1e-9 and abs(row @ y) < 1e-7
+
+
+def test_infeasible_qp_reports_failure_and_stops():
+    H, f = np.eye(2), np.zeros(2)
+    G = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    x, status = _qp.solve_qp(H, f, G, np.array([1.0, 1.0]), np.full(2, -5.0), np.full(2, 5.0))  # x1 >= 1, x1 <= -1
+    assert status == _qp.QP_FAILED
+    np.testing.assert_array_equal(x, 0.0)
+
+
+def test_a_failing_solver_stops_the_arm_and_is_counted(monkeypatch):
+    sc = Scenario.from_dict(_plate_dict(0.03, "qp", "ideal"))
+    p = Planner(sc, backend="numpy")
+    monkeypatch.setattr("contarm.planning._planner.solve_qp", lambda *a: (np.zeros(sc.arm.dof), _qp.QP_FAILED))
+    q1, _, _ = p.step(sc.arm.start, 0.0, np.asarray(sc.targets[0]))
+    np.testing.assert_array_equal(q1, sc.arm.start)
+    assert p.qp_failures == 1
+
+
+def test_damper_rates():
+    np.testing.assert_allclose(_qp.damper_rates([0.05, 0.005, 0.0275], 0.0, 0.1, 0.05, 0.005), [-0.1, 0.0, -0.05])
+
+
+# ------------------------------------------------------------------ the tip's damper
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_head_on_approach_comes_to_rest_at_the_collision_distance(backend):
+    """The goal lies beyond a plate, straight ahead of the tip: the tip slows and stops at r_s,
+    never below it (ideal sensing: the readings are the true distances)."""
+    d = _plate_dict(0.03, "distance", "ideal")
+    sc = Scenario.from_dict(d)
+    p = Planner(sc, backend=backend)
+    pts = np.asarray(d["obstacles"][0]["points"])
+    rs = sc.controller["collision_distance"]
+    q = sc.arm.start.copy()
+    tip = sc.arm.position(q, 3.0)
+    goal = np.array([tip[0], tip[1], 0.7])  # 17 cm beyond the plate
+    dist = []
+    for k in range(600):
+        q = p.step(q, 0.02 * k, goal)[0] if backend == "numpy" else p.fast.step(q, 0.02 * k, goal)[0]
+        tip = sc.arm.position(q, 3.0)
+        dist.append(float(np.min(np.linalg.norm(pts - tip, axis=1))))
+    dist = np.array(dist)
+    assert dist.min() >= rs - 2e-4  # no overshoot below r_s (0.2 mm: the tip is not the only point)
+    assert abs(dist[-1] - rs) < 1e-3  # at rest at r_s
+    assert np.all(np.diff(dist[:200]) <= 1e-6)  # a monotone approach
+
+
+@pytest.mark.parametrize("law", ["distance", "paper", "qp"])
+@pytest.mark.parametrize("mode", ["bands", "ideal"])
+def test_target_close_below_a_plate_is_reached(law, mode):
+    """Targets 1.5-3 cm from a plate (reachable: at least r_s + tolerance from it); the old tip
+    treatment stopped short of them (NOTES item 10).  Clearance checked independently."""
+    d = _plate_dict(0.015, law, mode, targets=[[0.03, 0.0, 0.5], [0.06, 0.02, 0.5], [0.0, -0.02, 0.5]])
+    res = contarm.plan(Scenario.from_dict(d))
+    assert res.summary()["success"], res.message
+    assert _independent_clearance(res.arm if hasattr(res, "arm") else Scenario.from_dict(d).arm, res.q[::5],
+                                  np.asarray(d["obstacles"][0]["points"])) >= 0.005  # fmt: skip
+
+
+def test_near_family_scenes_keep_their_acceptance():
+    from contarm.evaluation import generate
+    from contarm.evaluation._families import near_accepted
+
+    d = generate("near", 1)
+    assert near_accepted(d)
+    assert generate("near", 1) == d  # seeded
