@@ -71,7 +71,12 @@ CASES: dict[str, tuple] = {
     "NUL byte": ("name: a\x00b\n", ":1:8: not valid YAML: a control character"),
     "invalid UTF-8": (b"name: \xff\xfe\n", "not UTF-8"),
     "long scalar": ("name: " + "x" * 20000 + "\n", "longer than 10000"),
-    "lone surrogate in name": (BASE.replace("name: paper-tube", 'name: "\\ud800"'), "name: expected text"),
+    "lone surrogate in name": (
+        BASE.replace("name: paper-tube", 'name: "\\ud800"'),
+        "invalid Unicode character escape"
+        if yaml.__with_libyaml__
+        else "name: expected text",  # LibYAML refuses the escape
+    ),
     "python tag": ("name: !!python/object:os.system ls\n", "not valid YAML"),
     "binary value": (
         BASE.replace("name: paper-tube", "name: !!binary aGVsbG8="),
@@ -488,3 +493,29 @@ def test_property_yaml_loader_raises_only_input_error(text):
         load_yaml(text)
     except InputError as e:
         assert "\n" not in str(e)
+
+
+def test_fast_point_rows_agree_with_the_published_schema():
+    """The fast check of long point lists rejects exactly what the published schema rejects."""
+    import jsonschema
+
+    from contarm.scenarios import SCENARIO_SCHEMA, validate_dict
+
+    rng = np.random.default_rng(0)
+    bad_values = [True, "1", None, 1e4, -1e4, [1.0], 1000.0, -1000.0, 0]
+    for k in range(40):
+        d = _scene()
+        pts = rng.uniform(-1, 1, (30, 3)).tolist()
+        i, j = int(rng.integers(30)), int(rng.integers(3))
+        pts[i][j] = bad_values[k % len(bad_values)]
+        if k % 7 == 0:
+            pts[i] = pts[i][:2]
+        d["obstacles"] = [{"type": "points", "points": pts}]
+        ok_published = jsonschema.Draft202012Validator(SCENARIO_SCHEMA).is_valid(d)
+        try:
+            validate_dict(d)
+            ok_fast = True
+        except ScenarioError as e:
+            ok_fast = False
+            assert f"obstacles[0].points[{i}]" in str(e)
+        assert ok_fast == ok_published, (k, pts[i])

@@ -129,16 +129,13 @@ def _where(mark) -> str:
     return f"{mark.line + 1}:{mark.column + 1}" if mark is not None else ""
 
 
-class _Limited(yaml.SafeLoader):
-    """PyYAML's safe loader with the nesting depth and alias count limited while composing
-    (PyYAML composes recursively: a deep document must be stopped before Python's stack is)."""
-
-    def __init__(self, stream) -> None:
-        super().__init__(stream)
-        self._depth = 0
-        self._aliases = 0
+class _LimitedComposer(yaml.composer.Composer):
+    """PyYAML's composer with the nesting depth and alias count limited while composing
+    (it composes recursively: a deep document must be stopped before Python's stack is)."""
 
     def compose_node(self, parent, index):
+        if not hasattr(self, "_depth"):
+            self._depth = self._aliases = 0
         if self.check_event(yaml.AliasEvent):
             self._aliases += 1
             if self._aliases > MAX_ALIASES:
@@ -151,6 +148,26 @@ class _Limited(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
+
+
+class _Limited(_LimitedComposer, yaml.SafeLoader):
+    """The safe loader (pure Python) with the limited composer."""
+
+
+if getattr(yaml, "__with_libyaml__", False):
+
+    class _CLimited(_LimitedComposer, yaml.cyaml.CParser, yaml.constructor.SafeConstructor, yaml.resolver.Resolver):
+        """LibYAML's scanner and parser (about 10 times faster) under the limited Python composer."""
+
+        def __init__(self, stream) -> None:
+            yaml.cyaml.CParser.__init__(self, stream)
+            yaml.constructor.SafeConstructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+            yaml.composer.Composer.__init__(self)
+
+    _LOADER = _CLimited
+else:  # pragma: no cover - PyYAML built without LibYAML
+    _LOADER = _Limited
 
 
 _STR = "tag:yaml.org,2002:str"
@@ -231,7 +248,7 @@ def load_yaml(data: bytes | str) -> Any:
         text = data
     loader = None
     try:
-        loader = _Limited(text)
+        loader = _LOADER(text)
         node = loader.get_single_node()
         if node is None:
             return None

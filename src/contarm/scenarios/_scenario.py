@@ -10,6 +10,7 @@ check (limits in order, lengths matching the arm, files present), and raises
 from __future__ import annotations
 
 import copy
+import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,16 +124,71 @@ def _check_finite(obj, path=()):
         raise ScenarioError(f"expected numbers, text, lists or mappings, got {type(obj).__name__}", _path_str(path))
 
 
+def _vec3_rows(validator, bounds, instance, schema):
+    """The ``items: VEC3`` of a long list of points, checked in one plain loop (the same messages
+    as the schema's keywords, a hundred times faster than descending into every number)."""
+    if not validator.is_type(instance, "array"):
+        return
+    from jsonschema.exceptions import ValidationError
+
+    lo, hi = bounds
+    for i, p in enumerate(instance):
+        if not isinstance(p, list):
+            yield ValidationError(f"expected array, got {_short(p)}", path=[i])
+            continue
+        if len(p) != 3:
+            yield ValidationError(f"expected 3 items (x, y, z), got {len(p)}", path=[i])
+            continue
+        for j, x in enumerate(p):
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                yield ValidationError(f"expected number, got {_short(x)}", path=[i, j])
+            elif x > hi:
+                yield ValidationError(f"expected <= {hi}, got {_short(x)}", path=[i, j])
+            elif x < lo:
+                yield ValidationError(f"expected >= {lo}, got {_short(x)}", path=[i, j])
+
+
+def _fast_points(node, vec3):
+    """A copy of a schema with every ``items: VEC3`` replaced by the ``x-vec3-rows`` keyword."""
+    if isinstance(node, dict):
+        out = {k: _fast_points(v, vec3) for k, v in node.items()}
+        if node.get("items") == vec3:
+            del out["items"]
+            out["x-vec3-rows"] = [vec3["items"]["minimum"], vec3["items"]["maximum"]]
+        return out
+    if isinstance(node, list):
+        return [_fast_points(v, vec3) for v in node]
+    return node
+
+
+_VALIDATOR = None
+
+
+def _validator():
+    """A validator of :data:`SCENARIO_SCHEMA` (lists of points checked by :func:`_vec3_rows`)."""
+    global _VALIDATOR
+    if _VALIDATOR is None:
+        import jsonschema
+
+        from ._schema import VEC3
+
+        cls = jsonschema.validators.extend(jsonschema.Draft202012Validator, {"x-vec3-rows": _vec3_rows})
+        _VALIDATOR = cls(_fast_points(SCENARIO_SCHEMA, VEC3))
+    return _VALIDATOR
+
+
 def validate_dict(d: Any) -> None:
     """Check a scenario dict against the schema; raise :class:`ScenarioError` on the first problem."""
-    import jsonschema
 
     if not isinstance(d, dict):
         kind = {list: "a list", str: "text", int: "a number", float: "a number"}.get(type(d), type(d).__name__)
         raise ScenarioError(f"expected a mapping (key: value lines) at the top level, got {kind}")
     _check_finite(d)
-    validator = jsonschema.Draft202012Validator(SCENARIO_SCHEMA)
-    errors = sorted(validator.iter_errors(d), key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
+    validator = _validator()
+    # the first errors found (a wrong shape repeated over a long list is reported once, quickly;
+    # unknown and missing keys are checked before the values below them), the shallowest first
+    first = itertools.islice(validator.iter_errors(d), 64)
+    errors = sorted(first, key=lambda e: (len(e.absolute_path), list(map(str, e.absolute_path))))
     if not errors:
         return
     err = errors[0]
