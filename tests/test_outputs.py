@@ -244,3 +244,11 @@ def test_animation_reports_its_frames(tmp_path, short):
     animate_result(res, sc, tmp_path / "a.gif", frames=4, progress=lambda i, n: seen.append((i, n)))
     assert seen and seen[-1] == (len(seen), len(seen)) and (tmp_path / "a.gif").stat().st_size > 0
     assert os.listdir(tmp_path) == ["a.gif"]
+
+
+def test_numba_backend_missing_is_bad_input(capsys, monkeypatch):
+    from contarm import _fast
+
+    monkeypatch.setattr(_fast, "available", lambda: False)
+    code, _, err = _cli(["run", "paper-tube", "--backend", "numba"], capsys)
+    assert code == 2 and err.startswith("contarm: error: --backend numba:") and len(err.splitlines()) == 1

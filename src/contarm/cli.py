@@ -234,6 +234,11 @@ def _run(args) -> int:
     from .scenarios._semantic import reach_warnings
 
     out, files = _check_run_outputs(args)
+    if args.backend == "numba":
+        from . import _fast
+
+        if not _fast.available():
+            return _bad("--backend numba: numba does not import (pip install 'contarm[fast]'), or use --backend numpy")
     sc = load_scenario(args.scenario)
     if not args.quiet:
         for w in reach_warnings(sc):
