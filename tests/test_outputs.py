@@ -252,3 +252,17 @@ def test_numba_backend_missing_is_bad_input(capsys, monkeypatch):
     monkeypatch.setattr(_fast, "available", lambda: False)
     code, _, err = _cli(["run", "paper-tube", "--backend", "numba"], capsys)
     assert code == 2 and err.startswith("contarm: error: --backend numba:") and len(err.splitlines()) == 1
+
+
+@pytest.mark.parametrize("exchange", [True, False])
+def test_folder_swap_with_and_without_renameat2(tmp_path, monkeypatch, exchange):
+    import contarm.io as cio
+
+    if not exchange:
+        monkeypatch.setattr(cio, "_exchange", lambda a, b: False)
+    out = tmp_path / "o"
+    _old_set(out)
+    with OutputSet() as s:
+        (s.folder(out) / "summary.json").write_text("new\n")
+    assert os.listdir(tmp_path) == ["o"] and os.listdir(out) == ["summary.json"]
+    assert (out / "summary.json").read_text() == "new\n"
