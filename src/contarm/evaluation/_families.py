@@ -237,7 +237,14 @@ def _near(rng, seed):
         wav = 0.003 * np.sin(40 * uv[:, 0]) * np.cos(35 * uv[:, 1])
         pts = mid + n * (gap + 0.003) + uv[:, :1] * v + uv[:, 1:] * w + wav[:, None] * n
         obs = [{"type": "points", "points": np.round(pts, 6).tolist()}]
-    d["obstacles"] = obs
+    # every target 1 cm or more from the surface (the nearest ones at the gap)
+    if kind == "sphere":
+        o = obs[0]
+        nearest = np.linalg.norm(targets - np.asarray(o["center"]), axis=1) - o["radius"]
+    else:
+        P = np.asarray(obs[0]["points"])
+        nearest = np.sqrt(np.min(((targets[:, None, :] - P[None]) ** 2).sum(axis=2), axis=1))
+    d["obstacles"] = obs if float(nearest.min()) >= 0.01 else []  # empty: drawn again
     return d, None
 
 
