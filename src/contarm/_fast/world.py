@@ -126,6 +126,10 @@ def pack_world(obstacles, sensing_range: float):
     tb_perp = cat([t._perp for t in tubes], 3)
     tb_off = np.concatenate([[0], np.cumsum([len(t._seg) for t in tubes])]).astype(np.int64)
     tb_r = np.array([t.radius for t in tubes], dtype=np.float64)
+    # tubes of varying radius: radius at each segment's start, its slope, and which tubes vary
+    tb_r0 = cat([t.radii[:-1] for t in tubes])
+    tb_k = cat([np.diff(t.radii) / np.sqrt(t._seg_len2) for t in tubes])
+    tb_var = np.array([t.varying for t in tubes], dtype=np.bool_)
     # groups of GROUP consecutive segments with bounding spheres, to prune the nearest-segment search
     gc, gr, gk = [], [], []
     for ti, tb in enumerate(tubes):
@@ -213,6 +217,9 @@ def pack_world(obstacles, sensing_range: float):
         kd_start,
         kd_stop,
         kd_perm,
+        tb_r0,
+        tb_k,
+        tb_var,
     )
 
 
@@ -332,6 +339,9 @@ def obstacle_distance(W, ob, x, t, d_out, n_out):
                 n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
         return
     # tube
+    if W[39][i]:
+        tube_varying_distance(W, i, x, d_out, n_out)
+        return
     a, seg, len2, tan, perp, off, R = W[8], W[9], W[10], W[12], W[13], W[14], W[15][i]
     k0, k1 = off[i], off[i + 1]
     last = k1 - 1
@@ -400,3 +410,74 @@ def obstacle_distance(W, ob, x, t, d_out, n_out):
             if gap < 0:
                 a0, a1, a2 = -a0, -a1, -a2
             n_out[p, 0], n_out[p, 1], n_out[p, 2] = a0, a1, a2
+
+
+@njit(cache=True)
+def tube_varying_distance(W, i, x, d_out, n_out):
+    """:meth:`contarm.world.Tube.distance` for a tube of varying radius (the envelope ``g`` of the
+    balls about the centerline, its class docstring): every segment group whose bounding sphere,
+    widened by the tube's largest radius, could hold a smaller ``g`` is tried."""
+    a, seg, len2, tan, perp, off, rmax = W[8], W[9], W[10], W[12], W[13], W[14], W[15][i]
+    r0s, ks = W[37], W[38]
+    k0, k1 = off[i], off[i + 1]
+    last = k1 - 1
+    gc, gr, gk, goff = W[25], W[26], W[27], W[28]
+    ga0, ga1 = goff[i], goff[i + 1]
+    for p in range(x.shape[0]):
+        x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
+        best, bk = np.inf, k0
+        for g in range(ga1 - ga0):
+            e0, e1, e2 = x0 - gc[ga0 + g, 0], x1 - gc[ga0 + g, 1], x2 - gc[ga0 + g, 2]
+            if math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) - gr[ga0 + g] - rmax > best:
+                continue
+            for k in range(gk[ga0 + g], gk[ga0 + g + 1]):
+                L = math.sqrt(len2[k])
+                v0, v1, v2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
+                tt = (v0 * seg[k, 0] + v1 * seg[k, 1] + v2 * seg[k, 2]) / L
+                rho = math.sqrt(max(v0 * v0 + v1 * v1 + v2 * v2 - tt * tt, 0.0))
+                kk = ks[k]
+                ss = min(max(tt + kk * rho / math.sqrt(1.0 - kk * kk), 0.0), L)
+                gv = math.sqrt((tt - ss) ** 2 + rho * rho) - (r0s[k] + kk * ss)
+                if gv < best:
+                    best, bk = gv, k
+        k = bk
+        L = math.sqrt(len2[k])
+        kk = ks[k]
+        cc = math.sqrt(1.0 - kk * kk)
+        t0, t1, t2 = tan[k, 0], tan[k, 1], tan[k, 2]
+        v0, v1, v2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
+        tt = v0 * t0 + v1 * t1 + v2 * t2
+        q0, q1, q2 = v0 - tt * t0, v1 - tt * t1, v2 - tt * t2
+        rr = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        if rr > 0:
+            e0, e1, e2 = q0 / rr, q1 / rr, q2 / rr
+        else:
+            e0, e1, e2 = perp[k, 0], perp[k, 1], perp[k, 2]
+        s_un = tt + kk * rr / cc
+        start = k == k0 and s_un < 0
+        end = k == last and s_un > L
+        if start or end:
+            r_end = r0s[k] if start else r0s[k] + kk * L
+            t_rim = (0.0 if start else L) - kk * r_end
+            rho_rim = r_end * cc
+            g0 = (tt - t_rim) * t0 + (rr - rho_rim) * e0
+            g1 = (tt - t_rim) * t1 + (rr - rho_rim) * e1
+            g2 = (tt - t_rim) * t2 + (rr - rho_rim) * e2
+            rim = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            d_out[p] = rim
+            if rim > 0:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = g0 / rim, g1 / rim, g2 / rim
+            else:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = t0, t1, t2
+            continue
+        ss = min(max(s_un, 0.0), L)
+        w0, w1, w2 = v0 - ss * t0, v1 - ss * t1, v2 - ss * t2
+        nv = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if nv > 0:
+            w0, w1, w2 = w0 / nv, w1 / nv, w2 / nv
+        else:
+            w0, w1, w2 = e0, e1, e2
+        if best < 0:
+            w0, w1, w2 = -w0, -w1, -w2
+        d_out[p] = abs(best)
+        n_out[p, 0], n_out[p, 1], n_out[p, 2] = w0, w1, w2

@@ -226,7 +226,7 @@ def _perpendicular(t: FloatArray) -> FloatArray:
 
 
 class Tube:
-    """A tube: a centerline polyline and an inner radius.
+    """A tube: a centerline polyline and an inner radius, constant or one per centerline point.
 
     The exact wall is the surface swept by a circle of ``radius`` along the
     centerline; it is what clearance and collision use.  The sensors see the
@@ -239,10 +239,20 @@ class Tube:
     Beyond its open ends the tube is free space: there the distance is to the
     rim circle.  The distance to the wall is unsigned (see the module docstring).
 
+    A radius per centerline point varies linearly along each segment (by less than the segment's
+    length, so the wall is never steeper than 45 degrees to the centerline).  The lumen is then
+    the union of the balls of radius ``r(s)`` about the centerline points ``c(s)`` -- for a
+    constant radius exactly the lumen above -- and the distance to its wall is ``|g(x)|``,
+    ``g(x) = min_s |x - c(s)| - r(s)``, which on a segment of radius slope ``k`` has the closed
+    form ``rho sqrt(1 - k^2) - r(t)`` (``t, rho`` the axial and radial coordinates of ``x``) or the
+    distance to an end ball; ``g`` is 1-Lipschitz, exact outside the lumen and along each
+    segment's wall, and never above the true distance inside (at bends).  An open end is cut
+    where the wall's cone meets the end ball, at the rim circle there.
+
     Parameters
     ----------
     centerline : array-like, shape (k, 3), k >= 2
-    radius : float
+    radius : float or array-like, shape (k,)
     ring_spacing : float
     ring_points : int
     """
@@ -259,7 +269,27 @@ class Tube:
         if np.any(seg_len <= 0):
             raise ValueError("Expected centerline without repeated consecutive points")
         self.centerline = c
-        self.radius = check_positive(radius, "radius")
+        if np.ndim(radius) == 0:
+            self.radius = check_positive(radius, "radius")
+            self.radii = np.full(len(c), self.radius)
+            self.varying = False
+        else:
+            r = np.asarray(radius, dtype=float)
+            if r.shape != (len(c),):
+                raise ValueError(f"Expected radius as one value or {len(c)} (one per centerline point), got {r.size}")
+            for j, rj in enumerate(r):
+                check_positive(rj, f"radius[{j}]")
+            steep = np.flatnonzero(np.abs(np.diff(r)) >= seg_len)
+            if len(steep):
+                j = int(steep[0])
+                raise ValueError(
+                    f"Expected radius[{j + 1}] within the segment length {seg_len[j]:.6g} of radius[{j}], "
+                    f"got {r[j]} and {r[j + 1]}"
+                )
+            self.radii = r
+            self.varying = bool(np.any(r != r[0]))
+            self.radius = float(r.max())  # the largest; self.radii holds them all
+        self._radius_input = radius
         self.ring_spacing = check_positive(ring_spacing, "ring_spacing")
         if isinstance(ring_points, bool) or int(ring_points) != ring_points or ring_points < 1:
             raise ValueError(f"Expected ring_points as an integer >= 1, got {ring_points!r}")
@@ -334,13 +364,18 @@ class Tube:
         normals = np.array(normals)
         seg = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
         centers = self.point_at(s)
+        radii = self.radius_at(s)
         ang = 2 * np.pi * np.arange(self.ring_points) / self.ring_points
         rings = []
-        for c, k in zip(centers, seg, strict=True):
+        for c, k, r in zip(centers, seg, radii, strict=True):
             t, n1 = self._tan[k], normals[k]
             n2 = np.cross(t, n1)
-            rings.append(c + self.radius * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))
+            rings.append(c + r * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))
         return np.concatenate(rings)
+
+    def radius_at(self, s) -> FloatArray:
+        """Inner radius at centerline arc lengths ``s`` (m), linear between the points, shape (m,)."""
+        return np.interp(np.asarray(s, dtype=float), self._cum, self.radii)
 
     @property
     def rings(self) -> FloatArray:
@@ -380,8 +415,66 @@ class Tube:
         )
         return best_p, best_s, over, best_k
 
+    def _envelope(self, x: FloatArray):
+        """For a varying radius: ``g`` (see the class docstring), the minimising segment, its
+        unclipped minimiser ``s_un``, axial ``t`` and radial ``rr`` coordinates and the radial
+        unit vector, per point; every segment is tried (the first of equally small ones wins)."""
+        m = len(x)
+        L = np.sqrt(self._seg_len2)
+        kk = np.diff(self.radii) / L
+        cc = np.sqrt(1.0 - kk * kk)
+        best_g = np.full(m, np.inf)
+        best_k = np.zeros(m, dtype=np.int64)
+        chunk = max(1, 65536 // len(self._seg))
+        for i0 in range(0, m, chunk):
+            xc = x[i0 : i0 + chunk]
+            tt = (xc @ self._seg.T - self._a_dot_seg[None]) / L[None]
+            xa2 = np.einsum("ci,ci->c", xc, xc)[:, None] - 2.0 * (xc @ self._a.T) + self._a_sq[None]
+            rho = np.sqrt(np.maximum(xa2 - tt * tt, 0.0))
+            s_st = np.clip(tt + kk[None] * rho / cc[None], 0.0, L[None])
+            g = np.sqrt((tt - s_st) ** 2 + rho * rho) - (self.radii[:-1][None] + kk[None] * s_st)
+            j = np.argmin(g, axis=1)
+            best_k[i0 : i0 + chunk] = j
+            best_g[i0 : i0 + chunk] = g[np.arange(len(xc)), j]
+        k = best_k
+        v = x - self._a[k]
+        tt = np.einsum("ij,ij->i", v, self._tan[k])
+        radial = v - tt[:, None] * self._tan[k]
+        rr = np.sqrt(np.einsum("ij,ij->i", radial, radial))
+        e_r = np.where((rr > 0)[:, None], radial / np.where(rr > 0, rr, 1.0)[:, None], self._perp[k])
+        s_un = tt + kk[k] * rr / cc[k]
+        # g of the chosen segment again, from x - a directly (the expanded form above loses digits)
+        s_st = np.clip(s_un, 0.0, L[k])
+        g = np.sqrt((tt - s_st) ** 2 + rr * rr) - (self.radii[k] + kk[k] * s_st)
+        return g, k, s_un, tt, rr, e_r, kk, cc, L
+
+    def _distance_varying(self, x: FloatArray):
+        g, k, s_un, tt, rr, e_r, kk, cc, L = self._envelope(x)
+        tan = self._tan[k]
+        s_st = np.clip(s_un, 0.0, L[k])
+        c = self._a[k] + s_st[:, None] * tan
+        v = x - c
+        nv = np.sqrt(np.einsum("ij,ij->i", v, v))
+        grad = np.where((nv > 0)[:, None], v / np.where(nv > 0, nv, 1.0)[:, None], e_r)
+        d = np.abs(g)
+        n = np.where((g < 0)[:, None], -grad, grad)
+        # beyond an open end: the rim circle, where the wall's cone meets the end ball
+        last = len(self._seg) - 1
+        start = (k == 0) & (s_un < 0)
+        end = (k == last) & (s_un > L[k])
+        beyond = start | end
+        r_end = np.where(start, self.radii[k], self.radii[np.minimum(k + 1, last + 1)])
+        t_rim = np.where(start, 0.0, L[k]) - kk[k] * r_end
+        rho_rim = r_end * cc[k]
+        rim_v = (tt - t_rim)[:, None] * tan + (rr - rho_rim)[:, None] * e_r
+        rim = np.sqrt(np.einsum("ij,ij->i", rim_v, rim_v))
+        n_rim = np.where((rim > 0)[:, None], rim_v / np.where(rim > 0, rim, 1.0)[:, None], tan)
+        return np.where(beyond, rim, d), np.where(beyond[:, None], n_rim, n)
+
     def distance(self, x, t: float = 0.0):
         x = np.asarray(x, dtype=float)
+        if self.varying:
+            return self._distance_varying(x)
         c, _, over, k = self.nearest_on_centerline(x)
         v = x - c
         rho = np.sqrt(np.einsum("ij,ij->i", v, v))
@@ -417,7 +510,7 @@ class Tube:
         return {
             "type": "tube",
             "centerline": self.centerline.tolist(),
-            "radius": self.radius,
+            "radius": self.radii.tolist() if np.ndim(self._radius_input) else self.radius,
             "ring_spacing": self.ring_spacing,
             "ring_points": self.ring_points,
         }

@@ -1,0 +1,341 @@
+"""Compiled triangle-mesh geometry (numba): the twin of :class:`contarm.world.Mesh`.
+
+Self-contained, to be plugged into the compiled world as its own obstacle kind.  :func:`pack_mesh`
+turns a :class:`~contarm.world.Mesh` into :class:`PackedMesh`, a named tuple of plain arrays (the
+layout of :mod:`contarm.world._mesh`: triangles and pseudo-normals in BVH order, the BVH as a
+complete binary tree in heap order), and the kernels take those arrays:
+
+* :func:`mesh_distance` ``(tri, fn, en, vn, lo, hi, nleaf, signed, x0, x1, x2) -> (d, n0, n1, n2)``:
+  the signed (watertight) or unsigned distance of one point and the unit direction away;
+* :func:`mesh_distances` the same for points ``x (m, 3)`` into ``d (m,)``, ``n (m, 3)``;
+* :func:`mesh_sector_distances` ``(..., p (nb, 3), R (nb, 3, 3), psi (S,), half, max_distance,
+  out (nb, S))``: exact band readings (the nearest point of the surface in each sensor's wedge),
+  folded into ``out`` with ``min``; the caller sets ``out`` to ``inf`` first and, for a
+  watertight mesh, 0 where a band centre is inside.
+
+Each kernel walks the BVH nearest box first with a stack and prunes boxes farther than the best
+found (distance) or than the largest reading still to improve (sectors).  Ties go to the lowest
+triangle index, as in the numpy twin.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+
+class PackedMesh(NamedTuple):
+    """Plain arrays of one mesh (see the module docstring of :mod:`contarm.world._mesh`)."""
+
+    tri: np.ndarray  # (nt, 3, 3)
+    fn: np.ndarray  # (nt, 3)
+    en: np.ndarray  # (nt, 3, 3)
+    vn: np.ndarray  # (nt, 3, 3)
+    lo: np.ndarray  # (nn, 3)
+    hi: np.ndarray  # (nn, 3)
+    nleaf: int
+    signed: bool
+
+    @property
+    def kernel_args(self):
+        return (self.tri, self.fn, self.en, self.vn, self.lo, self.hi, self.nleaf, self.signed)
+
+
+def pack_mesh(mesh) -> PackedMesh:
+    f = np.ascontiguousarray
+    return PackedMesh(
+        f(mesh.tri, dtype=np.float64), f(mesh.fn, dtype=np.float64), f(mesh.en, dtype=np.float64),
+        f(mesh.vn, dtype=np.float64), f(mesh.lo, dtype=np.float64), f(mesh.hi, dtype=np.float64),
+        int(mesh.nleaf), bool(mesh.signed),
+    )  # fmt: skip
+
+
+LEAF = 8  # must equal contarm.world._mesh.LEAF
+
+
+@njit(cache=True)
+def closest_on_triangle(tri, k, p0, p1, p2):
+    """Closest point of triangle ``k`` to ``p`` and its feature (0 face, 1-3 vertex A/B/C, 4-6
+    edge AB/BC/CA): Ericson, *Real-Time Collision Detection*, 5.1.5."""
+    a0, a1, a2 = tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2]
+    ab0, ab1, ab2 = tri[k, 1, 0] - a0, tri[k, 1, 1] - a1, tri[k, 1, 2] - a2
+    ac0, ac1, ac2 = tri[k, 2, 0] - a0, tri[k, 2, 1] - a1, tri[k, 2, 2] - a2
+    ap0, ap1, ap2 = p0 - a0, p1 - a1, p2 - a2
+    d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2
+    d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2
+    if d1 <= 0 and d2 <= 0:
+        return a0, a1, a2, 1
+    bp0, bp1, bp2 = p0 - tri[k, 1, 0], p1 - tri[k, 1, 1], p2 - tri[k, 1, 2]
+    d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2
+    d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2
+    if d3 >= 0 and d4 <= d3:
+        return tri[k, 1, 0], tri[k, 1, 1], tri[k, 1, 2], 2
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0 and d1 >= 0 and d3 <= 0:
+        v = d1 / (d1 - d3)
+        return a0 + v * ab0, a1 + v * ab1, a2 + v * ab2, 4
+    cp0, cp1, cp2 = p0 - tri[k, 2, 0], p1 - tri[k, 2, 1], p2 - tri[k, 2, 2]
+    d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2
+    d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2
+    if d6 >= 0 and d5 <= d6:
+        return tri[k, 2, 0], tri[k, 2, 1], tri[k, 2, 2], 3
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0 and d2 >= 0 and d6 <= 0:
+        w = d2 / (d2 - d6)
+        return a0 + w * ac0, a1 + w * ac1, a2 + w * ac2, 6
+    va = d3 * d6 - d5 * d4
+    if va <= 0 and (d4 - d3) >= 0 and (d5 - d6) >= 0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        v = 1.0 - w
+        return a0 + v * ab0 + w * ac0, a1 + v * ab1 + w * ac1, a2 + v * ab2 + w * ac2, 5
+    den = va + vb + vc
+    v = vb / den
+    w = vc / den
+    return a0 + v * ab0 + w * ac0, a1 + v * ab1 + w * ac1, a2 + v * ab2 + w * ac2, 0
+
+
+@njit(cache=True)
+def _box_d2(lo, hi, nd, x0, x1, x2):
+    dd = 0.0
+    for k, xk in enumerate((x0, x1, x2)):
+        if xk < lo[nd, k]:
+            dd += (lo[nd, k] - xk) ** 2
+        elif xk > hi[nd, k]:
+            dd += (xk - hi[nd, k]) ** 2
+    return dd
+
+
+@njit(cache=True)
+def mesh_nearest(tri, lo, hi, nleaf, x0, x1, x2):
+    """Nearest surface point of ``x``: ``(q0, q1, q2, d2, triangle, feature)``."""
+    nt = tri.shape[0]
+    first_leaf = nleaf - 1
+    stack = np.empty(128, dtype=np.int64)
+    sp = 1
+    stack[0] = 0
+    best, bk, br = np.inf, -1, 0
+    b0 = b1 = b2 = 0.0
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        if _box_d2(lo, hi, nd, x0, x1, x2) > best:
+            continue
+        if nd >= first_leaf:
+            j = nd - first_leaf
+            for k in range(j * LEAF, min((j + 1) * LEAF, nt)):
+                q0, q1, q2, reg = closest_on_triangle(tri, k, x0, x1, x2)
+                e0, e1, e2 = x0 - q0, x1 - q1, x2 - q2
+                d = e0 * e0 + e1 * e1 + e2 * e2
+                if d < best or (d == best and k < bk):
+                    best, bk, br, b0, b1, b2 = d, k, reg, q0, q1, q2
+            continue
+        a, b = 2 * nd + 1, 2 * nd + 2
+        da = _box_d2(lo, hi, a, x0, x1, x2)
+        db = _box_d2(lo, hi, b, x0, x1, x2)
+        if da <= db:  # the nearer child on top
+            stack[sp], stack[sp + 1] = b, a
+        else:
+            stack[sp], stack[sp + 1] = a, b
+        sp += 2
+    return b0, b1, b2, best, bk, br
+
+
+@njit(cache=True)
+def mesh_distance(tri, fn, en, vn, lo, hi, nleaf, signed, x0, x1, x2):
+    """Signed (watertight) or unsigned distance of point ``x`` and the unit direction away."""
+    q0, q1, q2, d2, k, reg = mesh_nearest(tri, lo, hi, nleaf, x0, x1, x2)
+    e0, e1, e2 = x0 - q0, x1 - q1, x2 - q2
+    d = math.sqrt(d2)
+    s = 1.0
+    if signed:
+        if reg == 0:
+            n0, n1, n2 = fn[k, 0], fn[k, 1], fn[k, 2]
+        elif reg <= 3:
+            n0, n1, n2 = vn[k, reg - 1, 0], vn[k, reg - 1, 1], vn[k, reg - 1, 2]
+        else:
+            n0, n1, n2 = en[k, reg - 4, 0], en[k, reg - 4, 1], en[k, reg - 4, 2]
+        if e0 * n0 + e1 * n1 + e2 * n2 < 0:
+            s = -1.0
+    if d > 0:
+        return s * d, s * e0 / d, s * e1 / d, s * e2 / d
+    return 0.0, fn[k, 0], fn[k, 1], fn[k, 2]
+
+
+@njit(cache=True)
+def mesh_distances(tri, fn, en, vn, lo, hi, nleaf, signed, x, d_out, n_out):
+    """:func:`mesh_distance` of points ``x (m, 3)`` into ``d_out (m,)`` and ``n_out (m, 3)``."""
+    for p in range(x.shape[0]):
+        d, n0, n1, n2 = mesh_distance(tri, fn, en, vn, lo, hi, nleaf, signed, x[p, 0], x[p, 1], x[p, 2])
+        d_out[p], n_out[p, 0], n_out[p, 1], n_out[p, 2] = d, n0, n1, n2
+
+
+@njit(cache=True)
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def _half_plane_cut(L, phi):
+    """Distance from the origin to the part of triangle ``L (3, 3)`` (band frame) on the
+    half-plane through the z-axis at azimuth ``phi``; ``inf`` where they do not meet."""
+    nx, ny = -math.sin(phi), math.cos(phi)
+    ux, uy = math.cos(phi), math.sin(phi)
+    s = np.empty(3)
+    for i in range(3):
+        s[i] = nx * L[i, 0] + ny * L[i, 1]
+    # triangle normal and the direction of the cut line
+    t0 = (L[1, 1] - L[0, 1]) * (L[2, 2] - L[0, 2]) - (L[1, 2] - L[0, 2]) * (L[2, 1] - L[0, 1])
+    t1 = (L[1, 2] - L[0, 2]) * (L[2, 0] - L[0, 0]) - (L[1, 0] - L[0, 0]) * (L[2, 2] - L[0, 2])
+    t2 = (L[1, 0] - L[0, 0]) * (L[2, 1] - L[0, 1]) - (L[1, 1] - L[0, 1]) * (L[2, 0] - L[0, 0])
+    l0, l1, l2 = ny * t2, -nx * t2, nx * t1 - ny * t0  # cross((nx, ny, 0), t)
+    lo_p, hi_p = np.inf, -np.inf
+    a0 = a1 = a2 = b0 = b1 = b2 = 0.0
+    found = False
+    for e in range(3):
+        i, j = e, (e + 1) % 3
+        si, sj = s[i], s[j]
+        if si * sj < 0 or si == 0:
+            w = 0.0 if si == 0 else si / (si - sj)
+            p0 = L[i, 0] + w * (L[j, 0] - L[i, 0])
+            p1 = L[i, 1] + w * (L[j, 1] - L[i, 1])
+            p2 = L[i, 2] + w * (L[j, 2] - L[i, 2])
+            pr = p0 * l0 + p1 * l1 + p2 * l2
+            found = True
+            if pr < lo_p:
+                lo_p, a0, a1, a2 = pr, p0, p1, p2
+            if pr > hi_p:
+                hi_p, b0, b1, b2 = pr, p0, p1, p2
+    if not found:
+        return np.inf
+    ua, ub = a0 * ux + a1 * uy, b0 * ux + b1 * uy
+    if ua < 0 and ub < 0:
+        return np.inf
+    if ua < 0 or ub < 0:
+        tz = ua / (ua - ub)
+        z0, z1, z2 = a0 + tz * (b0 - a0), a1 + tz * (b1 - a1), a2 + tz * (b2 - a2)
+        if ua < 0:
+            a0, a1, a2 = z0, z1, z2
+        else:
+            b0, b1, b2 = z0, z1, z2
+    d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
+    den = d0 * d0 + d1 * d1 + d2 * d2
+    w = 0.0
+    if den > 0:
+        w = min(max(-(a0 * d0 + a1 * d1 + a2 * d2) / den, 0.0), 1.0)
+    c0, c1, c2 = a0 + w * d0, a1 + w * d1, a2 + w * d2
+    return math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+
+
+@njit(cache=True)
+def _triangle_sectors(L, psi, half, n_sub, max_distance, row):
+    """Fold the wedge readings of one triangle ``L (3, 3)`` (band frame) into ``row (S,)``."""
+    q0, q1, q2, _ = closest_on_triangle(L.reshape(1, 3, 3), 0, 0.0, 0.0, 0.0)
+    dq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    if dq > max_distance:
+        return
+    S = psi.shape[0]
+    az0 = math.atan2(L[0, 1], L[0, 0])
+    r1 = _wrap(math.atan2(L[1, 1], L[1, 0]) - az0)
+    r2 = _wrap(math.atan2(L[2, 1], L[2, 0]) - az0)
+    lo_a, hi_a = min(0.0, r1, r2), max(0.0, r1, r2)
+    c0 = L[0, 0] * L[1, 1] - L[0, 1] * L[1, 0]
+    c1 = L[1, 0] * L[2, 1] - L[1, 1] * L[2, 0]
+    c2 = L[2, 0] * L[0, 1] - L[2, 1] * L[0, 0]
+    axis_in = (c0 >= 0 and c1 >= 0 and c2 >= 0) or (c0 <= 0 and c1 <= 0 and c2 <= 0) or (hi_a - lo_a >= math.pi)
+    mid = az0 + 0.5 * (lo_a + hi_a)
+    hw = math.pi if axis_in else 0.5 * (hi_a - lo_a)
+    qaz = math.atan2(q1, q0)
+    q_on_axis = math.hypot(q0, q1) <= 1e-15
+    sub = 2 * half / n_sub
+    h = 0.5 * sub
+    for j in range(S):
+        if dq >= row[j]:
+            continue  # no point of this triangle can improve the reading
+        for w in range(n_sub):
+            cen = psi[j] - half + (w + 0.5) * sub
+            if abs(_wrap(mid - cen)) > h + hw + 1e-12:
+                continue
+            if q_on_axis or abs(_wrap(qaz - cen)) <= h + 1e-12:
+                r = dq
+            else:
+                r = min(_half_plane_cut(L, cen - h), _half_plane_cut(L, cen + h))
+            if r <= max_distance and r < row[j]:
+                row[j] = r
+
+
+@njit(cache=True)
+def _box_may_improve(lo, hi, nd, p, R, b, psi, half, dbox, row):
+    """Whether box ``nd`` can hold a point that improves a reading of band ``b``: some sensor whose
+    wedge meets the box's azimuth span (all, when the box's projection holds the axis) reads more
+    than the box's distance ``dbox``."""
+    S = psi.shape[0]
+    any_open = False
+    for j in range(S):
+        if row[j] > dbox:
+            any_open = True
+            break
+    if not any_open:
+        return False
+    az0 = 0.0
+    lo_a, hi_a = 0.0, 0.0
+    for c in range(8):
+        v0 = (lo[nd, 0] if c & 1 == 0 else hi[nd, 0]) - p[b, 0]
+        v1 = (lo[nd, 1] if c & 2 == 0 else hi[nd, 1]) - p[b, 1]
+        v2 = (lo[nd, 2] if c & 4 == 0 else hi[nd, 2]) - p[b, 2]
+        lx = v0 * R[b, 0, 0] + v1 * R[b, 1, 0] + v2 * R[b, 2, 0]
+        ly = v0 * R[b, 0, 1] + v1 * R[b, 1, 1] + v2 * R[b, 2, 1]
+        a = math.atan2(ly, lx)
+        if c == 0:
+            az0 = a
+        else:
+            r = _wrap(a - az0)
+            lo_a, hi_a = min(lo_a, r), max(hi_a, r)
+    if hi_a - lo_a >= math.pi - 1e-9:
+        return True  # the projection may hold the axis: every sensor may see it
+    mid = az0 + 0.5 * (lo_a + hi_a)
+    hw = 0.5 * (hi_a - lo_a)
+    for j in range(S):
+        if row[j] > dbox and abs(_wrap(mid - psi[j])) <= half + hw + 1e-9:
+            return True
+    return False
+
+
+@njit(cache=True)
+def mesh_sector_distances(tri, lo, hi, nleaf, p, R, psi, half, max_distance, out):
+    """Exact band readings against the mesh (see the module docstring), folded into ``out``."""
+    nt = tri.shape[0]
+    first_leaf = nleaf - 1
+    n_sub = max(1, int(math.ceil(2 * half / math.pi - 1e-12)))
+    stack = np.empty(128, dtype=np.int64)
+    L = np.empty((3, 3))
+    for b in range(p.shape[0]):
+        x0, x1, x2 = p[b, 0], p[b, 1], p[b, 2]
+        row = out[b]
+        sp = 1
+        stack[0] = 0
+        while sp > 0:
+            sp -= 1
+            nd = stack[sp]
+            dbox = _box_d2(lo, hi, nd, x0, x1, x2)
+            if dbox > max_distance * max_distance or not _box_may_improve(lo, hi, nd, p, R, b, psi, half, math.sqrt(dbox), row):
+                continue
+            if nd >= first_leaf:
+                jl = nd - first_leaf
+                for k in range(jl * LEAF, min((jl + 1) * LEAF, nt)):
+                    for v in range(3):
+                        e0, e1, e2 = tri[k, v, 0] - x0, tri[k, v, 1] - x1, tri[k, v, 2] - x2
+                        for c in range(3):
+                            L[v, c] = e0 * R[b, 0, c] + e1 * R[b, 1, c] + e2 * R[b, 2, c]
+                    _triangle_sectors(L, psi, half, n_sub, max_distance, row)
+                continue
+            a, bb = 2 * nd + 1, 2 * nd + 2
+            da = _box_d2(lo, hi, a, x0, x1, x2)
+            db = _box_d2(lo, hi, bb, x0, x1, x2)
+            if da <= db:
+                stack[sp], stack[sp + 1] = bb, a
+            else:
+                stack[sp], stack[sp + 1] = a, bb
+            sp += 2
