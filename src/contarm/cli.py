@@ -118,10 +118,16 @@ def _run(args) -> int:
         return _bad(f"--html: expected a .html file, got {args.html!r}")
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         return _bad(f"--out: expected a directory, got the file {args.out!r}")
+    import warnings
+
     try:
-        sc = load_scenario(args.scenario)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sc = load_scenario(args.scenario)
     except ScenarioError as e:
         return _bad(str(e))
+    for w in caught:  # one line each (a mesh in millimetres with scale 1, ...)
+        print(f"contarm: warning: {w.message}", file=sys.stderr)
     bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
     try:
         res = plan(sc, progress=bar, backend=args.backend)

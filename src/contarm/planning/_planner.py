@@ -155,7 +155,14 @@ class Planner:
 
         if backend == "numba" and not _fast.available():
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
-        self.fast = _fast.FastBackend(scenario, self.winv) if backend != "numpy" and _fast.available() else None
+        self.fast, self.backend_note = None, ""
+        if backend != "numpy" and _fast.available():
+            try:
+                self.fast = _fast.FastBackend(scenario, self.winv)
+            except TypeError as e:  # an obstacle kind the compiled world does not pack (a mesh)
+                if backend == "numba":
+                    raise ValueError(f"Expected a scene the compiled backend can run, got: {e}") from None
+                self.backend_note = f"numpy backend: {e}"
         self.backend = "numba" if self.fast is not None else "numpy"
 
     # the per-step work, on either path
@@ -413,6 +420,7 @@ class Planner:
                 "sensing": sc.sensing["mode"],
                 "avoidance": bool(c["avoidance"]),
                 "backend": self.backend,
+                **({"backend_note": self.backend_note} if self.backend_note else {}),
             },
         )
 

@@ -20,6 +20,13 @@ paper-dynamic
     2.5, at 30 %, 55 % and 80 % of its duration), crossing it at 0.1 m/s
     perpendicular to the body, alternately from +Y and -Y.  Each path is
     written into the scenario as explicit timed waypoints.
+mesh-airway
+    A lumen given as a triangle mesh, as a segmented airway would be: ``data/airway.stl``
+    (millimetres, loaded with ``scale: 0.001``; made by ``scripts/make_airway.py``), an open
+    surface swept along a doubly bent centerline (:func:`airway_centerline`: from the resting
+    tip 50 mm straight up, 45 degrees toward +X, then 45 degrees toward +Y, bend radii 0.2 m),
+    tapering from 60 to 52 mm.  16 targets along the centerline, the last 95 % of the way in.
+    The sensors read the mesh wall exactly (no ring model).
 Both
     eta = 2 1/s, tip speed <= 0.1 m/s, dt = 0.02 s (50 Hz): the tip covers a
     target spacing of ~2 cm in a few tenths of a second, and one step moves it
@@ -36,7 +43,7 @@ from ..kinematics import Arm
 from ..world import Tube
 from ._scenario import Scenario
 
-BUILTIN = ("paper-tube", "paper-dynamic")
+BUILTIN = ("paper-tube", "paper-dynamic", "mesh-airway")
 
 
 def _paper_arm_dict() -> dict:
@@ -74,6 +81,42 @@ def paper_tube_dict() -> dict:
                 "ring_points": 8,
             }
         ],
+        "attractors": [],
+        "targets": np.round(targets, 12).tolist(),
+    }
+
+
+def airway_centerline() -> np.ndarray:
+    """Centerline of the ``mesh-airway`` lumen (m), shape (k, 3) (module docstring)."""
+    pts = [np.array([0.0, 0.0, 0.45 + z]) for z in np.arange(0.0, 0.05 + 1e-12, 0.005)]
+    t = np.array([0.0, 0.0, 1.0])
+    for toward in (np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])):
+        u = toward - np.dot(toward, t) * t
+        u /= np.linalg.norm(u)
+        start = pts[-1]
+        for g in np.linspace(0.0, np.pi / 4, 33)[1:]:
+            pts.append(start + 0.2 * (np.sin(g) * t + (1 - np.cos(g)) * u))
+        t = np.cos(np.pi / 4) * t + np.sin(np.pi / 4) * u
+    return np.array(pts)
+
+
+def airway_file() -> str:
+    """Path of the packaged ``airway.stl``."""
+    from importlib.resources import files
+
+    return str(files("contarm.scenarios") / "data" / "airway.stl")
+
+
+def mesh_airway_dict() -> dict:
+    c = airway_centerline()
+    tube = Tube(c, 0.05)  # only for arc-length positions along the centerline
+    targets = tube.point_at(np.linspace(1 / 16, 0.95, 16) * tube.length)
+    return {
+        "name": "mesh-airway",
+        "description": "A doubly bent, tapering lumen from a triangle mesh (STL in millimetres, scale 0.001).",
+        "arm": _paper_arm_dict(),
+        **_paper_settings(),
+        "obstacles": [{"type": "mesh", "file": airway_file(), "scale": 0.001}],
         "attractors": [],
         "targets": np.round(targets, 12).tolist(),
     }
@@ -135,6 +178,8 @@ def example_dict(name: str) -> dict:
         return paper_tube_dict()
     if name == "paper-dynamic":
         return paper_dynamic_dict()
+    if name == "mesh-airway":
+        return mesh_airway_dict()
     raise ValueError(f"Expected a built-in scenario name in {BUILTIN}, got {name!r}")
 
 

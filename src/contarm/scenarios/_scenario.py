@@ -254,18 +254,18 @@ def _make_obstacle(ob: dict, base_dir: Path, path: str):
             full = f if f.is_absolute() else base_dir / f
             if not full.exists():
                 raise ScenarioError(f"points file not found: {full}", f"{path}.file")
+            from ..world._files import POINT_SUFFIXES, read_points
+
+            if full.suffix.lower() not in POINT_SUFFIXES:
+                raise ScenarioError(f"expected a {', '.join(POINT_SUFFIXES)} file, got {full.name}", f"{path}.file")
             try:
-                if full.suffix == ".npy":
-                    pts = np.load(full)
-                elif full.suffix == ".csv":
-                    pts = np.loadtxt(full, delimiter=",", ndmin=2)
-                else:
-                    raise ScenarioError(f"expected a .npy or .csv file, got {full.name}", f"{path}.file")
-            except ScenarioError:
-                raise
+                pts = read_points(full)
             except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-                raise ScenarioError(f"cannot read points file {full}: {e}", f"{path}.file") from None
+                msg = str(e).splitlines()[0] if str(e) else type(e).__name__
+                raise ScenarioError(f"cannot read points file {full}: {msg}", f"{path}.file") from None
             return Points(pts, source=ob["file"])
+    if kind == "mesh":
+        return _make_mesh(ob, base_dir, path)
         return Points(ob["points"])
     if kind == "sphere":
         if "path" in ob:
@@ -277,6 +277,52 @@ def _make_obstacle(ob: dict, base_dir: Path, path: str):
         ring_spacing=ob.get("ring_spacing", 0.03927),
         ring_points=ob.get("ring_points", 8),
     )
+
+
+#: a mesh larger than this (m) after scaling is most likely in millimetres
+UNITS_WARNING_EXTENT = 5.0
+
+
+def _make_mesh(ob: dict, base_dir: Path, path: str):
+    """A :class:`~contarm.world.Mesh` from a ``type: mesh`` entry: the file read through trimesh,
+    scaled, then transformed; a one-line :class:`ScenarioError` for anything unusable and a
+    warning when the extent suggests the file is in millimetres with ``scale`` 1."""
+    import warnings
+
+    from ..world import Mesh
+    from ..world._files import MESH_SUFFIXES, read_mesh
+
+    f = Path(ob["file"])
+    full = f if f.is_absolute() else base_dir / f
+    if full.suffix.lower() not in MESH_SUFFIXES:
+        raise ScenarioError(f"expected a {', '.join(MESH_SUFFIXES)} file, got {full.name}", f"{path}.file")
+    if not full.exists():
+        raise ScenarioError(f"mesh file not found: {full}", f"{path}.file")
+    try:
+        v, faces = read_mesh(full)
+    except ValueError as e:
+        raise ScenarioError(str(e), f"{path}.file") from None
+    scale = float(ob.get("scale", 1.0))
+    v = v * scale
+    if "transform" in ob:
+        T = np.asarray(ob["transform"], dtype=float)
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            raise ScenarioError(f"expected a last row [0, 0, 0, 1], got {T[3].tolist()}", f"{path}.transform")
+        v = v @ T[:3, :3].T + T[:3, 3]
+    source = {k: ob[k] for k in ("file", "scale", "transform") if k in ob}
+    try:
+        mesh = Mesh(v, faces, source=source)
+    except ValueError as e:
+        raise ScenarioError(f"{full.name}: {e}", f"{path}.file") from None
+    ext = float(np.max(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))
+    if ext > UNITS_WARNING_EXTENT and scale == 1.0:
+        warnings.warn(
+            f"{path}: mesh {full.name} is {ext:.4g} m across with scale 1; if the file is in millimetres, "
+            "set scale: 0.001",
+            UserWarning,
+            stacklevel=2,
+        )
+    return mesh
 
 
 def load_scenario(path: str | Path) -> Scenario:

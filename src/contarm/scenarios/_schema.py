@@ -115,7 +115,7 @@ CONTROLLER_SCHEMA = {
 OBSTACLE_SCHEMA = {
     "type": "object",
     "required": ["type"],
-    "properties": {"type": {"enum": ["points", "sphere", "tube"]}},
+    "properties": {"type": {"enum": ["points", "sphere", "tube", "mesh"]}},
     "allOf": [
         {
             "if": {"properties": {"type": {"const": "points"}}},
@@ -152,9 +152,27 @@ OBSTACLE_SCHEMA = {
                 "properties": {
                     "type": {},
                     "centerline": {"type": "array", "items": VEC3, "minItems": 2},
-                    "radius": POS,
+                    "radius": {"oneOf": [POS, {"type": "array", "items": POS, "minItems": 2}]},
                     "ring_spacing": POS,
                     "ring_points": {"type": "integer", "minimum": 1},
+                },
+            },
+        },
+        {
+            "if": {"properties": {"type": {"const": "mesh"}}},
+            "then": {
+                "additionalProperties": False,
+                "required": ["file"],
+                "properties": {
+                    "type": {},
+                    "file": {"type": "string"},
+                    "scale": POS,
+                    "transform": {
+                        "type": "array",
+                        "items": {"type": "array", "items": NUM, "minItems": 4, "maxItems": 4},
+                        "minItems": 4,
+                        "maxItems": 4,
+                    },
                 },
             },
         },

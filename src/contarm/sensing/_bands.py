@@ -14,8 +14,10 @@ neutral axis (in the band frame) lies within ``fov / 2`` of its centre line
 (default ``fov = 2 pi / S``: the sectors tile the circle), at any elevation,
 within ``range`` (r_0) of the band's centre; it reports only the distance to
 the nearest of them.  Spheres are read exactly (the nearest point of the ball
-in the sensor's wedge, :meth:`contarm.world.Sphere.sector_distances`), point
-sets and tube wall rings through their points.
+in the sensor's wedge, :meth:`contarm.world.Sphere.sector_distances`), and so
+are meshes (the nearest point of the triangles in the wedge,
+:meth:`contarm.world.Mesh.sector_distances`); point sets and tube wall rings
+through their points.
 
 Grouping into objects.  Sensors that detect something form runs of adjacent
 sensors around the band (cyclically).  Each run is one object: its repelling
@@ -111,8 +113,8 @@ class BandSensing:
         out = np.full((nb, self.sensors), np.inf)
         half = 0.5 * self.fov
         for ob in obstacles:
-            if hasattr(ob, "sector_distances"):  # exact readings (spheres)
-                r = ob.sector_distances(p, R, self.psi, half, t)
+            if hasattr(ob, "sector_distances"):  # exact readings (spheres, meshes)
+                r = ob.sector_distances(p, R, self.psi, half, t, max_distance=self.range)
                 out = np.minimum(out, np.where(r <= self.range, r, np.inf))
                 continue
             tree = ob.sensed_tree(t)

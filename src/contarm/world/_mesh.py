@@ -140,6 +140,11 @@ class Mesh:
     source : dict, optional
         What :meth:`to_dict` writes (``file``, ``scale``, ``transform``); the vertices inline
         otherwise.
+    compiled : bool, optional
+        Answer :meth:`distance` and :meth:`sector_distances` with the compiled kernels of
+        :mod:`contarm._fast.mesh` (the same arrays, the same results to rounding); default: when
+        numba imports.  ``False`` keeps to the vectorised numpy twin (:meth:`distance_numpy`,
+        :meth:`sector_distances_numpy`), which the tests hold the kernels equal to.
 
     The mesh is checked: at least one face, finite vertices, indices in range, no degenerate
     (zero-area) face, no edge shared by more than two faces (non-manifold).  It is signed
@@ -150,7 +155,7 @@ class Mesh:
     kind = "mesh"
     moving = False
 
-    def __init__(self, vertices, faces, source: dict[str, Any] | None = None) -> None:
+    def __init__(self, vertices, faces, source: dict[str, Any] | None = None, compiled: bool | None = None) -> None:
         v = np.asarray(vertices, dtype=float)
         f = np.asarray(faces)
         if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
@@ -215,6 +220,12 @@ class Mesh:
             self.en = np.zeros((len(f), 3, 3))
             self.vn = np.zeros((len(f), 3, 3))
         self._centroid_tree = None
+        if compiled is None:
+            from .. import _fast
+
+            compiled = _fast.available()
+        self.compiled = bool(compiled)
+        self._packed = None
 
     # ------------------------------------------------------------------ queries
     @property
@@ -291,7 +302,27 @@ class Mesh:
             out[sel] = arr[k[sel], j]
         return out
 
+    @property
+    def packed(self):
+        """The mesh as the compiled kernels take it (:class:`contarm._fast.mesh.PackedMesh`)."""
+        if self._packed is None:
+            from .._fast.mesh import pack_mesh
+
+            self._packed = pack_mesh(self)
+        return self._packed
+
     def distance(self, x, t: float = 0.0):
+        if not self.compiled:
+            return self.distance_numpy(x, t)
+        from .._fast.mesh import mesh_distances
+
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1, 3)
+        d, n = np.empty(len(x)), np.empty((len(x), 3))
+        mesh_distances(*self.packed.kernel_args, x, d, n)
+        return d, n
+
+    def distance_numpy(self, x, t: float = 0.0):
+        """:meth:`distance` by the vectorised numpy twin."""
         x = np.asarray(x, dtype=float)
         q, d, k, reg = self.nearest(x)
         e = x - q
@@ -312,6 +343,23 @@ class Mesh:
         return None
 
     def sector_distances(self, p, R, psi, half: float, t: float = 0.0, max_distance: float = np.inf):
+        """Exact band readings (see :meth:`sector_distances_numpy`), compiled when :attr:`compiled`."""
+        if not self.compiled:
+            return self.sector_distances_numpy(p, R, psi, half, t, max_distance)
+        from .._fast.mesh import mesh_sector_distances
+
+        pk = self.packed
+        p = np.ascontiguousarray(p, dtype=float)
+        out = np.full((len(p), len(psi)), np.inf)
+        mesh_sector_distances(
+            pk.tri, pk.lo, pk.hi, pk.nleaf, p, np.ascontiguousarray(R, dtype=float),
+            np.ascontiguousarray(psi, dtype=float), float(half), float(max_distance), out,
+        )  # fmt: skip
+        if self.signed:
+            out[self.distance(p)[0] < 0] = 0.0
+        return out
+
+    def sector_distances_numpy(self, p, R, psi, half: float, t: float = 0.0, max_distance: float = np.inf):
         """Exact proximity-sensor readings against the triangles: for band centres ``p (nb, 3)``
         with frames ``R (nb, 3, 3)`` and sensors at azimuths ``psi (S,)`` with fields ``+-half``
         (any elevation), the distance from each band centre to the nearest point of the surface
@@ -333,7 +381,7 @@ class Mesh:
             loc = np.einsum("kvi,kij->kvj", self.tri[k] - p[b][:, None, :], R[b])  # vertices in band frames
             sector_readings(loc, b, psi, half, max_distance, out)
         if self.signed:
-            inside = self.distance(p)[0] < 0
+            inside = self.distance_numpy(p)[0] < 0
             out[inside] = 0.0
         return out
 

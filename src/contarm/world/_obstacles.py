@@ -170,11 +170,13 @@ class Sphere:
     def sensed_points(self, t: float = 0.0):
         return self._surface + self.center(t)
 
-    def sector_distances(self, p, R, psi, half: float, t: float = 0.0):
+    def sector_distances(self, p, R, psi, half: float, t: float = 0.0, max_distance: float = np.inf):
         """Exact proximity-sensor readings: for band centres ``p (nb, 3)`` with frames ``R (nb, 3, 3)``
         and sensors at azimuths ``psi (S,)`` with fields ``+-half`` (any elevation), the distance
         from each band centre to the nearest point of the sphere inside each sensor's field,
-        shape ``(nb, S)`` (``inf`` where none; 0 for a band inside the sphere).
+        shape ``(nb, S)`` (``inf`` where none; 0 for a band inside the sphere); ``max_distance``
+        is accepted for the protocol of :meth:`contarm.world.Mesh.sector_distances` (the caller
+        masks readings beyond range).
 
         The field is a wedge about the neutral axis.  If the sphere's nearest point lies in it,
         the reading is ``|c - p| - radius``; otherwise (the wedge being convex, ``half <= pi/2``)
