@@ -23,12 +23,25 @@ def _sphere_trace(ob, t: float):
     return go.Surface(x=x, y=y, z=z, showscale=False, opacity=0.5, colorscale=red, name="sphere")
 
 
+def _surface_trace(ob, color: str, name: str):
+    """A mesh (decimated for display above 20 000 faces) or a tube's exact wall, translucent."""
+    import plotly.graph_objects as go
+
+    from ._surfaces import obstacle_surface
+
+    v, f = obstacle_surface(ob)
+    return go.Mesh3d(
+        x=v[:, 0], y=v[:, 1], z=v[:, 2], i=f[:, 0], j=f[:, 1], k=f[:, 2],
+        color=color, opacity=0.25, name=name, showlegend=True, flatshading=True, hoverinfo="skip",
+    )  # fmt: skip
+
+
 def html_figure(result, scenario, frames: int = 80):
     """The plotly figure: static obstacles and targets, and per frame the arm, the tip path so far
     and the moving spheres; play/pause buttons and a time slider."""
     import plotly.graph_objects as go
 
-    from ..world import Points, Sphere, Tube
+    from ..world import Mesh, Points, Sphere, Tube
 
     arm = scenario.arm
     s = np.linspace(0, arm.n_sections, 91)
@@ -37,7 +50,10 @@ def html_figure(result, scenario, frames: int = 80):
     tg = np.asarray(scenario.targets)
     static = []
     for ob in scenario.obstacles:
+        if isinstance(ob, Mesh):
+            static.append(_surface_trace(ob, "sienna", "mesh surface"))
         if isinstance(ob, Tube):
+            static.append(_surface_trace(ob, "royalblue", "tube wall (exact)"))
             r = ob.rings
             static.append(
                 go.Scatter3d(
@@ -95,6 +111,7 @@ def html_figure(result, scenario, frames: int = 80):
     fig.frames = [go.Frame(data=dynamic(i), traces=dyn_ids, name=f"{result.t[i]:.2f}") for i in idx]
     pts = [tg, result.tip] + [arm.position(result.q[i], s) for i in idx[:: max(1, len(idx) // 10)]]
     pts += [ob.rings for ob in scenario.obstacles if isinstance(ob, Tube)]
+    pts += [ob.vertices for ob in scenario.obstacles if isinstance(ob, Mesh)]
     allp = np.concatenate(pts)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
     c, r = 0.5 * (lo + hi), 0.5 * float(np.max(hi - lo)) + 0.01

@@ -16,12 +16,26 @@ def _set_equal_3d(ax, pts: np.ndarray) -> None:
     ax.set_box_aspect((1, 1, 1))
 
 
-def _draw_obstacles(ax, obstacles, t: float, alpha: float = 0.25):
-    from ..world import Points, Sphere, Tube
+def _draw_surface(ax, ob, color: str, alpha: float, max_faces: int):
+    """A mesh or a tube's exact wall as a translucent surface; returns its vertices."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from ._surfaces import obstacle_surface
+
+    v, f = obstacle_surface(ob, max_faces)
+    ax.add_collection3d(Poly3DCollection(v[f], facecolor=color, edgecolor="none", alpha=alpha))
+    return v
+
+
+def _draw_obstacles(ax, obstacles, t: float, alpha: float = 0.25, max_faces: int = 6000):
+    from ..world import Mesh, Points, Sphere, Tube
 
     pts_all = []
     for ob in obstacles:
-        if isinstance(ob, Tube):
+        if isinstance(ob, Mesh):
+            pts_all.append(_draw_surface(ax, ob, "tab:brown", 0.12, max_faces))
+        elif isinstance(ob, Tube):
+            pts_all.append(_draw_surface(ax, ob, "tab:blue", 0.08, max_faces))
             r = ob.rings
             ax.scatter(r[:, 0], r[:, 1], r[:, 2], s=4, color="tab:blue", alpha=0.8, depthshade=False)
             c = ob.centerline
@@ -42,6 +56,17 @@ def _draw_obstacles(ax, obstacles, t: float, alpha: float = 0.25):
             ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1, color="0.4", alpha=0.5, depthshade=False)
             pts_all.append(p)
     return pts_all
+
+
+def _legend_proxies(ax, obstacles) -> None:
+    """Legend entries for the translucent surfaces (a 3-D collection has none of its own)."""
+    from ..world import Mesh, Tube
+
+    if any(isinstance(ob, Mesh) for ob in obstacles):
+        ax.plot([], [], color="tab:brown", alpha=0.4, lw=6, label="mesh surface")
+    if any(isinstance(ob, Tube) for ob in obstacles):
+        ax.plot([], [], color="tab:blue", alpha=0.3, lw=6, label="tube wall (exact)")
+        ax.plot([], [], ls="none", marker="o", ms=3, color="tab:blue", label="wall rings (sensed)")
 
 
 def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> Path:
@@ -73,6 +98,7 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     tg = np.asarray(scenario.targets)
     ax.plot(result.tip[:, 0], result.tip[:, 1], result.tip[:, 2], color="k", lw=1, label="tip path")
     ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=14, depthshade=False, label="targets")
+    _legend_proxies(ax, scenario.obstacles)
     _set_equal_3d(ax, np.concatenate(pts))
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -131,18 +157,24 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> P
     ax = fig.add_subplot(projection="3d")
     tg = np.asarray(scenario.targets)
     bbs = [arm.position(result.q[i], s) for i in idx]
-    allpts = np.concatenate([*bbs, tg, *[ob.rings for ob in scenario.obstacles if hasattr(ob, "rings")]])
+    allpts = np.concatenate(
+        [*bbs, tg, *[ob.rings for ob in scenario.obstacles if hasattr(ob, "rings")]]
+        + [ob.vertices for ob in scenario.obstacles if getattr(ob, "kind", "") == "mesh"]
+    )
 
     def draw(j):
         ax.cla()
         i = idx[j]
-        _draw_obstacles(ax, scenario.obstacles, float(result.t[i]))
+        _draw_obstacles(ax, scenario.obstacles, float(result.t[i]), max_faces=2500)
+        _legend_proxies(ax, scenario.obstacles)
         ax.plot(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2], color="k", lw=0.8)
         ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
         b = bbs[j]
         ax.plot(b[:, 0], b[:, 1], b[:, 2], color="tab:purple", lw=4)
         _set_equal_3d(ax, allpts)
         ax.set_title(f"{result.scenario}  t = {result.t[i]:.2f} s")
+        if any(getattr(ob, "kind", "") in ("mesh", "tube") for ob in scenario.obstacles):
+            ax.legend(loc="upper left", fontsize=6)
         return []
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)

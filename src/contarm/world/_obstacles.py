@@ -363,17 +363,32 @@ class Tube:
             u = u - np.dot(u, t1) * t1
             u = u / np.linalg.norm(u)
             normals.append(u)
-        normals = np.array(normals)
+        self._normals = np.array(normals)
+        return self._circles(s, self.ring_points).reshape(-1, 3)
+
+    def _circles(self, s: FloatArray, around: int) -> FloatArray:
+        """Wall circles at arc lengths ``s``, ``around`` points each, shape (len(s), around, 3)."""
         seg = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
         centers = self.point_at(s)
         radii = self.radius_at(s)
-        ang = 2 * np.pi * np.arange(self.ring_points) / self.ring_points
+        ang = 2 * np.pi * np.arange(around) / around
         rings = []
         for c, k, r in zip(centers, seg, radii, strict=True):
-            t, n1 = self._tan[k], normals[k]
+            t, n1 = self._tan[k], self._normals[k]
             n2 = np.cross(t, n1)
             rings.append(c + r * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))
-        return np.concatenate(rings)
+        return np.array(rings)
+
+    def wall_surface(self, around: int = 24, step: float | None = None) -> FloatArray:
+        """The exact wall sampled for pictures: circles every ``step`` of centerline (default: at
+        every centerline vertex, at most 200 circles), ``around`` points each and the first
+        repeated to close it, shape (n, around + 1, 3)."""
+        if step is None:
+            s = self._cum if len(self._cum) <= 200 else np.linspace(0.0, self.length, 200)
+        else:
+            s = np.append(np.arange(0.0, self.length, step), self.length)
+        g = self._circles(np.asarray(s, dtype=float), around)
+        return np.concatenate([g, g[:, :1]], axis=1)
 
     def radius_at(self, s) -> FloatArray:
         """Inner radius at centerline arc lengths ``s`` (m), linear between the points, shape (m,)."""
