@@ -264,9 +264,9 @@ def _make_obstacle(ob: dict, base_dir: Path, path: str):
                 msg = str(e).splitlines()[0] if str(e) else type(e).__name__
                 raise ScenarioError(f"cannot read points file {full}: {msg}", f"{path}.file") from None
             return Points(pts, source=ob["file"])
+        return Points(ob["points"])
     if kind == "mesh":
         return _make_mesh(ob, base_dir, path)
-        return Points(ob["points"])
     if kind == "sphere":
         if "path" in ob:
             return Sphere(ob["radius"], times=ob["path"]["times"], centers=ob["path"]["centers"])
