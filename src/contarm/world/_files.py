@@ -37,13 +37,9 @@ def read_mesh(path: str | Path):
         m = trimesh.load(path, force="mesh", process=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
         raise ValueError(f"cannot read mesh {path.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
-    v = np.asarray(m.vertices, dtype=float)
-    f = np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
-    if len(v) and len(f) and np.all(np.isfinite(v)):
-        # merge coincident vertices exactly (no tolerance), keep every face
-        v, inv = np.unique(v, axis=0, return_inverse=True)
-        f = inv.ravel()[f]
-    return v, f
+    if len(m.faces) and np.all(np.isfinite(m.vertices)):
+        m.merge_vertices()  # coincident corners (trimesh's tolerance, 1e-8), every face kept
+    return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
 
 
 def read_points(path: str | Path) -> np.ndarray:

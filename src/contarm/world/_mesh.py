@@ -14,11 +14,10 @@ Array layout (written once, shared with the compiled twin :mod:`contarm._fast.me
   ``vn (nt, 3, 3)`` vertices ``A, B, C`` (zeros for an open surface);
 * the BVH, a complete binary tree in heap order (children of node ``i`` are ``2i+1, 2i+2``):
   ``lo, hi (nn, 3)`` node boxes (empty padding leaves have ``lo = +inf``), leaves are the last
-  ``nleaf`` nodes, leaf ``j`` holding triangles ``[j*LEAF, min((j+1)*LEAF, nt))``.  Triangles are
-  ordered along a Morton curve of their centroids, so each node is a spatially compact run.
+  ``nleaf`` nodes, leaf ``j`` holding triangles ``[j*LEAF, min((j+1)*LEAF, nt))``.  Each node is
+  split at the median of its triangles' centroids along its longest extent (:func:`build_bvh`).
 
-Building is vectorised (one sort, ``log2(nleaf)`` box merges): a 10^6-triangle mesh builds in
-about a second.
+Building is vectorised (one partition of all triangles per level, then the box merges).
 """
 
 from __future__ import annotations
@@ -35,24 +34,32 @@ FloatArray = NDArray[np.float64]
 LEAF = 8
 
 
-def _morton(c: FloatArray) -> NDArray[np.int64]:
-    """30-bit Morton codes of points ``c (n, 3)`` inside their bounding box (10 bits per axis)."""
-    lo, hi = c.min(axis=0), c.max(axis=0)
-    q = ((c - lo) / np.where(hi > lo, hi - lo, 1.0) * 1023).astype(np.int64)
-    code = np.zeros(len(c), dtype=np.int64)
-    for bit in range(10):
-        for ax in range(3):
-            code |= ((q[:, ax] >> bit) & 1) << (3 * bit + (2 - ax))
-    return code
-
-
 def build_bvh(tri: FloatArray):
     """A BVH over triangles ``tri (nt, 3, 3)``: ``(order, lo, hi, nleaf)`` (module docstring);
-    ``order (nt,)`` is the permutation that puts the input triangles in BVH order."""
+    ``order (nt,)`` is the permutation that puts the input triangles in BVH order.
+
+    Median splits, all nodes of a level at once: each node's triangles are partitioned at the
+    median of their centroids along the node's longest extent (``numpy.argpartition``), so every
+    node is a compact run of the order.  The triangle count is padded to ``nleaf * LEAF`` with
+    dummies that sort last in every node, so they only ever fill the tail."""
     nt = len(tri)
-    order = np.argsort(_morton(tri.mean(axis=1)), kind="stable")
-    t = tri[order]
     nleaf = 1 << max(0, math.ceil(math.log2(max(1, -(-nt // LEAF)))))
+    N = nleaf * LEAF
+    lo_c = np.full((N, 3), np.inf)  # centroids in the current order; dummies +inf here ...
+    lo_c[:nt] = tri.mean(axis=1)
+    hi_c = np.where(np.isfinite(lo_c), lo_c, -np.inf)  # ... and -inf here
+    order = np.arange(N)
+    m = N
+    while m > LEAF:
+        nseg = N // m
+        ext = hi_c.reshape(nseg, m, 3).max(axis=1) - lo_c.reshape(nseg, m, 3).min(axis=1)
+        ax = np.argmax(np.where(np.isfinite(ext), ext, -1.0), axis=1)
+        keys = lo_c.reshape(nseg, m, 3)[np.arange(nseg)[:, None], np.arange(m)[None, :], ax[:, None]]
+        part = (np.argpartition(keys, m // 2, axis=1) + (np.arange(nseg) * m)[:, None]).ravel()
+        order, lo_c, hi_c = order[part], lo_c[part], hi_c[part]
+        m //= 2
+    order = order[:nt]
+    t = tri[order]
     lo = np.full((nleaf, 3), np.inf)
     hi = np.full((nleaf, 3), -np.inf)
     used = -(-nt // LEAF)
@@ -119,12 +126,11 @@ def mesh_topology(faces: NDArray[np.int64]):
     """Edge structure of ``faces (nf, 3)``: per face its three unique-edge ids ``(nf, 3)`` (edges
     ``v0v1, v1v2, v2v0``), faces per unique edge ``(ne,)``, and whether the winding is consistent
     (every edge shared by two faces is traversed in opposite directions)."""
-    directed = np.stack([faces, np.roll(faces, -1, axis=1)], axis=2).reshape(-1, 2)
-    key = np.sort(directed, axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.ravel()
-    _, dcounts = np.unique(directed, axis=0, return_counts=True)
-    consistent = bool(np.all(dcounts == 1))
+    nv = int(faces.max()) + 1
+    u, v = faces.ravel(), np.roll(faces, -1, axis=1).ravel()
+    _, inv, counts = np.unique(np.minimum(u, v) * nv + np.maximum(u, v), return_inverse=True, return_counts=True)
+    directed = np.sort(u * nv + v)
+    consistent = bool(np.all(directed[1:] != directed[:-1]))
     return inv.reshape(-1, 3), counts, consistent
 
 
