@@ -5,10 +5,10 @@ turns a :class:`~contarm.world.Mesh` into :class:`PackedMesh`, a named tuple of 
 layout of :mod:`contarm.world._mesh`: triangles and pseudo-normals in BVH order, the BVH as a
 complete binary tree in heap order), and the kernels take those arrays:
 
-* :func:`mesh_distance` ``(tri, fn, en, vn, lo, hi, nleaf, signed, x0, x1, x2) -> (d, n0, n1, n2)``:
+* :func:`mesh_distance` ``(M, x0, x1, x2) -> (d, n0, n1, n2)``, ``M`` a :class:`PackedMesh`:
   the signed (watertight) or unsigned distance of one point and the unit direction away;
-* :func:`mesh_distances` the same for points ``x (m, 3)`` into ``d (m,)``, ``n (m, 3)``;
-* :func:`mesh_sector_distances` ``(..., p (nb, 3), R (nb, 3, 3), psi (S,), half, max_distance,
+* :func:`mesh_distances` ``(M, x (m, 3), d (m,), n (m, 3))`` the same for many points;
+* :func:`mesh_sector_distances` ``(M, p (nb, 3), R (nb, 3, 3), psi (S,), half, max_distance,
   out (nb, S))``: exact band readings (the nearest point of the surface in each sensor's wedge),
   folded into ``out`` with ``min``; the caller sets ``out`` to ``inf`` first and, for a
   watertight mesh, 0 where a band centre is inside.
@@ -28,27 +28,27 @@ from numba import njit
 
 
 class PackedMesh(NamedTuple):
-    """Plain arrays of one mesh (see the module docstring of :mod:`contarm.world._mesh`)."""
+    """One mesh as plain arrays, the layout of :mod:`contarm.world._mesh` (a named tuple: the
+    kernels take it whole and read its fields by name)."""
 
-    tri: np.ndarray  # (nt, 3, 3)
-    fn: np.ndarray  # (nt, 3)
-    en: np.ndarray  # (nt, 3, 3)
-    vn: np.ndarray  # (nt, 3, 3)
-    lo: np.ndarray  # (nn, 3)
-    hi: np.ndarray  # (nn, 3)
+    tri: np.ndarray  # (nt, 3, 3) triangles in BVH order
+    fn: np.ndarray  # (nt, 3) face normals
+    en: np.ndarray  # (nt, 3, 3) edge pseudo-normals AB, BC, CA (zeros when open)
+    vn: np.ndarray  # (nt, 3, 3) vertex pseudo-normals A, B, C (zeros when open)
+    lo: np.ndarray  # (2 nleaf - 1, 3) node boxes, heap order
+    hi: np.ndarray  # (2 nleaf - 1, 3)
+    obb_c: np.ndarray  # (nleaf, 3) leaf oriented boxes: centre,
+    obb_ax: np.ndarray  # (nleaf, 3, 3) axes (rows),
+    obb_ext: np.ndarray  # (nleaf, 3) half extents (-1: empty leaf)
     nleaf: int
     signed: bool
 
-    @property
-    def kernel_args(self):
-        return (self.tri, self.fn, self.en, self.vn, self.lo, self.hi, self.nleaf, self.signed)
-
 
 def pack_mesh(mesh) -> PackedMesh:
+    """The arrays of a :class:`contarm.world.Mesh` (views where already contiguous float64)."""
     f = np.ascontiguousarray
     return PackedMesh(
-        f(mesh.tri, dtype=np.float64), f(mesh.fn, dtype=np.float64), f(mesh.en, dtype=np.float64),
-        f(mesh.vn, dtype=np.float64), f(mesh.lo, dtype=np.float64), f(mesh.hi, dtype=np.float64),
+        *(f(getattr(mesh, k), dtype=np.float64) for k in ("tri", "fn", "en", "vn", "lo", "hi", "obb_c", "obb_ax", "obb_ext")),
         int(mesh.nleaf), bool(mesh.signed),
     )  # fmt: skip
 
@@ -109,8 +109,23 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
 
 
 @njit(cache=True)
-def mesh_nearest(tri, lo, hi, nleaf, x0, x1, x2):
+def _obb_d2(M, j, x0, x1, x2):
+    """Squared distance from ``x`` to leaf ``j``'s oriented box (inf for an empty leaf)."""
+    if M.obb_ext[j, 0] < 0:
+        return np.inf
+    e0, e1, e2 = x0 - M.obb_c[j, 0], x1 - M.obb_c[j, 1], x2 - M.obb_c[j, 2]
+    dd = 0.0
+    for a in range(3):
+        g = abs(e0 * M.obb_ax[j, a, 0] + e1 * M.obb_ax[j, a, 1] + e2 * M.obb_ax[j, a, 2]) - M.obb_ext[j, a]
+        if g > 0:
+            dd += g * g
+    return dd
+
+
+@njit(cache=True)
+def mesh_nearest(M, x0, x1, x2):
     """Nearest surface point of ``x``: ``(q0, q1, q2, d2, triangle, feature)``."""
+    tri, lo, hi, nleaf = M.tri, M.lo, M.hi, M.nleaf
     nt = tri.shape[0]
     first_leaf = nleaf - 1
     stack = np.empty(128, dtype=np.int64)
@@ -125,6 +140,8 @@ def mesh_nearest(tri, lo, hi, nleaf, x0, x1, x2):
             continue
         if nd >= first_leaf:
             j = nd - first_leaf
+            if _obb_d2(M, j, x0, x1, x2) > best:
+                continue
             for k in range(j * LEAF, min((j + 1) * LEAF, nt)):
                 q0, q1, q2, reg = closest_on_triangle(tri, k, x0, x1, x2)
                 e0, e1, e2 = x0 - q0, x1 - q1, x2 - q2
@@ -144,9 +161,10 @@ def mesh_nearest(tri, lo, hi, nleaf, x0, x1, x2):
 
 
 @njit(cache=True)
-def mesh_distance(tri, fn, en, vn, lo, hi, nleaf, signed, x0, x1, x2):
+def mesh_distance(M, x0, x1, x2):
     """Signed (watertight) or unsigned distance of point ``x`` and the unit direction away."""
-    q0, q1, q2, d2, k, reg = mesh_nearest(tri, lo, hi, nleaf, x0, x1, x2)
+    fn, en, vn, signed = M.fn, M.en, M.vn, M.signed
+    q0, q1, q2, d2, k, reg = mesh_nearest(M, x0, x1, x2)
     e0, e1, e2 = x0 - q0, x1 - q1, x2 - q2
     d = math.sqrt(d2)
     s = 1.0
@@ -165,10 +183,10 @@ def mesh_distance(tri, fn, en, vn, lo, hi, nleaf, signed, x0, x1, x2):
 
 
 @njit(cache=True)
-def mesh_distances(tri, fn, en, vn, lo, hi, nleaf, signed, x, d_out, n_out):
+def mesh_distances(M, x, d_out, n_out):
     """:func:`mesh_distance` of points ``x (m, 3)`` into ``d_out (m,)`` and ``n_out (m, 3)``."""
     for p in range(x.shape[0]):
-        d, n0, n1, n2 = mesh_distance(tri, fn, en, vn, lo, hi, nleaf, signed, x[p, 0], x[p, 1], x[p, 2])
+        d, n0, n1, n2 = mesh_distance(M, x[p, 0], x[p, 1], x[p, 2])
         d_out[p], n_out[p, 0], n_out[p, 1], n_out[p, 2] = d, n0, n1, n2
 
 
@@ -304,8 +322,9 @@ def _box_may_improve(lo, hi, nd, p, R, b, psi, half, dbox, row):
 
 
 @njit(cache=True)
-def mesh_sector_distances(tri, lo, hi, nleaf, p, R, psi, half, max_distance, out):
+def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
     """Exact band readings against the mesh (see the module docstring), folded into ``out``."""
+    tri, lo, hi, nleaf = M.tri, M.lo, M.hi, M.nleaf
     nt = tri.shape[0]
     first_leaf = nleaf - 1
     n_sub = max(1, int(math.ceil(2 * half / math.pi - 1e-12)))
@@ -324,6 +343,12 @@ def mesh_sector_distances(tri, lo, hi, nleaf, p, R, psi, half, max_distance, out
                 continue
             if nd >= first_leaf:
                 jl = nd - first_leaf
+                ob = _obb_d2(M, jl, x0, x1, x2)
+                worst = 0.0
+                for j in range(row.shape[0]):
+                    worst = max(worst, row[j])
+                if ob > max_distance * max_distance or ob >= worst * worst:
+                    continue
                 for k in range(jl * LEAF, min((jl + 1) * LEAF, nt)):
                     for v in range(3):
                         e0, e1, e2 = tri[k, v, 0] - x0, tri[k, v, 1] - x1, tri[k, v, 2] - x2

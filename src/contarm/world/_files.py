@@ -37,9 +37,32 @@ def read_mesh(path: str | Path):
         m = trimesh.load(path, force="mesh", process=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
         raise ValueError(f"cannot read mesh {path.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
-    if len(m.faces) and np.all(np.isfinite(m.vertices)):
-        m.merge_vertices()  # coincident corners (trimesh's tolerance, 1e-8), every face kept
-    return np.asarray(m.vertices, dtype=float), np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
+    v = np.asarray(m.vertices, dtype=float)
+    f = np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
+    if len(f) and np.all(np.isfinite(v)):
+        v, f = merge_coincident(v, f)
+    return v, f
+
+
+def merge_coincident(v: np.ndarray, f: np.ndarray):
+    """Merge bit-identical vertices (an STL stores each triangle's corners apart): a hash of the
+    coordinates' bits groups them, and the groups are checked, so that a hash collision falls
+    back to an exact row sort."""
+    bits = np.ascontiguousarray(v + 0.0).view(np.uint64)  # + 0.0: -0.0 and 0.0 alike
+
+    def mix(z):  # splitmix64's finaliser
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+    with np.errstate(over="ignore"):
+        h = mix(mix(mix(bits[:, 0]) ^ bits[:, 1]) ^ bits[:, 2])
+    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
+    inv = inv.ravel()
+    if not np.array_equal(bits[first][inv], bits):
+        _, first, inv = np.unique(bits, axis=0, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+    return v[first], inv[f]
 
 
 def read_points(path: str | Path) -> np.ndarray:

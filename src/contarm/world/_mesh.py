@@ -15,7 +15,11 @@ Array layout (written once, shared with the compiled twin :mod:`contarm._fast.me
 * the BVH, a complete binary tree in heap order (children of node ``i`` are ``2i+1, 2i+2``):
   ``lo, hi (nn, 3)`` node boxes (empty padding leaves have ``lo = +inf``), leaves are the last
   ``nleaf`` nodes, leaf ``j`` holding triangles ``[j*LEAF, min((j+1)*LEAF, nt))``.  Each node is
-  split at the median of its triangles' centroids along its longest extent (:func:`build_bvh`).
+  split at the median of its triangles' centroids along its longest extent (:func:`build_bvh`);
+  each leaf also has an oriented box (:func:`leaf_obbs`): ``obb_c (nleaf, 3)`` centre,
+  ``obb_ax (nleaf, 3, 3)`` axes (rows; the last along the leaf's mean normal) and
+  ``obb_ext (nleaf, 3)`` half extents (``-1`` for an empty leaf), far tighter than the axis-aligned
+  box for the nearly flat patch a leaf holds, and tested after it.
 
 Building is vectorised (one partition of all triangles per level, then the box merges).
 """
@@ -45,9 +49,9 @@ def build_bvh(tri: FloatArray):
     nt = len(tri)
     nleaf = 1 << max(0, math.ceil(math.log2(max(1, -(-nt // LEAF)))))
     N = nleaf * LEAF
-    lo_c = np.full((N, 3), np.inf)  # centroids in the current order; dummies +inf here ...
-    lo_c[:nt] = tri.mean(axis=1)
-    hi_c = np.where(np.isfinite(lo_c), lo_c, -np.inf)  # ... and -inf here
+    lo_c = np.full((N, 3), np.inf, dtype=np.float32)  # centroids in the current order; dummies +inf
+    lo_c[:nt] = tri.mean(axis=1)  # (float32: the split only needs a good order, not exact values)
+    hi_c = np.where(np.isfinite(lo_c), lo_c, np.float32(-np.inf))  # ... and -inf here
     order = np.arange(N)
     m = N
     while m > LEAF:
@@ -63,10 +67,10 @@ def build_bvh(tri: FloatArray):
     lo = np.full((nleaf, 3), np.inf)
     hi = np.full((nleaf, 3), -np.inf)
     used = -(-nt // LEAF)
-    pad = np.full((used * LEAF - nt, 3, 3), np.nan)
+    pad = np.repeat(t[(used - 1) * LEAF][None], used * LEAF - nt, axis=0)  # copies: same extents
     blocks = np.concatenate([t, pad]).reshape(used, LEAF * 3, 3)
-    lo[:used] = np.nanmin(blocks, axis=1)
-    hi[:used] = np.nanmax(blocks, axis=1)
+    lo[:used] = blocks.min(axis=1)
+    hi[:used] = blocks.max(axis=1)
     los, his = [lo], [hi]
     while len(los[-1]) > 1:
         a, b = los[-1], his[-1]
@@ -74,6 +78,37 @@ def build_bvh(tri: FloatArray):
         his.append(np.maximum(b[0::2], b[1::2]))
     # heap order: the root level first
     return order, np.concatenate(los[::-1]), np.concatenate(his[::-1]), nleaf
+
+
+def leaf_obbs(tri: FloatArray, nleaf: int):
+    """Oriented boxes of the leaves of triangles ``tri (nt, 3, 3)`` in BVH order (module docstring)."""
+    nt = len(tri)
+    used = -(-nt // LEAF)
+    # the last leaf padded with copies of its first triangle (no effect on its extents)
+    pts = np.concatenate([tri, np.repeat(tri[(used - 1) * LEAF][None], used * LEAF - nt, axis=0)])
+    pts = pts.reshape(used, LEAF * 3, 3)
+    cen = pts.mean(axis=1)
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    nsum = np.concatenate([cr, np.zeros((used * LEAF - nt, 3))]).reshape(used, LEAF, 3).sum(axis=1)
+    # the normal: the area-weighted mean, or any axis when the faces cancel out (a folded leaf)
+    bad = np.linalg.norm(nsum, axis=1) < 1e-300
+    nsum[bad] = [0.0, 0.0, 1.0]
+    n = nsum / np.linalg.norm(nsum, axis=1, keepdims=True)
+    a = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    u = a - np.einsum("ij,ij->i", a, n)[:, None] * n
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    w = np.cross(n, u)
+    ax = np.stack([u, w, n], axis=1)  # (used, 3, 3), rows
+    loc = np.einsum("bpi,bji->bpj", pts - cen[:, None], ax)
+    lmax, lmin = loc.max(axis=1), loc.min(axis=1)
+    mid = 0.5 * (lmax + lmin)
+    ext = 0.5 * (lmax - lmin) * (1 + 1e-12) + 1e-15
+    c = cen + np.einsum("bj,bji->bi", mid, ax)
+    obb_c = np.zeros((nleaf, 3))
+    obb_ax = np.tile(np.eye(3), (nleaf, 1, 1))
+    obb_ext = np.full((nleaf, 3), -1.0)
+    obb_c[:used], obb_ax[:used], obb_ext[:used] = c, ax, ext
+    return obb_c, obb_ax, obb_ext
 
 
 def closest_on_triangles(p: FloatArray, a: FloatArray, b: FloatArray, c: FloatArray):
@@ -203,6 +238,7 @@ class Mesh:
         order, self.lo, self.hi, self.nleaf = build_bvh(tri)
         self.face_id = order.astype(np.int64)
         self.tri = np.ascontiguousarray(tri[order])
+        self.obb_c, self.obb_ax, self.obb_ext = leaf_obbs(self.tri, self.nleaf)
         self.fn = np.ascontiguousarray(fn[order])
         if self.signed:
             # edge pseudo-normals: sum of the two faces' normals; vertex: angle-weighted sum
@@ -257,8 +293,14 @@ class Mesh:
             gap = np.maximum(np.maximum(lo - x[pt], x[pt] - hi), 0.0)
             keep = np.einsum("ij,ij->i", gap, gap) <= radius[pt] ** 2
             pt, node = pt[keep], node[keep]
-            if len(node) == 0 or node[0] >= first_leaf:
-                return pt, node - first_leaf
+            if len(node) == 0:
+                return pt, node
+            if node[0] >= first_leaf:  # the leaves' oriented boxes
+                lf = node - first_leaf
+                loc = np.einsum("pj,pij->pi", x[pt] - self.obb_c[lf], self.obb_ax[lf])
+                gap = np.maximum(np.abs(loc) - self.obb_ext[lf], 0.0)
+                keep = (np.einsum("ij,ij->i", gap, gap) <= radius[pt] ** 2) & (self.obb_ext[lf, 0] >= 0)
+                return pt[keep], lf[keep]
             pt = np.repeat(pt, 2)
             node = (2 * np.repeat(node, 2) + 1) + np.tile([0, 1], len(node))
 
@@ -324,7 +366,7 @@ class Mesh:
 
         x = np.ascontiguousarray(x, dtype=float).reshape(-1, 3)
         d, n = np.empty(len(x)), np.empty((len(x), 3))
-        mesh_distances(*self.packed.kernel_args, x, d, n)
+        mesh_distances(self.packed, x, d, n)
         return d, n
 
     def distance_numpy(self, x, t: float = 0.0):
@@ -358,7 +400,7 @@ class Mesh:
         p = np.ascontiguousarray(p, dtype=float)
         out = np.full((len(p), len(psi)), np.inf)
         mesh_sector_distances(
-            pk.tri, pk.lo, pk.hi, pk.nleaf, p, np.ascontiguousarray(R, dtype=float),
+            pk, p, np.ascontiguousarray(R, dtype=float),
             np.ascontiguousarray(psi, dtype=float), float(half), float(max_distance), out,
         )  # fmt: skip
         if self.signed:
