@@ -134,10 +134,14 @@ def main() -> None:
         t_d = med(lambda: m.distance(pts), a.repeat) / len(pts)
         t_b = med(lambda: bands(m), a.repeat) / len(frames)
     print(f"\n### A {len(ff)}-triangle STL ({size / 2**20:.0f} MiB)\n")
-    print(f"- load (trimesh read {t_read:.2f} s + checks, pseudo-normals and BVH): **{t_load:.2f} s**; "
-          f"peak memory while loading {peak / 2**20:.0f} MiB, kept {keep / 2**20:.0f} MiB")
-    print(f"- first query (packing for the kernels): {t_first:.2f} s; then {t_d * 1e6:.2f} us per point, "
-          f"band readings {t_b * 1e6:.0f} us per step")
+    print(
+        f"- load (trimesh read {t_read:.2f} s + checks, pseudo-normals and BVH): **{t_load:.2f} s**; "
+        f"peak memory while loading {peak / 2**20:.0f} MiB, kept {keep / 2**20:.0f} MiB"
+    )
+    print(
+        f"- first query (packing for the kernels): {t_first:.2f} s; then {t_d * 1e6:.2f} us per point, "
+        f"band readings {t_b * 1e6:.0f} us per step"
+    )
 
 
 if __name__ == "__main__":

@@ -252,7 +252,9 @@ def test_mesh_scenario_scale_transform_round_trip(tmp_path):
         (lambda p: _write_mesh(p, [[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]], [[0, 1, 2]]), "finite vertices"),
         (lambda p: _write_mesh(p, [[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0]], [[0, 1, 2], [0, 1, 3]]), "degenerate"),
         (
-            lambda p: _write_mesh(p, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], [[0, 1, 2], [1, 0, 3], [0, 1, 4]]),
+            lambda p: _write_mesh(
+                p, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1]], [[0, 1, 2], [1, 0, 3], [0, 1, 4]]
+            ),
             "manifold",
         ),
     ],
@@ -294,7 +296,9 @@ def test_cli_bad_mesh_exits_2(tmp_path):
     import yaml
 
     (tmp_path / "s.yaml").write_text(yaml.safe_dump(_scene({"type": "mesh", "file": "nowhere.stl"})))
-    r = subprocess.run([sys.executable, "-m", "contarm.cli", "run", str(tmp_path / "s.yaml")], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", str(tmp_path / "s.yaml")], capture_output=True, text=True
+    )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "mesh file not found" in r.stderr
 
@@ -397,14 +401,15 @@ def test_varying_tube_in_scenarios():
 
 
 def test_airway_data_made_by_the_script():
-    r = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_airway.py"), "--check"], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_airway.py"), "--check"], capture_output=True, text=True
+    )
     assert r.returncode == 0, r.stdout + r.stderr
 
 
 def test_mesh_airway_listed_and_plans():
     from contarm import BUILTIN, example
     from contarm.planning import plan
-
     from contarm.scenarios import example_dict
 
     assert "mesh-airway" in BUILTIN  # what `contarm list` prints, with this description
@@ -436,7 +441,7 @@ def test_pictures_draw_meshes_and_tubes(tmp_path):
     pytest.importorskip("matplotlib")
     pytest.importorskip("plotly")
     from contarm.planning import plan
-    from contarm.viz import plot_result, write_html
+    from contarm.viz import animate_result, plot_result, write_html
     from contarm.viz._surfaces import decimate
 
     m = _sphere_mesh(2, 0.03, (0.1, 0.0, 0.3))
@@ -450,6 +455,8 @@ def test_pictures_draw_meshes_and_tubes(tmp_path):
     res = plan(sc)
     plot_result(res, sc, tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 10000
+    animate_result(res, sc, tmp_path / "a.gif", frames=2, fps=2)
+    assert (tmp_path / "a.gif").stat().st_size > 1000
     write_html(res, sc, tmp_path / "v.html", frames=3)
     text = (tmp_path / "v.html").read_text()
     assert "mesh surface" in text and "tube wall (exact)" in text and '"type":"mesh3d"' in text

@@ -339,7 +339,9 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
             sp -= 1
             nd = stack[sp]
             dbox = _box_d2(lo, hi, nd, x0, x1, x2)
-            if dbox > max_distance * max_distance or not _box_may_improve(lo, hi, nd, p, R, b, psi, half, math.sqrt(dbox), row):
+            if dbox > max_distance * max_distance or not _box_may_improve(
+                lo, hi, nd, p, R, b, psi, half, math.sqrt(dbox), row
+            ):
                 continue
             if nd >= first_leaf:
                 jl = nd - first_leaf

@@ -36,7 +36,9 @@ def read_mesh(path: str | Path):
     try:
         m = trimesh.load(path, force="mesh", process=False)
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-        raise ValueError(f"cannot read mesh {path.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+        raise ValueError(
+            f"cannot read mesh {path.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
+        ) from None
     v = np.asarray(m.vertices, dtype=float)
     f = np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
     if len(f) and np.all(np.isfinite(v)):
