@@ -290,13 +290,14 @@ def _box_may_improve(lo, hi, nd, p, R, b, psi, half, dbox, row):
     wedge meets the box's azimuth span (all, when the box's projection holds the axis) reads more
     than the box's distance ``dbox``."""
     S = psi.shape[0]
-    any_open = False
+    n_open = 0
     for j in range(S):
         if row[j] > dbox:
-            any_open = True
-            break
-    if not any_open:
+            n_open += 1
+    if n_open == 0:
         return False
+    if n_open == S and 2 * half * S >= 2 * math.pi:
+        return True  # every sensor can still improve and the wedges cover every azimuth
     az0 = 0.0
     lo_a, hi_a = 0.0, 0.0
     for c in range(8):
