@@ -301,6 +301,12 @@ def test_cli_bad_mesh_exits_2(tmp_path):
     )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "mesh file not found" in r.stderr
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", "mesh-airway", "--backend", "numba"],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and "does not run meshes" in r.stderr
 
 
 def test_scans_from_ply_pcd_xyz(tmp_path):

@@ -128,6 +128,8 @@ def _run(args) -> int:
         return _bad(str(e))
     for w in caught:  # one line each (a mesh in millimetres with scale 1, ...)
         print(f"contarm: warning: {w.message}", file=sys.stderr)
+    if args.backend == "numba" and any(getattr(ob, "kind", "") == "mesh" for ob in sc.obstacles):
+        return _bad("--backend numba: the compiled path does not run meshes yet (use auto or numpy)")
     bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
     try:
         res = plan(sc, progress=bar, backend=args.backend)

@@ -49,18 +49,20 @@ def build_bvh(tri: FloatArray):
     nt = len(tri)
     nleaf = 1 << max(0, math.ceil(math.log2(max(1, -(-nt // LEAF)))))
     N = nleaf * LEAF
-    lo_c = np.full((N, 3), np.inf, dtype=np.float32)  # centroids in the current order; dummies +inf
-    lo_c[:nt] = tri.mean(axis=1)  # (float32: the split only needs a good order, not exact values)
-    hi_c = np.where(np.isfinite(lo_c), lo_c, np.float32(-np.inf))  # ... and -inf here
+    # centroids in the current order, one row per axis (contiguous reductions); dummies +inf
+    # in lo_c and -inf in hi_c (float32: the split only needs a good order, not exact values)
+    lo_c = np.full((3, N), np.inf, dtype=np.float32)
+    lo_c[:, :nt] = tri.mean(axis=1).T
+    hi_c = np.where(np.isfinite(lo_c), lo_c, np.float32(-np.inf))
     order = np.arange(N)
     m = N
     while m > LEAF:
         nseg = N // m
-        ext = hi_c.reshape(nseg, m, 3).max(axis=1) - lo_c.reshape(nseg, m, 3).min(axis=1)
-        ax = np.argmax(np.where(np.isfinite(ext), ext, -1.0), axis=1)
-        keys = lo_c.reshape(nseg, m, 3)[np.arange(nseg)[:, None], np.arange(m)[None, :], ax[:, None]]
+        ext = hi_c.reshape(3, nseg, m).max(axis=2) - lo_c.reshape(3, nseg, m).min(axis=2)  # (3, nseg)
+        ax = np.argmax(np.where(np.isfinite(ext), ext, -1.0), axis=0)
+        keys = lo_c.reshape(3, nseg, m)[ax, np.arange(nseg)]  # (nseg, m)
         part = (np.argpartition(keys, m // 2, axis=1) + (np.arange(nseg) * m)[:, None]).ravel()
-        order, lo_c, hi_c = order[part], lo_c[part], hi_c[part]
+        order, lo_c, hi_c = order[part], lo_c.take(part, axis=1), hi_c.take(part, axis=1)  # C order
         m //= 2
     order = order[:nt]
     t = tri[order]
