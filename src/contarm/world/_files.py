@@ -34,13 +34,21 @@ def read_mesh(path: str | Path):
         raise ValueError(f"expected a mesh file ({', '.join(MESH_SUFFIXES)}), got {path.name}")
     trimesh = _trimesh()
     try:
-        m = trimesh.load(path, force="mesh", process=False)
+        if path.suffix.lower() == ".stl":  # trimesh's STL reader alone: no Trimesh object to cache
+            from trimesh.exchange.stl import load_stl
+
+            with open(path, "rb") as fh:
+                kw = load_stl(fh)
+            v, f = kw["vertices"], kw["faces"]
+        else:
+            m = trimesh.load(path, force="mesh", process=False)
+            v, f = m.vertices, m.faces
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
         raise ValueError(
             f"cannot read mesh {path.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
         ) from None
-    v = np.asarray(m.vertices, dtype=float)
-    f = np.asarray(m.faces, dtype=np.int64).reshape(-1, 3)
+    v = np.asarray(v, dtype=float).reshape(-1, 3)
+    f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if len(f) and np.all(np.isfinite(v)):
         v, f = merge_coincident(v, f)
     return v, f

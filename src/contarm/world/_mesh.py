@@ -101,11 +101,15 @@ def leaf_obbs(tri: FloatArray, nleaf: int):
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     w = np.cross(n, u)
     ax = np.stack([u, w, n], axis=1)  # (used, 3, 3), rows
-    loc = np.einsum("bpi,bji->bpj", pts - cen[:, None], ax)
-    lmax, lmin = loc.max(axis=1), loc.min(axis=1)
-    mid = 0.5 * (lmax + lmin)
-    ext = 0.5 * (lmax - lmin) * (1 + 1e-12) + 1e-15
-    c = cen + np.einsum("bj,bji->bi", mid, ax)
+    rel = [np.ascontiguousarray(pts[:, :, i]) - cen[:, i : i + 1] for i in range(3)]  # (used, 3 LEAF)
+    mid = np.empty((used, 3))
+    ext = np.empty((used, 3))
+    for j in range(3):
+        loc = rel[0] * ax[:, j, 0:1] + rel[1] * ax[:, j, 1:2] + rel[2] * ax[:, j, 2:3]
+        lmax, lmin = loc.max(axis=1), loc.min(axis=1)
+        mid[:, j] = 0.5 * (lmax + lmin)
+        ext[:, j] = 0.5 * (lmax - lmin) * (1 + 1e-12) + 1e-15
+    c = cen + mid[:, 0:1] * ax[:, 0] + mid[:, 1:2] * ax[:, 1] + mid[:, 2:3] * ax[:, 2]
     obb_c = np.zeros((nleaf, 3))
     obb_ax = np.tile(np.eye(3), (nleaf, 1, 1))
     obb_ext = np.full((nleaf, 3), -1.0)
