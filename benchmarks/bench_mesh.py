@@ -111,7 +111,7 @@ def main() -> None:
         errs.append(c - ref)
     errs = np.array(errs)
     print(f"\nclearance minus the 200 001-point reference over {len(poses)} poses: "
-          f"{errs.min() * 1e6:+.2f} .. {errs.max() * 1e6:+.2f} um (guarantee: within 50 um, never above the true minimum)")  # fmt: skip
+          f"{errs.min() * 1e9:+.1f} .. {errs.max() * 1e9:+.1f} nm (guarantee: at most 50 um above the true minimum)")  # fmt: skip
 
     # ---- 10^6 triangles: load time and memory through the scenario loader
     v, f, mod = airway_lumen(a.big)
@@ -119,12 +119,14 @@ def main() -> None:
         path = Path(tmp) / "big.stl"
         path.write_bytes(mod.stl_bytes(v * 1e3, f))
         size = path.stat().st_size
-        tracemalloc.start()
         t0 = time.perf_counter()
         vv, ff = read_mesh(path)
         t_read = time.perf_counter() - t0
         m = Mesh(vv * 1e-3, ff)
         t_load = time.perf_counter() - t0
+        del m
+        tracemalloc.start()  # a second load for the memory: tracemalloc slows numpy's allocations
+        m = Mesh(read_mesh(path)[0] * 1e-3, ff)
         _, peak = tracemalloc.get_traced_memory()
         tracemalloc.stop()
         keep = sum(x.nbytes for x in (m.vertices, m.faces, m.tri, m.fn, m.en, m.vn, m.lo, m.hi, m.face_id))
