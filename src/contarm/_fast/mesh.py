@@ -346,11 +346,11 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
                 continue
             if nd >= first_leaf:
                 jl = nd - first_leaf
+                # the leaf's oriented box: far tighter than its axis-aligned one, so test again
                 ob = _obb_d2(M, jl, x0, x1, x2)
-                worst = 0.0
-                for j in range(row.shape[0]):
-                    worst = max(worst, row[j])
-                if ob > max_distance * max_distance or ob >= worst * worst:
+                if ob > max_distance * max_distance:
+                    continue
+                if not _box_may_improve(lo, hi, nd, p, R, b, psi, half, math.sqrt(ob), row):
                     continue
                 for k in range(jl * LEAF, min((jl + 1) * LEAF, nt)):
                     for v in range(3):
