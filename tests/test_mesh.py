@@ -469,3 +469,35 @@ def test_pictures_draw_meshes_and_tubes(tmp_path):
     big = trimesh.creation.icosphere(subdivisions=6)
     v, f = decimate(big.vertices, big.faces, 5000)
     assert 500 < len(f) <= 5000 and f.max() < len(v)
+
+
+def test_varying_tube_compiled_sensing_and_clearance_equal():
+    pytest.importorskip("numba")
+    import contarm
+    from contarm._fast.control import band_readings, ideal_detections
+    from contarm._fast.control import clearance as fast_clearance
+    from contarm.planning import Planner
+    from contarm.sensing import BandSensing, IdealSensing
+    from contarm.world._clearance import ACCURACY
+
+    d = contarm.scenarios.example_dict("paper-tube")
+    c = np.asarray(d["obstacles"][0]["centerline"])
+    d["obstacles"][0]["radius"] = np.linspace(0.045, 0.07, len(c)).tolist()
+    sc = Scenario.from_dict(d)
+    obs = sc.obstacles
+    fb, arm = Planner(sc, "numba").fast, sc.arm
+    bands, ideal = BandSensing(arm), IdealSensing(0.05)
+    rng = np.random.default_rng(8)
+    seen = 0
+    for _ in range(12):
+        q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
+        assert abs(fast_clearance(q, 0.0, fb.A, fb.W, 64)[0] - clearance(arm, q, obs).value) <= ACCURACY
+        r_np = bands.readings(arm, q, 0.0, obs)
+        np.testing.assert_allclose(band_readings(arm.transform(q, bands.s), 0.0, fb.W, fb.S), r_np, atol=1e-12)
+        seen += np.isfinite(r_np).sum()
+        det = ideal.sense(arm, q, 0.0, obs)
+        s_nb, d_nb, u_nb, _, _ = ideal_detections(q, 0.0, fb.A, fb.W, fb.S[:6] + (32, 0.02))
+        np.testing.assert_allclose(s_nb, det.s, atol=1e-12)
+        np.testing.assert_allclose(d_nb, det.distance, atol=1e-12)
+        np.testing.assert_allclose(u_nb, det.direction, atol=1e-9)
+    assert seen > 10

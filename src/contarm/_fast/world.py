@@ -6,7 +6,9 @@ Packed world (a tuple, :func:`pack_world`):
 spheres: ``sph_r (ns,)``, ``sph_nk (ns,)``, ``sph_times (ns, K)``, ``sph_centers (ns, K, 3)``,
 ``sph_surf (total, 3)`` with ``sph_surf_off (ns+1,)`` (surface samples about the centre);
 tubes: ``tb_a, tb_seg (nseg_total, 3)``, ``tb_len2, tb_cum (.., )``, ``tb_perp, tb_tan (.., 3)``,
-``tb_off (nt+1,)``, ``tb_r (nt,)``;
+``tb_off (nt+1,)``, ``tb_r (nt,)`` (the largest radius of a tube of varying radius), and at the end of
+the tuple (``W[37..39]``) ``tb_r0, tb_k (nseg_total,)`` the radius at each segment's start and its
+slope, ``tb_var (nt,)`` whether a tube's radius varies;
 point sets (clouds, then tube rings): ``ps_pts (total, 3)``, ``ps_off (nset+1,)``, and a uniform
 grid per set: ``g_origin (nset, 3)``, ``g_h (nset,)``, ``g_dims (nset, 3)``, ``g_cell_off (nset+1,)``
 into ``g_start`` (cell starts, per set ``ncells + 1``), ``g_idx`` (point indices sorted by cell);
