@@ -135,6 +135,11 @@ def main() -> None:
         t_first = time.perf_counter() - t0
         t_d = med(lambda: m.distance(pts), a.repeat) / len(pts)
         t_b = med(lambda: bands(m), a.repeat) / len(frames)
+        # the mesh-airway plan with this mesh in place of the packaged one (the same lumen, finer)
+        sc.obstacles = [m]
+        t0 = time.perf_counter()
+        big_res = contarm.plan(sc)
+        t_big = time.perf_counter() - t0
     print(f"\n### A {len(ff)}-triangle STL ({size / 2**20:.0f} MiB)\n")
     print(
         f"- load (trimesh read {t_read:.2f} s + checks, pseudo-normals and BVH): **{t_load:.2f} s**; "
@@ -143,6 +148,10 @@ def main() -> None:
     print(
         f"- first query (packing for the kernels): {t_first:.2f} s; then {t_d * 1e6:.2f} us per point, "
         f"band readings {t_b * 1e6:.0f} us per step"
+    )
+    print(
+        f"- mesh-airway planned with it: {big_res.reached}/{len(sc.targets)} targets, {big_res.steps} steps, "
+        f"{t_big:.1f} s ({t_big / big_res.steps * 1e3:.0f} ms per step), min clearance {big_res.min_clearance * 1e3:.2f} mm"
     )
 
 
