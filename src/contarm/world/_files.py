@@ -3,11 +3,14 @@
 A small adapter in front of well-kept readers, each imported lazily: trimesh (the ``mesh`` extra)
 for ``.stl``, ``.obj``, ``.ply``, ``.off`` meshes and ``.ply`` / ``.xyz`` point clouds, pypcd4 for
 ``.pcd`` clouds, numpy for ``.npy`` / ``.csv``.  Errors are :class:`ValueError` with a one-line
-message; a missing extra says which one to install.
+message; a missing extra says which one to install.  The readers take a file's bytes
+(:func:`mesh_from_bytes`, :func:`points_from_bytes`), so an input boundary can cap and read the
+file once and hand them over; :func:`read_mesh` and :func:`read_points` read a path.
 """
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -25,28 +28,35 @@ def _trimesh():
 
 
 def read_mesh(path: str | Path):
-    """Vertices ``(nv, 3)`` and faces ``(nf, 3)`` of a mesh file, as stored (no scale).
-
-    Duplicate vertices are merged (an STL stores each triangle's corners apart); faces are
-    otherwise kept as they are, so that the checks of :class:`contarm.world.Mesh` see them."""
+    """Vertices ``(nv, 3)`` and faces ``(nf, 3)`` of a mesh file, as stored (no scale): the
+    file's bytes through :func:`mesh_from_bytes`."""
     path = Path(path)
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise ValueError(f"expected a mesh file ({', '.join(MESH_SUFFIXES)}), got {path.name}")
+    return mesh_from_bytes(path.read_bytes(), path.suffix, path.name)
+
+
+def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
+    """Vertices and faces of a mesh file's bytes (``suffix`` one of :data:`MESH_SUFFIXES`).
+
+    Duplicate vertices are merged (an STL stores each triangle's corners apart); faces are
+    otherwise kept as they are, so that the checks of :class:`contarm.world.Mesh` see them.
+    Taking bytes lets a caller cap and read the file once (an input boundary)."""
+    suffix = suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise ValueError(f"expected a mesh file ({', '.join(MESH_SUFFIXES)}), got {name}")
     trimesh = _trimesh()
     try:
-        if path.suffix.lower() == ".stl":  # trimesh's STL reader alone: no Trimesh object to cache
+        if suffix == ".stl":  # trimesh's STL reader alone: no Trimesh object to cache
             from trimesh.exchange.stl import load_stl
 
-            with open(path, "rb") as fh:
-                kw = load_stl(fh)
+            kw = load_stl(io.BytesIO(raw))
             v, f = kw["vertices"], kw["faces"]
         else:
-            m = trimesh.load(path, force="mesh", process=False)
+            m = trimesh.load(io.BytesIO(raw), file_type=suffix[1:], force="mesh", process=False)
             v, f = m.vertices, m.faces
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-        raise ValueError(
-            f"cannot read mesh {path.name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}"
-        ) from None
+        raise ValueError(f"cannot read mesh {name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if len(f) and np.all(np.isfinite(v)):
@@ -67,8 +77,13 @@ def merge_coincident(v: np.ndarray, f: np.ndarray):
 
     with np.errstate(over="ignore"):
         h = mix(mix(mix(bits[:, 0]) ^ bits[:, 1]) ^ bits[:, 2])
-    _, first, inv = np.unique(h, return_index=True, return_inverse=True)
-    inv = inv.ravel()
+    o = np.argsort(h)  # groups of equal hashes, one representative each (no stable sort needed)
+    hs = h[o]
+    new = np.ones(len(h), dtype=bool)
+    new[1:] = hs[1:] != hs[:-1]
+    inv = np.empty(len(h), dtype=np.int64)
+    inv[o] = np.cumsum(new) - 1
+    first = o[new]
     if not np.array_equal(bits[first][inv], bits):
         _, first, inv = np.unique(bits, axis=0, return_index=True, return_inverse=True)
         inv = inv.ravel()
@@ -81,26 +96,33 @@ def read_points(path: str | Path) -> np.ndarray:
     suf = path.suffix.lower()
     if suf not in POINT_SUFFIXES:
         raise ValueError(f"expected a points file ({', '.join(POINT_SUFFIXES)}), got {path.name}")
+    return points_from_bytes(path.read_bytes(), suf, path.name)
+
+
+def points_from_bytes(raw: bytes, suffix: str, name: str = "points") -> np.ndarray:
+    """Points ``(k, 3)`` of a cloud file's bytes (``suffix`` one of :data:`POINT_SUFFIXES`)."""
+    suf = suffix.lower()
     if suf == ".npy":
-        return np.load(path)  # allow_pickle is False by default
+        return np.load(io.BytesIO(raw), allow_pickle=False)
     if suf == ".csv":
-        return np.loadtxt(path, delimiter=",", ndmin=2)
+        return np.loadtxt(io.StringIO(raw.decode("utf-8")), delimiter=",", ndmin=2)
     if suf == ".pcd":
         try:
             from pypcd4 import PointCloud
         except ImportError:
             raise ValueError("reading .pcd scans needs pypcd4: pip install 'contarm[mesh]'") from None
-        pc = PointCloud.from_path(path)
+        pc = PointCloud.from_fileobj(io.BytesIO(raw))
         missing = [c for c in ("x", "y", "z") if c not in pc.fields]
         if missing:
-            raise ValueError(f"expected x, y, z fields in {path.name}, got {list(pc.fields)}")
+            raise ValueError(f"expected x, y, z fields in {name}, got {list(pc.fields)}")
         return np.asarray(pc.numpy(("x", "y", "z")), dtype=float)
+    if suf not in (".ply", ".xyz"):
+        raise ValueError(f"expected a points file ({', '.join(POINT_SUFFIXES)}), got {name}")
     trimesh = _trimesh()
     if suf == ".xyz":
         from trimesh.exchange.xyz import load_xyz
 
-        with open(path, "rb") as fh:
-            kw = load_xyz(fh)
+        kw = load_xyz(io.BytesIO(raw))
         return np.asarray(kw["vertices"], dtype=float).reshape(-1, 3)
-    obj = trimesh.load(path, process=False)
+    obj = trimesh.load(io.BytesIO(raw), file_type="ply", process=False)
     return np.asarray(obj.vertices, dtype=float).reshape(-1, 3)
