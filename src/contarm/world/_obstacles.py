@@ -370,14 +370,11 @@ class Tube:
         """Wall circles at arc lengths ``s``, ``around`` points each, shape (len(s), around, 3)."""
         seg = np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg) - 1)
         centers = self.point_at(s)
-        radii = self.radius_at(s)
+        radii = self.radius_at(s)[:, None, None]
         ang = 2 * np.pi * np.arange(around) / around
-        rings = []
-        for c, k, r in zip(centers, seg, radii, strict=True):
-            t, n1 = self._tan[k], self._normals[k]
-            n2 = np.cross(t, n1)
-            rings.append(c + r * (np.cos(ang)[:, None] * n1 + np.sin(ang)[:, None] * n2))
-        return np.array(rings)
+        n1 = self._normals[seg][:, None, :]  # (rings, 1, 3)
+        n2 = np.cross(self._tan[seg], self._normals[seg])[:, None, :]
+        return centers[:, None, :] + radii * (np.cos(ang)[None, :, None] * n1 + np.sin(ang)[None, :, None] * n2)
 
     def wall_surface(self, around: int = 24, step: float | None = None) -> FloatArray:
         """The exact wall sampled for pictures: circles every ``step`` of centerline (default: at
