@@ -198,7 +198,8 @@ def _file_cases(d: Path) -> dict[str, tuple]:
     (d / "text.csv").write_text("x,y,z\n1,2,3\n")
     (d / "cols.csv").write_text("1,2\n3,4\n")
     (d / "empty.csv").write_text("")
-    (d / "cloud.ply").write_text("ply\n")
+    (d / "cloud.ply").write_text("ply\n")  # a header cut short
+    (d / "cloud.las").write_text("LASF")
     (d / "folder.npy").mkdir()
     with open(d / "big.npy", "wb") as f:
         f.truncate(MAX_DATA_BYTES + 1)
@@ -222,7 +223,8 @@ def _file_cases(d: Path) -> dict[str, tuple]:
         "text.csv": "x,y,z numbers",
         "cols.csv": "shape (m, 3)",
         "empty.csv": "at least one point",
-        "cloud.ply": "expected a .csv or .npy file",
+        "cloud.ply": "cannot read the .ply scan",
+        "cloud.las": "expected a .csv or .npy or .pcd or .ply or .xyz file",
         "folder.npy": "a directory",
         "big.npy": "file too large",
         "fifo.npy": "a FIFO",

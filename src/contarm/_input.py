@@ -32,8 +32,10 @@ import yaml
 
 #: Largest scenario file read (bytes).
 MAX_SCENARIO_BYTES = 1 << 20  # 1 MiB
-#: Largest data file read (points, meshes, scans), bytes.
+#: Largest data file read (points, scans), bytes.
 MAX_DATA_BYTES = 32 << 20  # 32 MiB
+#: Largest mesh file read, bytes (a binary STL of 10^6 triangles is 48 MiB).
+MAX_MESH_BYTES = 128 << 20  # 128 MiB
 #: Deepest nesting of YAML collections (a scenario needs 5).
 MAX_DEPTH = 32
 #: Most YAML aliases (``*name``) in one file.
@@ -316,7 +318,24 @@ def _csv_points(raw: bytes) -> np.ndarray:
         raise InputError(f"expected rows of x,y,z numbers: {' '.join(str(e).split())[:160]}") from None
 
 
-POINT_READERS = {".npy": _npy_points, ".csv": _csv_points}
+def _scan_reader(suffix: str):
+    """A reader of ``.ply``/``.pcd``/``.xyz`` scans (trimesh, pypcd4: the mesh extra)."""
+
+    def read(raw: bytes) -> np.ndarray:
+        from .world._files import points_from_bytes
+
+        try:
+            pts = points_from_bytes(raw, suffix)
+        except ValueError as e:
+            raise InputError(" ".join(str(e).split())[:200]) from None
+        except Exception as e:  # noqa: BLE001 - a reader's failure on a malformed file is bad input
+            raise InputError(f"cannot read the {suffix} scan: {' '.join(str(e).split())[:160] or type(e).__name__}") from None
+        return np.asarray(pts, dtype=float).reshape(-1, 3) if np.asarray(pts).size else np.zeros((0, 3))
+
+    return read
+
+
+POINT_READERS = {".npy": _npy_points, ".csv": _csv_points, **{s: _scan_reader(s) for s in (".ply", ".pcd", ".xyz")}}
 
 
 def read_points_file(path: str | Path, max_bytes: int = MAX_DATA_BYTES) -> np.ndarray:

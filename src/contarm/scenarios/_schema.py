@@ -194,7 +194,7 @@ CONTROLLER_SCHEMA = {
 OBSTACLE_SCHEMA = {
     "type": "object",
     "required": ["type"],
-    "properties": {"type": {"enum": ["points", "sphere", "tube"]}},
+    "properties": {"type": {"enum": ["points", "sphere", "tube", "mesh"]}},
     "allOf": [
         {
             "if": {"properties": {"type": {"const": "points"}}},
@@ -234,9 +234,22 @@ OBSTACLE_SCHEMA = {
                 "properties": {
                     "type": {},
                     "centerline": _list(VEC3, 2, L["polyline"]),
-                    "radius": RADIUS,
+                    "radius": {"oneOf": [RADIUS, _list(RADIUS, 2, L["polyline"])]},
                     "ring_spacing": _num(1e-4, L["radius"]),
                     "ring_points": _int(1, L["ring_points"]),
+                },
+            },
+        },
+        {
+            "if": {"properties": {"type": {"const": "mesh"}}},
+            "then": {
+                "additionalProperties": False,
+                "required": ["file"],
+                "properties": {
+                    "type": {},
+                    "file": {"type": "string", "maxLength": 4096},
+                    "scale": _num(0, 1e3, exclusive_lo=True),
+                    "transform": MATRIX4,
                 },
             },
         },
