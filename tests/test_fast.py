@@ -43,7 +43,7 @@ def test_kinematics_equal(k):
         np.testing.assert_allclose(T2, T, atol=1e-12, rtol=0)
         np.testing.assert_allclose(J2, J, atol=1e-12, rtol=0)
         P = np.empty((len(s), 3))
-        positions(q, s, pa.L0, pa.r, pa.offsets, pa.base_idx, pa.model, pa.coef, P)
+        positions(q, s, pa, P)
         np.testing.assert_allclose(P, T[:, :3, 3], atol=1e-12, rtol=0)
 
 
@@ -58,7 +58,8 @@ def _world():
 
 
 def test_obstacle_distances_equal():
-    from contarm._fast.world import obstacle_distance, pack_world
+    from contarm._fast.obstacles import distance as obstacle_distance
+    from contarm._fast.obstacles import pack_world
 
     obs = _world()
     W = pack_world(obs, 0.05)
@@ -99,7 +100,7 @@ def test_clearance_band_and_ideal_sensing_equal():
         q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
         t = 0.3 * i
         c_np = clearance(arm, q, obs, t).value
-        c_nb = fast_clearance(q, t, fb.A, fb.W, 64)[0]
+        c_nb = fast_clearance(q, t, fb.A, fb.W, 64, np.full(1, -1.0))[0]
         assert abs(c_nb - c_np) <= ACCURACY
         T = arm.transform(q, bands.s)
         r_np = bands.readings(arm, q, t, obs)
@@ -107,7 +108,7 @@ def test_clearance_band_and_ideal_sensing_equal():
         np.testing.assert_allclose(r_nb, r_np, atol=1e-12, rtol=0)
         seen += np.isfinite(r_np).sum()
         d_np = ideal.sense(arm, q, t, obs)
-        s_nb, d_nb, u_nb, v_nb, _ = ideal_detections(q, t, fb.A, fb.W, fb.S[:6] + (32, 0.02))
+        s_nb, d_nb, u_nb, v_nb, _ = ideal_detections(q, t, fb.A, fb.W, fb.S._replace(samples_per_section=32, merge=0.02))
         np.testing.assert_allclose(s_nb, d_np.s, atol=1e-12)
         np.testing.assert_allclose(d_nb, d_np.distance, atol=1e-12)
         np.testing.assert_allclose(u_nb, d_np.direction, atol=1e-9)

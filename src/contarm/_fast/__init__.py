@@ -4,6 +4,11 @@ Optional: installed with the ``fast`` extra.  :func:`available` says whether num
 planner then uses :class:`FastBackend` by default.  Every kernel has a plain-numpy twin in the
 readable modules (``contarm.kinematics``, ``contarm.world``, ``contarm.sensing``,
 ``contarm.planning``) and the tests hold the two equal.
+
+Layout: :mod:`.kinematics` (the arm record and its kernels), :mod:`.obstacles` (the world record,
+one module per obstacle kind), :mod:`.records` (sensing, controller, attractors, run state),
+:mod:`.control` (sensing, clearance, the laws, the step and the per-target loop), :mod:`.warm`
+(the compile cache: is it warm, warming it in the background).
 """
 
 from __future__ import annotations
@@ -20,18 +25,22 @@ def available() -> bool:
 
 
 class FastBackend:
-    """The compiled twin of the planner's per-step work for one scenario."""
+    """The compiled twin of the planner's per-step work for one scenario.
+
+    Attributes (the records the kernels take): ``A`` the arm (:class:`.kinematics.PackedArm`),
+    ``W`` the world (:class:`.obstacles.World`), ``S`` :class:`.records.Sensing`, ``C``
+    :class:`.records.Controller`, ``AT`` :class:`.records.Attractors`, ``ST`` :class:`.records.State`.
+    """
 
     name = "numba"
 
     def __init__(self, scenario, winv: np.ndarray) -> None:
         from .kinematics import pack_arm
-        from .world import pack_world
+        from .obstacles import pack_world
+        from .records import pack_attractors, pack_controller, pack_sensing
 
         arm, s, c = scenario.arm, scenario.sensing, scenario.controller
-        pa = pack_arm(arm)
-        self.pa = pa
-        self.A = pa.kernel_args
+        self.pa = self.A = pack_arm(arm)
         self.W = pack_world(scenario.obstacles, float(s["range"]))
         if s["mode"] == "bands":
             from ..sensing import band_arc_parameters
@@ -39,79 +48,50 @@ class FastBackend:
             band_s = band_arc_parameters(arm, s["bands"], s["tip_band"])
         else:
             band_s = np.zeros(1)
-        nsens = int(s["sensors_per_band"])
-        psi = 2 * np.pi * np.arange(nsens) / nsens
-        fov = 2 * np.pi / nsens if s["fov"] is None else float(s["fov"])
-        self.S = (
-            0 if s["mode"] == "bands" else 1,
-            np.ascontiguousarray(band_s, dtype=np.float64),
-            psi,
-            fov,
-            float(s["range"]),
-            bool(s["estimate_velocity"]),
-            int(s["samples_per_section"]),
-            float(s["merge"]),
-        )
-        law = {"paper": 0, "chiaverini": 1, "distance": 2}[c["law"]]
-        self.C = (
-            law,
-            float(c["critical_distance"]),
-            float(c["repel_gain"]),
-            float(c["repel_speed"]),
-            bool(c["obstacle_velocity"]),
-            float(c["tip_gain"]),
-            float(c["max_tip_speed"]),
-            float(c["dt"]),
-            np.ascontiguousarray(winv, dtype=np.float64),
-            float(c["damping"]),
-            int(c["clearance_samples"]),
-            bool(c["avoidance"]),
-            float(c["tolerance"]),
-            float(c["stall_progress"]),
-            int(c["max_steps_per_target"]),
-        )
-        att = scenario.attractors
-        self.AT = (
-            np.array([a.center for a in att], dtype=np.float64).reshape(-1, 3),
-            np.array([a.radius for a in att], dtype=np.float64),
-            np.array([a.gain for a in att], dtype=np.float64),
-            np.array([a.max_speed for a in att], dtype=np.float64),
-        )
-        self._nb, self._ns = len(band_s), nsens
+        self.S = pack_sensing(s, band_s)
+        self.C = pack_controller(c, winv)
+        self.AT = pack_attractors(scenario.attractors)
+        self._nb, self._ns = len(band_s), int(s["sensors_per_band"])
         self.reset()
         self._tip_s = np.array([float(arm.n_sections)])
         self._T1 = np.empty((1, 4, 4))
         self._J0 = np.empty((0, 6, arm.dof))
+        self._hint = np.full(1, -1.0)  # the warm start of clearance() calls from Python
 
     def reset(self) -> None:
-        nb, ns = self._nb, self._ns
-        self.ST = (
-            np.zeros(2),
-            np.zeros((nb, 3)),
-            np.zeros(nb, dtype=np.int64),
-            np.zeros((nb, ns, 3)),
-            np.zeros((nb, ns)),
-            np.zeros((nb, ns)),
-        )
+        """Forget the state carried between steps (band readings, clearance warm start)."""
+        from .records import new_state
+
+        self.ST = new_state(self._nb, self._ns)
 
     def tip(self, q) -> np.ndarray:
         from .kinematics import kinematics
 
-        A = self.A
-        kinematics(q, self._tip_s, A[0], A[1], A[2], A[3], A[4], A[5], self._T1, self._J0, False)
+        kinematics(q, self._tip_s, self.A, self._T1, self._J0, False)
         return self._T1[0, :3, 3].copy()
 
     def step(self, q, t, goal):
+        """One control step: ``(q_new, n_active, n_saturated)``."""
         from .control import step
 
-        return step(
-            q, float(t), np.ascontiguousarray(goal, dtype=np.float64), self.A, self.W, self.S, self.C, self.AT, self.ST
-        )
+        return step(q, float(t), np.ascontiguousarray(goal, dtype=np.float64), self.A, self.W, self.S, self.C,
+                    self.AT, self.ST)  # fmt: skip
 
     def clearance(self, q, t) -> float:
+        """Whole-body clearance of pose ``q`` at time ``t`` (m), within 0.05 mm of the true value."""
         from .control import clearance
 
-        return float(clearance(q, float(t), self.A, self.W, self.C[10])[0])
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        return float(clearance(q, float(t), self.A, self.W, self.C.clearance_samples, self._hint)[0])
+
+    def clearance_many(self, Q, t) -> np.ndarray:
+        """:meth:`clearance` of every row of ``Q (k, dof)`` at time ``t``: ``(k,)``."""
+        from .control import clearance_many
+
+        Q = np.ascontiguousarray(np.atleast_2d(Q), dtype=np.float64)
+        out = np.empty(len(Q))
+        clearance_many(Q, float(t), self.A, self.W, self.C.clearance_samples, self._hint, out)
+        return out
 
     def run_inner(self, q, t, target, detour, hist, hs, steps_k, best, resume, K, R, limit):
         from .control import run_inner

@@ -2,17 +2,10 @@
 :func:`contarm.world.clearance` and :meth:`contarm.planning.Planner.step`, written to mirror them
 operation for operation so that the two paths give the same trajectories.
 
-Tuples passed to the kernels (grouped so that no kernel takes a long list of loose arrays):
-
-* ``A`` (arm): ``(L0, r, offsets, base_idx, model, coef, lower, upper, body_radius, seg_len_max)``;
-* ``W`` (world): see :mod:`.world`;
-* ``S`` (sensing): ``(mode, band_s, psi, fov, range, estimate_velocity, samples_per_section, merge)``,
-  mode 0 bands, 1 ideal;
-* ``C`` (controller): ``(law, rc, k2, repel_speed, obstacle_velocity, tip_gain, max_tip_speed, dt,
-  winv, damping, clearance_samples, avoidance)``, law 0 paper, 1 chiaverini, 2 distance;
-* ``AT`` (attractors): ``(centers (na, 3), radius, gain, max_speed)``;
-* ``ST`` (band state between steps): ``(meta (2,) [valid, t], prev_p (nb, 3), prev_n (nb,),
-  prev_u (nb, S, 3), prev_d (nb, S), prev_v (nb, S))``.
+The kernels take records (namedtuples, read by field name; see :mod:`.records`): the arm
+(:class:`.kinematics.PackedArm`), the world (:class:`.obstacles.World`), :class:`.records.Sensing`,
+:class:`.records.Controller`, :class:`.records.Attractors` and the state kept between steps,
+:class:`.records.State`.
 """
 
 from __future__ import annotations
@@ -22,8 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .kinematics import kinematics, positions
-from .world import obstacle_distance, sphere_center, sphere_velocity
+from . import obstacles as ob_
+from .kinematics import base_frames, kinematics, point, positions
 
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
@@ -32,7 +25,7 @@ ACC = 5e-5  # contarm.world._clearance.ACCURACY
 @njit(cache=True)
 def _positions(q, s, A):
     out = np.empty((s.shape[0], 3))
-    positions(q, s, A[0], A[1], A[2], A[3], A[4], A[5], out)
+    positions(q, s, A, out)
     return out
 
 
@@ -41,7 +34,7 @@ def _dist_at(q, s, A, W, ob, t):
     x = _positions(q, s, A)
     d = np.empty(s.shape[0])
     n = np.empty((s.shape[0], 3))
-    obstacle_distance(W, ob, x, t, d, n)
+    ob_.distance(W, ob, x, t, d, n)
     return d, n
 
 
@@ -121,159 +114,138 @@ def _linspace(stop, num):
     return out
 
 
+#: intervals per section of the clearance's first grid (the guarantee does not depend on it)
+COARSE = 8
+
+
 @njit(cache=True)
-def clearance(q, t, A, W, samples_per_section):
-    """contarm.world.clearance: returns (value, s, obstacle)."""
-    nob = W[0].shape[0]
+def _eval_batch(A, W, t, P, La, aa, ba, s, k, X, D, N, f, fo):
+    """``f[:k]`` the distance of the arm points at ``s[:k]`` to the nearest obstacle, ``fo[:k]``
+    which obstacle (the lowest index among equally near ones)."""
+    for j in range(k):
+        X[j, 0], X[j, 1], X[j, 2] = point(A, P, La, aa, ba, s[j])
+    for ob in range(W.kind.shape[0]):
+        ob_.distance(W, ob, X[:k], t, D[:k], N[:k])
+        for j in range(k):
+            if ob == 0 or D[j] < f[j]:
+                f[j] = D[j]
+                fo[j] = ob
+
+
+@njit(cache=True)
+def clearance(q, t, A, W, samples_per_section, hint):
+    """contarm.world.clearance, guaranteed within ``ACC`` of the true minimum: returns
+    ``(value, s, obstacle)``.
+
+    Branch and bound on the arc parameter.  The distance to the obstacles is 1-Lipschitz in
+    space and a section's neutral axis has arc length ``L`` per unit of ``s`` (``L`` its current
+    length, exact for the closed-form model; the largest section length for the modal series), so
+    between two points ``h`` metres of arc apart it cannot dip below ``(f_a + f_b - h) / 2``.  A
+    grid of ``COARSE`` intervals per section is evaluated, then every interval whose bound is below
+    the best value found less ``ACC`` is halved (all of them at once, in order along the arm),
+    until none is left: whole sections far from every obstacle drop out at the first grid, and the
+    search ends when the intervals are ``2 ACC`` long.  ``hint (1,)`` is a warm start: the previous
+    pose's minimiser (-1: none), evaluated with four neighbours first so that the bound prunes
+    from the start; it is updated.  The result does not depend on ``samples_per_section`` (kept
+    for the twin's signature) except through the warm start, within ``ACC``.
+    """
+    nob = W.kind.shape[0]
     if nob == 0:
         return np.inf, 0.0, -1
-    n = A[0].shape[0]
-    s = _linspace(float(n), n * samples_per_section + 1)
-    m = s.shape[0]
-    x = _positions(q, s, A)
-    D = np.empty((nob, m))
-    nn = np.empty((m, 3))
-    for ob in range(nob):
-        obstacle_distance(W, ob, x, t, D[ob], nn)
-    f = np.empty(m)
-    for i in range(m):
-        v = D[0, i]
-        for ob in range(1, nob):
-            if D[ob, i] < v:
-                v = D[ob, i]
-        f[i] = v
-    h = A[9] / samples_per_section
-    i0 = 0
-    for i in range(1, m):
-        if f[i] < f[i0]:
-            i0 = i
-    best_v, best_s = f[i0], s[i0]
-    best_k = 0
-    for ob in range(1, nob):
-        if D[ob, i0] < D[best_k, i0]:
-            best_k = ob
-    for ob in range(nob):
-        # intervals whose Lipschitz bound (this obstacle's and all obstacles') may beat the best
-        sel = np.empty(m - 1, dtype=np.int64)
-        cnt = 0
-        for i in range(m - 1):
-            if 0.5 * (D[ob, i] + D[ob, i + 1] - h) < best_v - ACC and 0.5 * (f[i] + f[i + 1] - h) < best_v - ACC:
-                sel[cnt] = i
-                cnt += 1
-        if cnt == 0:
-            continue
-        lo = s[sel[:cnt]]
-        hi = s[sel[:cnt] + 1]
-        xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), A[9], 5, 8, ACC)
-        j = 0
-        for r in range(1, cnt):
-            if vb[r] < vb[j]:
-                j = r
-        if vb[j] < best_v:
-            best_v, best_s, best_k = vb[j], xb[j], ob
-    return best_v - A[8], best_s, best_k
+    n = A.n
+    P = np.empty((n, 4, 4))
+    La, aa, ba = np.empty(n), np.empty(n), np.empty(n)
+    base_frames(q, A, P, La, aa, ba)
+    Ls = np.empty(n)  # arc length per unit s, a bound on |dx/ds|
+    for i in range(n):
+        Ls[i] = La[i] if A.model == 0 else A.seg_len_max
+    m0 = n * COARSE + 1
+    cap = 2 * m0 + 16
+    X = np.empty((cap, 3))
+    D = np.empty(cap)
+    N = np.empty((cap, 3))
+    f = np.empty(cap)
+    fo = np.empty(cap, dtype=np.int64)
+    sv = np.empty(cap)
+    best_v, best_s, best_k = np.inf, 0.0, 0
+    # warm start
+    if hint[0] >= 0.0:
+        for j in range(5):
+            sv[j] = min(max(hint[0] + (j - 2) * 0.004, 0.0), float(n))
+        _eval_batch(A, W, t, P, La, aa, ba, sv, 5, X, D, N, f, fo)
+        for j in range(5):
+            if f[j] < best_v:
+                best_v, best_s, best_k = f[j], sv[j], fo[j]
+    # the first grid
+    for j in range(m0):
+        sv[j] = j / COARSE
+    sv[m0 - 1] = float(n)
+    _eval_batch(A, W, t, P, La, aa, ba, sv, m0, X, D, N, f, fo)
+    for j in range(m0):
+        if f[j] < best_v:
+            best_v, best_s, best_k = f[j], sv[j], fo[j]
+    # live intervals: [a, b] with values fa, fb and arc length h
+    ia = np.empty(cap)
+    ib = np.empty(cap)
+    fa = np.empty(cap)
+    fb = np.empty(cap)
+    hh = np.empty(cap)
+    nl = 0
+    for j in range(m0 - 1):
+        h = Ls[j // COARSE] / COARSE
+        if 0.5 * (f[j] + f[j + 1] - h) < best_v - ACC:
+            ia[nl], ib[nl], fa[nl], fb[nl], hh[nl] = sv[j], sv[j + 1], f[j], f[j + 1], h
+            nl += 1
+    while nl > 0:
+        if 3 * nl > cap:  # grow every buffer (the children are written behind the parents)
+            cap = 6 * nl
+            X, N = np.empty((cap, 3)), np.empty((cap, 3))
+            D, f, fo, sv = np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap)
+            ia2, ib2, fa2, fb2, hh2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
+            ia2[:nl], ib2[:nl], fa2[:nl], fb2[:nl], hh2[:nl] = ia[:nl], ib[:nl], fa[:nl], fb[:nl], hh[:nl]
+            ia, ib, fa, fb, hh = ia2, ib2, fa2, fb2, hh2
+        for r in range(nl):
+            sv[r] = 0.5 * (ia[r] + ib[r])
+        _eval_batch(A, W, t, P, La, aa, ba, sv, nl, X, D, N, f, fo)
+        for r in range(nl):
+            if f[r] < best_v:
+                best_v, best_s, best_k = f[r], sv[r], fo[r]
+        # the halves that may still hold a value ACC below the best, in order: written behind
+        # the parents (at most two per parent), then moved down
+        c = 0
+        thr = best_v - ACC
+        n_old = nl
+        base = cap - 2 * n_old
+        for r in range(n_old):
+            h2 = 0.5 * hh[r]
+            a, b, m, fam, fbm, fm = ia[r], ib[r], sv[r], fa[r], fb[r], f[r]
+            if 0.5 * (fam + fm - h2) < thr:
+                ia[base + c], ib[base + c], fa[base + c], fb[base + c], hh[base + c] = a, m, fam, fm, h2
+                c += 1
+            if 0.5 * (fm + fbm - h2) < thr:
+                ia[base + c], ib[base + c], fa[base + c], fb[base + c], hh[base + c] = m, b, fm, fbm, h2
+                c += 1
+        for r in range(c):
+            ia[r], ib[r], fa[r], fb[r], hh[r] = ia[base + r], ib[base + r], fa[base + r], fb[base + r], hh[base + r]
+        nl = c
+    hint[0] = best_s
+    return best_v - A.body_radius, best_s, best_k
+
+
+@njit(cache=True)
+def clearance_many(Q, t, A, W, samples_per_section, hint, out):
+    """:func:`clearance` of every row of ``Q (k, dof)`` into ``out (k,)`` (warm-started in turn)."""
+    for r in range(Q.shape[0]):
+        out[r] = clearance(Q[r], t, A, W, samples_per_section, hint)[0]
 
 
 # ------------------------------------------------------------------ sensing
 @njit(cache=True)
 def band_readings(T, t, W, S):
     """contarm.sensing.BandSensing.readings: (nb, nsens) distances, inf where nothing is seen."""
-    psi, fov, rng = S[2], S[3], S[4]
-    nb = T.shape[0]
-    ns = psi.shape[0]
-    out = np.full((nb, ns), np.inf)
-    half = 0.5 * fov
-    r2 = rng * rng
-    pts, ps_off, origin, hh, dims, coff, start, idx = W[16], W[17], W[18], W[19], W[20], W[21], W[22], W[23]
-    nsets = ps_off.shape[0] - 1
-    c = np.empty(3)
-    for b in range(nb):
-        p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
-        # static point sets through their grids
-        for st in range(nsets):
-            h = hh[st]
-            i_lo = max(int(math.floor((p0 - rng - origin[st, 0]) / h)), 0)
-            i_hi = min(int(math.floor((p0 + rng - origin[st, 0]) / h)), dims[st, 0] - 1)
-            j_lo = max(int(math.floor((p1 - rng - origin[st, 1]) / h)), 0)
-            j_hi = min(int(math.floor((p1 + rng - origin[st, 1]) / h)), dims[st, 1] - 1)
-            l_lo = max(int(math.floor((p2 - rng - origin[st, 2]) / h)), 0)
-            l_hi = min(int(math.floor((p2 + rng - origin[st, 2]) / h)), dims[st, 2] - 1)
-            for i in range(i_lo, i_hi + 1):
-                for j in range(j_lo, j_hi + 1):
-                    for l in range(l_lo, l_hi + 1):
-                        cell = (i * dims[st, 1] + j) * dims[st, 2] + l
-                        for pp in range(start[coff[st] + cell], start[coff[st] + cell + 1]):
-                            qi = idx[pp]
-                            _see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
-        # spheres: exact readings (contarm.world.Sphere.sector_distances)
-        for ob in range(W[0].shape[0]):
-            if W[0][ob] != 1:
-                continue
-            i = W[1][ob]
-            R = W[2][i]
-            sphere_center(W, i, t, c)
-            g0, g1, g2 = c[0] - p0, c[1] - p1, c[2] - p2
-            cx = T[b, 0, 0] * g0 + T[b, 1, 0] * g1 + T[b, 2, 0] * g2
-            cy = T[b, 0, 1] * g0 + T[b, 1, 1] * g1 + T[b, 2, 1] * g2
-            cz = T[b, 0, 2] * g0 + T[b, 1, 2] * g1 + T[b, 2, 2] * g2
-            D = math.sqrt(cx * cx + cy * cy + cz * cz)
-            if D - R > rng:
-                continue
-            az = math.atan2(cy, cx)
-            for j in range(ns):
-                if D <= R:
-                    d = 0.0
-                elif abs((az - psi[j] + math.pi) % TWO_PI - math.pi) <= half + 1e-12:
-                    d = D - R
-                else:
-                    d = np.inf
-                    for sg in range(2):
-                        phi = psi[j] + (half if sg == 1 else -half)
-                        ce, se = math.cos(phi), math.sin(phi)
-                        delta = -se * cx + ce * cy
-                        cb = ce * cx + se * cy
-                        rd2 = R * R - delta * delta
-                        if rd2 <= 0:
-                            continue
-                        rp = math.sqrt(rd2)
-                        if cb >= 0:
-                            dd = math.sqrt(cz * cz + cb * cb) - rp
-                        elif cb > -rp:
-                            w = math.sqrt(max(rp * rp - cb * cb, 0.0))
-                            dd = min(abs(cz - w), abs(cz + w))
-                        else:
-                            continue
-                        if dd < d:
-                            d = dd
-                if d <= rng and d < out[b, j]:
-                    out[b, j] = d
+    out = np.full((T.shape[0], S.psi.shape[0]), np.inf)
+    ob_.read_bands(W, T, t, S.rng, S.psi, 0.5 * S.fov, out)
     return out
-
-
-@njit(cache=True)
-def _see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
-    v0, v1, v2 = x0 - p0, x1 - p1, x2 - p2
-    dd = v0 * v0 + v1 * v1 + v2 * v2
-    if dd > r2:
-        return
-    dist = math.sqrt(dd)
-    lx = v0 * T[b, 0, 0] + v1 * T[b, 1, 0] + v2 * T[b, 2, 0]
-    ly = v0 * T[b, 0, 1] + v1 * T[b, 1, 1] + v2 * T[b, 2, 1]
-    az = math.atan2(ly, lx)
-    ns = psi.shape[0]
-    if abs(half * ns - math.pi) < 1e-12:
-        # the sectors tile the circle: only the nearest centre line and its neighbours can hold az
-        j0 = int(round(az * ns / TWO_PI))
-        for dj in range(-1, 2):
-            j = (j0 + dj) % ns
-            delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
-            if delta <= half + 1e-12 and dist < out[b, j]:
-                out[b, j] = dist
-        return
-    for j in range(ns):
-        delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
-        if delta <= half + 1e-12 and dist < out[b, j]:
-            out[b, j] = dist
 
 
 @njit(cache=True)
@@ -281,7 +253,7 @@ def band_detections(T, t, W, S, ST):
     """contarm.sensing.BandSensing.sense (objects, directions, approach speeds); updates ``ST``.
 
     Returns (s (k,), d (k,), u (k, 3), vel (k, 3), band (k,))."""
-    band_s, psi = S[1], S[2]
+    band_s, psi = S.band_s, S.psi
     nb, ns = T.shape[0], psi.shape[0]
     r = band_readings(T, t, W, S)
     maxk = nb * ns
@@ -352,8 +324,8 @@ def band_detections(T, t, W, S, ST):
             k += 1
             nm = 0
     vel = np.zeros((k, 3))
-    meta, prev_p, prev_n, prev_u, prev_d, prev_v = ST
-    if S[5]:
+    meta, prev_p, prev_n, prev_u, prev_d, prev_v = ST.meta, ST.prev_p, ST.prev_n, ST.prev_u, ST.prev_d, ST.prev_v
+    if S.estimate_velocity:
         have_prev = meta[0] > 0 and t > meta[1]
         dt = t - meta[1]
         new_n = np.zeros(nb, dtype=np.int64)
@@ -397,12 +369,12 @@ def band_detections(T, t, W, S, ST):
 @njit(cache=True)
 def ideal_detections(q, t, A, W, S):
     """contarm.sensing.IdealSensing.sense."""
-    n = A[0].shape[0]
-    sps = S[6]
-    rng = S[4]
+    n = A.n
+    sps = S.samples_per_section
+    rng = S.rng
     s = _linspace(float(n), n * sps + 1)
     ds = s[1] - s[0]
-    ds_len = 0.5 * A[9] / sps
+    ds_len = 0.5 * A.seg_len_max / sps
     x = _positions(q, s, A)
     m = s.shape[0]
     f = np.empty(m)
@@ -414,10 +386,10 @@ def ideal_detections(q, t, A, W, S):
     v_o = np.empty((cap, 3))
     k = 0
     vel = np.empty(3)
-    window = max(1, int(round(S[7] / (A[9] / sps))))
+    window = max(1, int(round(S.merge / (A.seg_len_max / sps))))
     keep = np.zeros(m, dtype=np.bool_)
-    for ob in range(W[0].shape[0]):
-        obstacle_distance(W, ob, x, t, f, nn)
+    for ob in range(W.kind.shape[0]):
+        ob_.distance(W, ob, x, t, f, nn)
         cnt = 0
         for i in range(m):
             keep[i] = False
@@ -460,10 +432,7 @@ def ideal_detections(q, t, A, W, S):
                 xs[c] = xb[r]
                 c += 1
         d, u = _dist_at(q, xs, A, W, ob, t)
-        if W[0][ob] == 1:
-            sphere_velocity(W, W[1][ob], t, vel)
-        else:
-            vel[:] = 0.0
+        ob_.velocity(W, ob, t, vel)
         while k + nk > cap:
             cap *= 2
             s_o = np.concatenate((s_o, np.empty(cap - s_o.shape[0])))
@@ -600,18 +569,18 @@ def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
 @njit(cache=True)
 def step(q, t, goal, A, W, S, C, AT, ST):
     """One control step (contarm.planning.Planner.step); returns (q_new, n_active, n_saturated)."""
-    law, rc, k2, vrep, use_vel, eta, vmax, dt = C[0], C[1], C[2], C[3], C[4], C[5], C[6], C[7]
-    winv, lam, avoid = C[8], C[9], C[11]
-    n = A[0].shape[0]
+    law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
+    eta, vmax, dt, winv, lam, avoid = C.tip_gain, C.max_tip_speed, C.dt, C.winv, C.damping, C.avoidance
+    n = A.n
     dof = q.shape[0]
-    r0 = S[4]
+    r0 = S.rng
     # sensing
-    if avoid and W[0].shape[0] > 0:
-        if S[0] == 0:
-            bs = S[1]
+    if avoid and W.kind.shape[0] > 0:
+        if S.mode == 0:
+            bs = S.band_s
             Tb = np.empty((bs.shape[0], 4, 4))
             Jb = np.empty((0, 6, dof))
-            kinematics(q, bs, A[0], A[1], A[2], A[3], A[4], A[5], Tb, Jb, False)
+            kinematics(q, bs, A, Tb, Jb, False)
             ds_, dd_, du_, dv_, _db = band_detections(Tb, t, W, S, ST)
         else:
             ds_, dd_, du_, dv_, _db = ideal_detections(q, t, A, W, S)
@@ -624,7 +593,7 @@ def step(q, t, goal, A, W, S, C, AT, ST):
             np.zeros(0, dtype=np.int64),
         )
     # attractor tasks
-    centers, arad, again, amax = AT
+    centers, arad, again, amax = AT.centers, AT.radius, AT.gain, AT.max_speed
     na = centers.shape[0]
     att_s = np.empty(na)
     att_u = np.empty((na, 3))
@@ -671,7 +640,7 @@ def step(q, t, goal, A, W, S, C, AT, ST):
         c += 1
     T = np.empty((s_tasks.shape[0], 4, 4))
     J = np.empty((s_tasks.shape[0], 6, dof))
-    kinematics(q, s_tasks, A[0], A[1], A[2], A[3], A[4], A[5], T, J, True)
+    kinematics(q, s_tasks, A, T, J, True)
     Je = np.ascontiguousarray(J[0, :3])
     Ak = np.ascontiguousarray(J[1:, :3])
     ve = np.empty(3)
@@ -728,12 +697,12 @@ def step(q, t, goal, A, W, S, C, AT, ST):
     lo = np.empty(dof)
     hi = np.empty(dof)
     for j in range(dof):
-        lo[j] = (A[6][j] - q[j]) / dt
-        hi[j] = (A[7][j] - q[j]) / dt
+        lo[j] = (A.lower[j] - q[j]) / dt
+        hi[j] = (A.upper[j] - q[j]) / dt
     qd, nsat = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
     qn = np.empty(dof)
     for j in range(dof):
-        qn[j] = min(max(q[j] + qd[j] * dt, A[6][j]), A[7][j])
+        qn[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])
     return qn, n_active, nsat
 
 
@@ -748,7 +717,7 @@ def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume,
     Returns ``(code, q, t, has_detour, steps_k)``: 1 reached, 2 stalled (no detour: Python
     decides restart or failure), 3 step limit, 4 out of rows / chunk done.
     """
-    tol, window, progress, max_steps = C[12], hist.shape[0], C[13], C[14]
+    tol, window, progress, max_steps = C.tolerance, hist.shape[0], C.stall_progress, C.max_steps
     Kq, Kt, Ktip, Kc, Ka, Ks = K
     row = R[0]
     cap = Kq.shape[0]
@@ -798,13 +767,13 @@ def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume,
         goal = detour if has_detour else target
         qn, nact, nsat = step(q, t, goal, A, W, S, C, AT, ST)
         q = qn
-        t = t + C[7]
+        t = t + C.dt
         steps_k += 1
         row += 1
         Kq[row] = q
         Kt[row] = t
-        tp = _positions(q, np.array([float(A[0].shape[0])]), A)
+        tp = _positions(q, np.array([float(A.n)]), A)
         Ktip[row] = tp[0]
-        Kc[row] = clearance(q, t, A, W, C[10])[0]
+        Kc[row] = clearance(q, t, A, W, C.clearance_samples, ST.clear_s)[0]
         Ka[row] = nact
         Ks[row] = nsat

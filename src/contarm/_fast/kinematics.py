@@ -15,7 +15,7 @@ points of the paper's arm in about 2 microseconds.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -26,27 +26,14 @@ SQRT3 = math.sqrt(3.0)
 SWITCH = 0.5
 
 
-@dataclass(frozen=True)
-class PackedArm:
-    n: int
-    dof: int
-    L0: np.ndarray
-    r: np.ndarray
-    offsets: np.ndarray
-    base_idx: np.ndarray
-    model: int
-    coef: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    body_radius: float
-    seg_len_max: float  # largest section length (m): rest length + upper extension
+PackedArm = namedtuple(
+    "PackedArm", "n dof L0 r offsets base_idx model coef lower upper body_radius seg_len_max"
+)
+PackedArm.__doc__ = """The arm as the kernels take it (a record: numba reads its fields by name).
 
-    @property
-    def kernel_args(self) -> tuple:
-        """The arm as the kernels take it: ``(L0, r, offsets, base_idx, model, coef, lower, upper,
-        body_radius, seg_len_max)``; the first six are :func:`kinematics`' arm arguments."""
-        return (self.L0, self.r, self.offsets, self.base_idx, self.model, self.coef, self.lower, self.upper,
-                self.body_radius, self.seg_len_max)  # fmt: skip
+``n`` sections, ``dof`` joints; ``L0, r (n,)``; ``offsets (max(n-1, 1), 4, 4)``; ``base_idx (3,)``;
+``model`` 0 exact, 1 modal; ``coef (4, K)``; ``lower, upper (dof,)`` joint limits; ``body_radius``
+(m); ``seg_len_max`` the largest section length (m): rest length + upper extension."""
 
 
 def pack_arm(arm) -> PackedArm:
@@ -64,8 +51,8 @@ def pack_arm(arm) -> PackedArm:
         coef[i, : len(c)] = c
     offsets = arm.offsets if n > 1 else np.tile(np.eye(4), (1, 1, 1))
     return PackedArm(
-        n=n,
-        dof=arm.dof,
+        n=int(n),
+        dof=int(arm.dof),
         L0=np.ascontiguousarray(arm.rest_length, dtype=np.float64),
         r=np.ascontiguousarray(arm.actuator_radius, dtype=np.float64),
         offsets=np.ascontiguousarray(offsets, dtype=np.float64),
@@ -243,12 +230,37 @@ def _inv4(T, rigid, out):
         out[3, 2] = 0.0
         out[3, 3] = 1.0
     else:
-        out[:, :] = np.linalg.inv(T)
+        # a general affine inverse: the 3x3 block by its adjugate (the modal rotations are not
+        # exactly orthogonal)
+        m00, m01, m02 = T[0, 0], T[0, 1], T[0, 2]
+        m10, m11, m12 = T[1, 0], T[1, 1], T[1, 2]
+        m20, m21, m22 = T[2, 0], T[2, 1], T[2, 2]
+        c00 = m11 * m22 - m12 * m21
+        c01 = m02 * m21 - m01 * m22
+        c02 = m01 * m12 - m02 * m11
+        c10 = m12 * m20 - m10 * m22
+        c11 = m00 * m22 - m02 * m20
+        c12 = m02 * m10 - m00 * m12
+        c20 = m10 * m21 - m11 * m20
+        c21 = m01 * m20 - m00 * m21
+        c22 = m00 * m11 - m01 * m10
+        inv = 1.0 / (m00 * c00 + m01 * c10 + m02 * c20)
+        out[0, 0], out[0, 1], out[0, 2] = c00 * inv, c01 * inv, c02 * inv
+        out[1, 0], out[1, 1], out[1, 2] = c10 * inv, c11 * inv, c12 * inv
+        out[2, 0], out[2, 1], out[2, 2] = c20 * inv, c21 * inv, c22 * inv
+        for i in range(3):
+            out[i, 3] = -(out[i, 0] * T[0, 3] + out[i, 1] * T[1, 3] + out[i, 2] * T[2, 3])
+        out[3, 0] = 0.0
+        out[3, 1] = 0.0
+        out[3, 2] = 0.0
+        out[3, 3] = 1.0
 
 
 @njit(cache=True)
-def kinematics(q, s, L0, r, offsets, base_idx, model, coef, T_out, J_out, want):
-    """Transforms ``T_out (m, 4, 4)`` and, if ``want``, Jacobians ``J_out (m, 6, dof)`` at arc parameters ``s (m,)``."""
+def kinematics(q, s, arm, T_out, J_out, want):
+    """Transforms ``T_out (m, 4, 4)`` and, if ``want``, Jacobians ``J_out (m, 6, dof)`` at arc
+    parameters ``s (m,)`` of the arm record ``arm`` (:class:`PackedArm`)."""
+    L0, r, offsets, base_idx, model, coef = arm.L0, arm.r, arm.offsets, arm.base_idx, arm.model, arm.coef
     n = L0.shape[0]
     dof = q.shape[0]
     al = q[base_idx[0]] if base_idx[0] >= 0 else 0.0
@@ -349,36 +361,73 @@ def evaluate(pa: PackedArm, q, s, want_jacobian: bool = True):
     s = np.ascontiguousarray(s, dtype=np.float64)
     T = np.empty((len(s), 4, 4))
     J = np.empty((len(s), 6, pa.dof)) if want_jacobian else np.empty((0, 6, pa.dof))
-    kinematics(np.ascontiguousarray(q, dtype=np.float64), s, *pa.kernel_args[:6], T, J, want_jacobian)
+    kinematics(np.ascontiguousarray(q, dtype=np.float64), s, pa, T, J, want_jacobian)
     return T, J
 
 
 @njit(cache=True)
-def positions(q, s, L0, r, offsets, base_idx, model, coef, out):
-    """Neutral-axis points only, ``out (m, 3)``: the section transforms are evaluated at the
-    section tips, and at each point only the position ``P_i (L xi [F xi a, F xi b, S], 1)``."""
-    n = L0.shape[0]
-    J0 = np.empty((0, 6, q.shape[0]))
-    # prefix frames: reuse the full kernel on the section bases
-    sb = np.empty(n)
+def base_frames(q, arm, P, La, aa, ba):
+    """The frames of the section bases ``P (N, 4, 4)`` and the curve parameters ``La, aa, ba
+    (N,)`` of pose ``q``: what :func:`point` needs (computed once per pose)."""
+    n = arm.L0.shape[0]
+    al = q[arm.base_idx[0]] if arm.base_idx[0] >= 0 else 0.0
+    be = q[arm.base_idx[1]] if arm.base_idx[1] >= 0 else 0.0
+    z = q[arm.base_idx[2]] if arm.base_idx[2] >= 0 else 0.0
+    ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
+    P[0] = 0.0
+    P[0, 0, 0] = cb
+    P[0, 0, 2] = sb
+    P[0, 1, 0] = sa * sb
+    P[0, 1, 1] = ca
+    P[0, 1, 2] = -sa * cb
+    P[0, 2, 0] = -ca * sb
+    P[0, 2, 1] = sa
+    P[0, 2, 2] = ca * cb
+    P[0, 2, 3] = z
+    P[0, 3, 3] = 1.0
     for k in range(n):
-        sb[k] = float(k)
-    Pb = np.empty((n, 4, 4))
-    kinematics(q, sb, L0, r, offsets, base_idx, model, coef, Pb, J0, False)
-    La, aa, ba = curve_parameters(q, L0, r)
+        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
+        La[k] = arm.L0[k] + (l1 + l2 + l3) / 3.0
+        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * arm.r[k])
+        ba[k] = (l3 - l2) / (SQRT3 * arm.r[k])
+    Tt = np.empty((4, 4))
+    dT = np.empty((3, 4, 4))
+    tmp = np.empty((4, 4))
+    for k in range(1, n):
+        section(La[k - 1], aa[k - 1], ba[k - 1], 1.0, arm.r[k - 1], arm.model, arm.coef, Tt, dT, False)
+        mm4(P[k - 1], Tt, tmp)
+        mm4(tmp, arm.offsets[k - 1], P[k])
+
+
+@njit(cache=True)
+def point(arm, P, La, aa, ba, s):
+    """The neutral-axis point at arc parameter ``s``, from :func:`base_frames`: ``(x, y, z)``."""
+    n = La.shape[0]
+    i = int(math.floor(s))
+    if i > n - 1:
+        i = n - 1
+    xi = s - i
+    a, b, L = aa[i], ba[i], La[i]
+    u = xi * xi * (a * a + b * b)
+    S, F, _dS, _dF = terms(u, arm.model, arm.coef)
+    Lxi = L * xi
+    x0 = Lxi * F * xi * a
+    x1 = Lxi * F * xi * b
+    x2 = Lxi * S
+    return (
+        P[i, 0, 0] * x0 + P[i, 0, 1] * x1 + P[i, 0, 2] * x2 + P[i, 0, 3],
+        P[i, 1, 0] * x0 + P[i, 1, 1] * x1 + P[i, 1, 2] * x2 + P[i, 1, 3],
+        P[i, 2, 0] * x0 + P[i, 2, 1] * x1 + P[i, 2, 2] * x2 + P[i, 2, 3],
+    )
+
+
+@njit(cache=True)
+def positions(q, s, arm, out):
+    """Neutral-axis points only, ``out (m, 3)``: the section base frames once, then at each point
+    only the position ``P_i (L xi [F xi a, F xi b, S], 1)``."""
+    n = arm.L0.shape[0]
+    P = np.empty((n, 4, 4))
+    La, aa, ba = np.empty(n), np.empty(n), np.empty(n)
+    base_frames(q, arm, P, La, aa, ba)
     for m in range(s.shape[0]):
-        i = int(math.floor(s[m]))
-        if i > n - 1:
-            i = n - 1
-        xi = s[m] - i
-        a, b, L = aa[i], ba[i], La[i]
-        u = xi * xi * (a * a + b * b)
-        S, F, _dS, _dF = terms(u, model, coef)
-        Lxi = L * xi
-        x0 = Lxi * F * xi * a
-        x1 = Lxi * F * xi * b
-        x2 = Lxi * S
-        P = Pb[i]
-        out[m, 0] = P[0, 0] * x0 + P[0, 1] * x1 + P[0, 2] * x2 + P[0, 3]
-        out[m, 1] = P[1, 0] * x0 + P[1, 1] * x1 + P[1, 2] * x2 + P[1, 3]
-        out[m, 2] = P[2, 0] * x0 + P[2, 1] * x1 + P[2, 2] * x2 + P[2, 3]
+        out[m, 0], out[m, 1], out[m, 2] = point(arm, P, La, aa, ba, s[m])

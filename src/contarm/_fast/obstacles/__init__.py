@@ -1,0 +1,96 @@
+"""Compiled obstacle geometry (numba), one module per obstacle kind: the twin of
+:mod:`contarm.world`.
+
+The packed world is a :class:`World` record (a namedtuple, which numba compiles as a tuple read
+by field name: no index arithmetic, one type for every scenario): ``kind (nob,)`` the kind code of
+each obstacle in scenario order, ``index (nob,)`` its position among the obstacles of its kind,
+and one field per kind holding that kind's record (``points``, ``sphere``, ``tube``).
+
+Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`) defines
+
+* ``KIND`` (its code), ``NAME`` (its field in :class:`World`), its record (a namedtuple of arrays,
+  the layout written down in the module docstring) and ``pack(obstacles, sensing_range)``, which
+  packs the world's obstacles of that kind, in order, into the record;
+* ``distance(rec, i, x, t, d_out, n_out)``: distances ``(m,)`` and away-directions ``(m, 3)`` of
+  points ``x (m, 3)`` to obstacle ``i`` of the kind, 1-Lipschitz in space (the clearance's
+  guarantee rests on it);
+* ``read_bands(rec, T, t, rng, psi, half, out)``: lowers the band readings ``out (nb, nsens)``
+  by what the sensors of the bands with frames ``T (nb, 4, 4)`` see of every obstacle of the kind;
+* ``velocity(rec, i, t, out)``: the obstacle's velocity ``(3,)``.
+
+Adding a kind (a triangle mesh, say), with no index shifts anywhere:
+
+1. write ``_fast/obstacles/mesh.py`` with the four names above (``KIND = 3``, ``NAME = "mesh"``),
+   its kernels taking the record (or the plain arrays it holds);
+2. register it here: import it, add it to ``KINDS`` with the Python obstacle class it packs, and
+   add one ``elif`` for it in :func:`distance`, :func:`velocity` and :func:`read_bands`.
+
+Nothing else changes: the sensing, clearance and control kernels only call the three dispatchers.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from . import points, sphere, tube
+
+#: (module, the contarm.world class it packs), in the order of the :class:`World` fields
+KINDS = ((points, "Points"), (sphere, "Sphere"), (tube, "Tube"))
+
+World = namedtuple("World", ["kind", "index"] + [m.NAME for m, _ in KINDS])
+
+
+def pack_world(obstacles, sensing_range: float) -> World:
+    """Pack a scenario's obstacles into a :class:`World` record."""
+    from ... import world as W
+
+    classes = [getattr(W, cls) for _, cls in KINDS]
+    kind, index = [], []
+    groups = [[] for _ in KINDS]
+    for ob in obstacles:
+        for k, cls in enumerate(classes):
+            if isinstance(ob, cls):
+                kind.append(KINDS[k][0].KIND)
+                index.append(len(groups[k]))
+                groups[k].append(ob)
+                break
+        else:
+            raise TypeError(f"no compiled geometry for obstacle {type(ob).__name__}")
+    recs = {m.NAME: m.pack(g, sensing_range) for (m, _), g in zip(KINDS, groups, strict=True)}
+    return World(kind=np.array(kind, dtype=np.int64), index=np.array(index, dtype=np.int64), **recs)
+
+
+@njit(cache=True)
+def distance(W, ob, x, t, d_out, n_out):
+    """Distance ``d_out (m,)`` and away-direction ``n_out (m, 3)`` of points ``x (m, 3)`` to
+    obstacle ``ob`` (scenario order)."""
+    k, i = W.kind[ob], W.index[ob]
+    if k == points.KIND:
+        points.distance(W.points, i, x, t, d_out, n_out)
+    elif k == sphere.KIND:
+        sphere.distance(W.sphere, i, x, t, d_out, n_out)
+    elif k == tube.KIND:
+        tube.distance(W.tube, i, x, t, d_out, n_out)
+
+
+@njit(cache=True)
+def velocity(W, ob, t, out):
+    """Velocity ``(3,)`` of obstacle ``ob`` at time ``t``."""
+    k, i = W.kind[ob], W.index[ob]
+    if k == sphere.KIND:
+        sphere.velocity(W.sphere, i, t, out)
+    elif k == points.KIND:
+        points.velocity(W.points, i, t, out)
+    else:
+        tube.velocity(W.tube, i, t, out)
+
+
+@njit(cache=True)
+def read_bands(W, T, t, rng, psi, half, out):
+    """Band readings of every obstacle: lowers ``out (nb, nsens)`` (start it at ``inf``)."""
+    points.read_bands(W.points, T, t, rng, psi, half, out)
+    sphere.read_bands(W.sphere, T, t, rng, psi, half, out)
+    tube.read_bands(W.tube, T, t, rng, psi, half, out)

@@ -1,0 +1,247 @@
+"""Point sets (clouds; also a tube's wall rings): packer, nearest-point distance, band readings.
+
+Record :class:`PointSets` (all sets of one world concatenated; set ``i`` is rows
+``off[i]:off[i+1]`` of ``pts``):
+
+* ``pts (total, 3)``, ``off (nset+1,)``;
+* a uniform grid per set, for the band sensors (everything within ``range`` of a band):
+  ``g_origin (nset, 3)``, ``g_h (nset,)`` cell size, ``g_dims (nset, 3)``, ``g_cell_off (nset+1,)``
+  into ``g_start`` (per set ``ncells + 1`` cell starts into ``g_idx``), ``g_idx`` point indices
+  (into ``pts``) sorted by cell;
+* a static KD-tree per set, for the nearest point (distance, clearance, ideal sensing):
+  ``kd_root (nset,)``, per node ``kd_lo, kd_hi (nnode, 3)`` bounding box, ``kd_left, kd_right``
+  children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+KIND = 0
+NAME = "points"
+LEAF = 16
+TWO_PI = 2.0 * math.pi
+
+PointSets = namedtuple(
+    "PointSets",
+    "pts off g_origin g_h g_dims g_cell_off g_start g_idx kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop "
+    "kd_perm",
+)
+
+
+def _build_grid(pts: np.ndarray, h: float):
+    lo = pts.min(axis=0) - 1e-9
+    dims = (np.floor((pts.max(axis=0) - lo) / h) + 1).astype(np.int64)
+    ijk = np.floor((pts - lo) / h).astype(np.int64)
+    cid = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
+    order = np.argsort(cid, kind="stable")
+    ncell = int(np.prod(dims))
+    start = np.searchsorted(cid[order], np.arange(ncell + 1)).astype(np.int64)
+    return lo, dims, start, order.astype(np.int64)
+
+
+def _build_kdtree(pts: np.ndarray):
+    """A static KD-tree over ``pts`` as arrays: per node ``lo, hi`` (bounding box), ``left,
+    right`` children (-1 at leaves), ``start, stop`` into ``perm`` (the points of a leaf)."""
+    perm = np.arange(len(pts))
+    lo_l, hi_l, left, right, start, stop = [], [], [], [], [], []
+
+    def build(a, b):
+        node = len(lo_l)
+        sub = pts[perm[a:b]]
+        lo_l.append(sub.min(axis=0))
+        hi_l.append(sub.max(axis=0))
+        left.append(-1)
+        right.append(-1)
+        start.append(a)
+        stop.append(b)
+        if b - a > LEAF:
+            ax = int(np.argmax(hi_l[node] - lo_l[node]))
+            order = np.argsort(sub[:, ax], kind="stable")
+            perm[a:b] = perm[a:b][order]
+            mid = (a + b) // 2
+            left[node] = build(a, mid)
+            right[node] = build(mid, b)
+        return node
+
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, 10000))
+    try:
+        build(0, len(pts))
+    finally:
+        sys.setrecursionlimit(old)
+    return (np.array(lo_l), np.array(hi_l), np.array(left, dtype=np.int64), np.array(right, dtype=np.int64),
+            np.array(start, dtype=np.int64), np.array(stop, dtype=np.int64), perm.astype(np.int64))  # fmt: skip
+
+
+def pack_sets(sets, sensing_range: float) -> PointSets:
+    """Pack a list of ``(k_i, 3)`` point arrays into one :class:`PointSets` record."""
+    f64, i64 = np.float64, np.int64
+    ns = len(sets)
+    off = np.concatenate([[0], np.cumsum([len(s) for s in sets])]).astype(i64)
+    pts = np.ascontiguousarray(np.concatenate(sets), dtype=f64) if ns else np.zeros((0, 3))
+    g_origin, g_h, g_dims = np.zeros((ns, 3)), np.zeros(ns), np.zeros((ns, 3), dtype=i64)
+    starts, idxs, g_cell_off = [], [], [0]
+    for i, p in enumerate(sets):
+        ext = np.maximum(p.max(axis=0) - p.min(axis=0), 1e-3)
+        h = float(np.clip((np.prod(ext) * 8.0 / len(p)) ** (1.0 / 3.0), 0.002, max(sensing_range, 0.002)))
+        lo, dims, start, order = _build_grid(p, h)
+        g_origin[i], g_h[i], g_dims[i] = lo, h, dims
+        starts.append(start + off[i])  # positions in the concatenated g_idx
+        idxs.append(order + off[i])
+        g_cell_off.append(g_cell_off[-1] + len(start))
+    kd = [_build_kdtree(p) for p in sets]
+    root = np.concatenate([[0], np.cumsum([len(k[0]) for k in kd])]).astype(i64)
+    if ns:
+        kd_lo = np.concatenate([k[0] for k in kd])
+        kd_hi = np.concatenate([k[1] for k in kd])
+        kd_left = np.concatenate([np.where(k[2] >= 0, k[2] + o, -1) for k, o in zip(kd, root, strict=False)])
+        kd_right = np.concatenate([np.where(k[3] >= 0, k[3] + o, -1) for k, o in zip(kd, root, strict=False)])
+        kd_start = np.concatenate([k[4] + off[i] for i, k in enumerate(kd)])
+        kd_stop = np.concatenate([k[5] + off[i] for i, k in enumerate(kd)])
+        kd_perm = np.concatenate([k[6] + off[i] for i, k in enumerate(kd)])
+    else:
+        kd_lo = kd_hi = np.zeros((0, 3))
+        kd_left = kd_right = kd_start = kd_stop = kd_perm = np.zeros(0, dtype=i64)
+    cat = (lambda a: np.concatenate(a).astype(i64)) if ns else (lambda a: np.zeros(0, dtype=i64))
+    return PointSets(
+        pts=pts, off=off, g_origin=g_origin, g_h=g_h, g_dims=g_dims, g_cell_off=np.array(g_cell_off, dtype=i64),
+        g_start=cat(starts), g_idx=cat(idxs), kd_root=root[:-1].copy() if ns else np.zeros(0, dtype=i64),
+        kd_lo=np.ascontiguousarray(kd_lo, dtype=f64), kd_hi=np.ascontiguousarray(kd_hi, dtype=f64),
+        kd_left=kd_left.astype(i64), kd_right=kd_right.astype(i64), kd_start=kd_start.astype(i64),
+        kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64),
+    )  # fmt: skip
+
+
+def pack(obstacles, sensing_range: float) -> PointSets:
+    """The ``points`` obstacles of a world, in order: obstacle ``i`` of this kind is set ``i``."""
+    return pack_sets([ob.points for ob in obstacles], sensing_range)
+
+
+@njit(cache=True)
+def _box_d2(lo, hi, nd, x0, x1, x2):
+    dd = 0.0
+    if x0 < lo[nd, 0]:
+        dd += (lo[nd, 0] - x0) ** 2
+    elif x0 > hi[nd, 0]:
+        dd += (x0 - hi[nd, 0]) ** 2
+    if x1 < lo[nd, 1]:
+        dd += (lo[nd, 1] - x1) ** 2
+    elif x1 > hi[nd, 1]:
+        dd += (x1 - hi[nd, 1]) ** 2
+    if x2 < lo[nd, 2]:
+        dd += (lo[nd, 2] - x2) ** 2
+    elif x2 > hi[nd, 2]:
+        dd += (x2 - hi[nd, 2]) ** 2
+    return dd
+
+
+@njit(cache=True)
+def nearest(P, st, x0, x1, x2):
+    """Nearest point of set ``st`` to ``x`` through its KD-tree: (distance, point index into
+    ``P.pts``); equally near points go to the lowest index."""
+    pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
+    stack = np.empty(128, dtype=np.int64)
+    sp = 1
+    stack[0] = P.kd_root[st]
+    best, bi = np.inf, -1
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        if _box_d2(lo, hi, nd, x0, x1, x2) > best:
+            continue
+        if left[nd] < 0:
+            for pp in range(P.kd_start[nd], P.kd_stop[nd]):
+                qi = P.kd_perm[pp]
+                e0, e1, e2 = x0 - pts[qi, 0], x1 - pts[qi, 1], x2 - pts[qi, 2]
+                d = e0 * e0 + e1 * e1 + e2 * e2
+                if d < best or (d == best and qi < bi):
+                    best, bi = d, qi
+            continue
+        # visit the nearer child first (push it last)
+        a, b = left[nd], right[nd]
+        if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, b, x0, x1, x2):
+            stack[sp] = b
+            stack[sp + 1] = a
+        else:
+            stack[sp] = a
+            stack[sp + 1] = b
+        sp += 2
+    return math.sqrt(best), bi
+
+
+@njit(cache=True)
+def distance(P, i, x, t, d_out, n_out):
+    """Distances ``d_out (m,)`` and away-directions ``n_out (m, 3)`` of ``x (m, 3)`` to set ``i``."""
+    pts = P.pts
+    for p in range(x.shape[0]):
+        d, q = nearest(P, i, x[p, 0], x[p, 1], x[p, 2])
+        d_out[p] = d
+        if d > 0:
+            for k in range(3):
+                n_out[p, k] = (x[p, k] - pts[q, k]) / d
+        else:
+            n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
+def see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
+    """Point ``x`` as band ``b`` (frame ``T[b]``, centre ``p``) sees it: lowers ``out[b, j]`` of
+    every sensor ``j`` whose field holds it, when within the range (``r2`` its square)."""
+    v0, v1, v2 = x0 - p0, x1 - p1, x2 - p2
+    dd = v0 * v0 + v1 * v1 + v2 * v2
+    if dd > r2:
+        return
+    dist = math.sqrt(dd)
+    lx = v0 * T[b, 0, 0] + v1 * T[b, 1, 0] + v2 * T[b, 2, 0]
+    ly = v0 * T[b, 0, 1] + v1 * T[b, 1, 1] + v2 * T[b, 2, 1]
+    az = math.atan2(ly, lx)
+    ns = psi.shape[0]
+    if abs(half * ns - math.pi) < 1e-12:
+        # the sectors tile the circle: only the nearest centre line and its neighbours can hold az
+        j0 = int(round(az * ns / TWO_PI))
+        for dj in range(-1, 2):
+            j = (j0 + dj) % ns
+            delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
+            if delta <= half + 1e-12 and dist < out[b, j]:
+                out[b, j] = dist
+        return
+    for j in range(ns):
+        delta = abs((az - psi[j] + math.pi) % TWO_PI - math.pi)
+        if delta <= half + 1e-12 and dist < out[b, j]:
+            out[b, j] = dist
+
+
+@njit(cache=True)
+def read_bands(P, T, t, rng, psi, half, out):
+    """Lower the band readings ``out (nb, nsens)`` by every point of every set within ``rng`` of a
+    band centre ``T[b, :3, 3]`` (through the grids)."""
+    pts, origin, hh, dims, coff, start, idx = P.pts, P.g_origin, P.g_h, P.g_dims, P.g_cell_off, P.g_start, P.g_idx
+    r2 = rng * rng
+    for b in range(T.shape[0]):
+        p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
+        for st in range(P.off.shape[0] - 1):
+            h = hh[st]
+            i_lo = max(int(math.floor((p0 - rng - origin[st, 0]) / h)), 0)
+            i_hi = min(int(math.floor((p0 + rng - origin[st, 0]) / h)), dims[st, 0] - 1)
+            j_lo = max(int(math.floor((p1 - rng - origin[st, 1]) / h)), 0)
+            j_hi = min(int(math.floor((p1 + rng - origin[st, 1]) / h)), dims[st, 1] - 1)
+            l_lo = max(int(math.floor((p2 - rng - origin[st, 2]) / h)), 0)
+            l_hi = min(int(math.floor((p2 + rng - origin[st, 2]) / h)), dims[st, 2] - 1)
+            for i in range(i_lo, i_hi + 1):
+                for j in range(j_lo, j_hi + 1):
+                    for l in range(l_lo, l_hi + 1):
+                        cell = (i * dims[st, 1] + j) * dims[st, 2] + l
+                        for pp in range(start[coff[st] + cell], start[coff[st] + cell + 1]):
+                            qi = idx[pp]
+                            see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
+
+
+@njit(cache=True)
+def velocity(P, i, t, out):
+    out[:] = 0.0

@@ -1,0 +1,146 @@
+"""Tubes (a centerline polyline and an inner radius): packer, distance to the swept wall, band
+readings of the wall rings.
+
+Record :class:`Tubes` (tube ``i`` owns segments ``off[i]:off[i+1]``):
+
+* ``a, seg (nseg, 3)`` segment starts and vectors, ``len2 (nseg,)`` squared lengths, ``tan, perp
+  (nseg, 3)`` unit tangents and a fixed unit perpendicular, ``off (n+1,)``, ``radius (n,)``;
+* groups of ``GROUP`` consecutive segments with bounding spheres, to prune the nearest-segment
+  search: centres ``gc (ng, 3)``, radii ``gr (ng,)``, first segments ``gk (ng+1,)`` (one past the
+  last at the end), per-tube group offsets ``goff (n+1,)``;
+* ``rings``: the wall-ring points the sensors see, a :class:`.points.PointSets` (set ``i`` is
+  tube ``i``'s rings).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+import numpy as np
+from numba import njit
+
+from . import points
+
+KIND = 2
+NAME = "tube"
+GROUP = 8
+
+Tubes = namedtuple("Tubes", "a seg len2 tan perp off radius gc gr gk goff rings")
+
+
+def pack(obstacles, sensing_range: float) -> Tubes:
+    def cat(arrs, width):
+        if arrs:
+            return np.ascontiguousarray(np.concatenate(arrs), dtype=np.float64)
+        return np.zeros((0, width)) if width else np.zeros(0)
+
+    off = np.concatenate([[0], np.cumsum([len(t._seg) for t in obstacles])]).astype(np.int64)
+    gc, gr, gk = [], [], []
+    for ti, tb in enumerate(obstacles):
+        for g0 in range(0, len(tb._seg), GROUP):
+            g1 = min(g0 + GROUP, len(tb._seg))
+            pts = np.concatenate([tb._a[g0:g1], tb._a[g0:g1] + tb._seg[g0:g1]])
+            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            gc.append(c)
+            gr.append(float(np.max(np.linalg.norm(pts - c, axis=1))) * (1 + 1e-12) + 1e-12)
+            gk.append(off[ti] + g0)
+    return Tubes(
+        a=cat([t._a for t in obstacles], 3),
+        seg=cat([t._seg for t in obstacles], 3),
+        len2=cat([t._seg_len2 for t in obstacles], 0),
+        tan=cat([t._tan for t in obstacles], 3),
+        perp=cat([t._perp for t in obstacles], 3),
+        off=off,
+        radius=np.array([t.radius for t in obstacles], dtype=np.float64),
+        gc=np.array(gc, dtype=np.float64).reshape(-1, 3),
+        gr=np.array(gr, dtype=np.float64),
+        gk=np.array(gk + [int(off[-1])], dtype=np.int64),
+        goff=np.concatenate([[0], np.cumsum([-(-len(t._seg) // GROUP) for t in obstacles])]).astype(np.int64),
+        rings=points.pack_sets([t.rings for t in obstacles], sensing_range),
+    )
+
+
+@njit(cache=True)
+def distance(U, i, x, t, d_out, n_out):
+    """Unsigned distances ``d_out (m,)`` of ``x (m, 3)`` to the wall of tube ``i`` (to the rim
+    circle beyond an open end) and away-directions ``n_out (m, 3)``."""
+    a, seg, len2, tan, perp, R = U.a, U.seg, U.len2, U.tan, U.perp, U.radius[i]
+    k0, k1 = U.off[i], U.off[i + 1]
+    last = k1 - 1
+    gc, gr, gk = U.gc, U.gr, U.gk
+    ga0, ga1 = U.goff[i], U.goff[i + 1]
+    hint = k0
+    for p in range(x.shape[0]):
+        x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
+        # the previous point's nearest segment first (points usually come in order along the
+        # arm), then every group of segments whose bounding sphere could hold a nearer one
+        best, bk, braw = np.inf, k0, 0.0
+        for g in range(-1, ga1 - ga0):
+            if g < 0:
+                ka, kb = hint, hint + 1
+            else:
+                e0, e1, e2 = x0 - gc[ga0 + g, 0], x1 - gc[ga0 + g, 1], x2 - gc[ga0 + g, 2]
+                rb = gr[ga0 + g] + math.sqrt(best)
+                if e0 * e0 + e1 * e1 + e2 * e2 > rb * rb:
+                    continue
+                ka, kb = gk[ga0 + g], gk[ga0 + g + 1]
+            for k in range(ka, kb):
+                r0, r1, r2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
+                raw = (r0 * seg[k, 0] + r1 * seg[k, 1] + r2 * seg[k, 2]) / len2[k]
+                w = min(max(raw, 0.0), 1.0)
+                e0, e1, e2 = r0 - w * seg[k, 0], r1 - w * seg[k, 1], r2 - w * seg[k, 2]
+                d2 = e0 * e0 + e1 * e1 + e2 * e2
+                if d2 < best or (d2 == best and k < bk):
+                    best, bk, braw = d2, k, raw
+        hint = bk
+        w = min(max(braw, 0.0), 1.0)
+        sl = math.sqrt(len2[bk])
+        over = 0.0
+        if bk == k0 and braw < 0:
+            over = braw * sl
+        elif bk == last and braw > 1:
+            over = (braw - 1.0) * sl
+        v0 = x0 - (a[bk, 0] + w * seg[bk, 0])
+        v1 = x1 - (a[bk, 1] + w * seg[bk, 1])
+        v2 = x2 - (a[bk, 2] + w * seg[bk, 2])
+        rho = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        t0, t1, t2 = tan[bk, 0], tan[bk, 1], tan[bk, 2]
+        vt = v0 * t0 + v1 * t1 + v2 * t2
+        q0, q1, q2 = v0 - vt * t0, v1 - vt * t1, v2 - vt * t2
+        rr = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        if rr > 0:
+            e0, e1, e2 = q0 / rr, q1 / rr, q2 / rr
+        else:
+            e0, e1, e2 = perp[bk, 0], perp[bk, 1], perp[bk, 2]
+        if over != 0.0:
+            g0 = over * t0 + (rr - R) * e0
+            g1 = over * t1 + (rr - R) * e1
+            g2 = over * t2 + (rr - R) * e2
+            rim = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+            d_out[p] = rim
+            if rim > 0:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = g0 / rim, g1 / rim, g2 / rim
+            else:
+                n_out[p, 0], n_out[p, 1], n_out[p, 2] = t0, t1, t2
+        else:
+            gap = R - rho
+            d_out[p] = abs(gap)
+            if rho > 0:
+                a0, a1, a2 = -v0 / rho, -v1 / rho, -v2 / rho
+            else:
+                a0, a1, a2 = -e0, -e1, -e2
+            if gap < 0:
+                a0, a1, a2 = -a0, -a1, -a2
+            n_out[p, 0], n_out[p, 1], n_out[p, 2] = a0, a1, a2
+
+
+@njit(cache=True)
+def read_bands(U, T, t, rng, psi, half, out):
+    """The sensors see the wall rings (the paper's model), not the swept wall."""
+    points.read_bands(U.rings, T, t, rng, psi, half, out)
+
+
+@njit(cache=True)
+def velocity(U, i, t, out):
+    out[:] = 0.0

@@ -1,0 +1,88 @@
+"""The records the compiled kernels take besides the arm and the world (namedtuples: numba
+compiles them as tuples and reads their fields by name; one type per record for every scenario,
+so one compiled specialisation serves all of them).
+
+* :class:`Sensing` -- ``mode`` 0 bands, 1 ideal; ``band_s (nb,)`` arc parameters of the bands;
+  ``psi (nsens,)`` sensor azimuths; ``fov`` field of view (rad); ``rng`` range r_0 (m);
+  ``estimate_velocity``; ``samples_per_section`` and ``merge`` (ideal sensing);
+* :class:`Controller` -- ``law`` 0 paper, 1 chiaverini, 2 distance; ``rc, k2, repel_speed,
+  obstacle_velocity, tip_gain, max_tip_speed, dt``; ``winv (dof,)`` the diagonal of W^-1;
+  ``damping, clearance_samples, avoidance, tolerance, stall_progress, max_steps``;
+* :class:`Attractors` -- ``centers (na, 3), radius, gain, max_speed (na,)``;
+* :class:`State` -- what a run carries from step to step: the band sensors' previous detections
+  (``meta (2,) [valid, t], prev_p (nb, 3), prev_n (nb,), prev_u (nb, nsens, 3), prev_d, prev_v
+  (nb, nsens)``) and the clearance's warm start ``clear_s (1,)`` (the previous minimiser's arc
+  parameter, -1 when none).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+
+Sensing = namedtuple("Sensing", "mode band_s psi fov rng estimate_velocity samples_per_section merge")
+Controller = namedtuple(
+    "Controller",
+    "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
+    "tolerance stall_progress max_steps",
+)
+Attractors = namedtuple("Attractors", "centers radius gain max_speed")
+State = namedtuple("State", "meta prev_p prev_n prev_u prev_d prev_v clear_s")
+
+LAWS = {"paper": 0, "chiaverini": 1, "distance": 2}
+
+
+def pack_sensing(s: dict, band_s: np.ndarray) -> Sensing:
+    nsens = int(s["sensors_per_band"])
+    return Sensing(
+        mode=0 if s["mode"] == "bands" else 1,
+        band_s=np.ascontiguousarray(band_s, dtype=np.float64),
+        psi=2 * np.pi * np.arange(nsens) / nsens,
+        fov=2 * np.pi / nsens if s["fov"] is None else float(s["fov"]),
+        rng=float(s["range"]),
+        estimate_velocity=bool(s["estimate_velocity"]),
+        samples_per_section=int(s["samples_per_section"]),
+        merge=float(s["merge"]),
+    )
+
+
+def pack_controller(c: dict, winv: np.ndarray) -> Controller:
+    return Controller(
+        law=LAWS[c["law"]],
+        rc=float(c["critical_distance"]),
+        k2=float(c["repel_gain"]),
+        repel_speed=float(c["repel_speed"]),
+        obstacle_velocity=bool(c["obstacle_velocity"]),
+        tip_gain=float(c["tip_gain"]),
+        max_tip_speed=float(c["max_tip_speed"]),
+        dt=float(c["dt"]),
+        winv=np.ascontiguousarray(winv, dtype=np.float64),
+        damping=float(c["damping"]),
+        clearance_samples=int(c["clearance_samples"]),
+        avoidance=bool(c["avoidance"]),
+        tolerance=float(c["tolerance"]),
+        stall_progress=float(c["stall_progress"]),
+        max_steps=int(c["max_steps_per_target"]),
+    )
+
+
+def pack_attractors(att) -> Attractors:
+    return Attractors(
+        centers=np.array([a.center for a in att], dtype=np.float64).reshape(-1, 3),
+        radius=np.array([a.radius for a in att], dtype=np.float64),
+        gain=np.array([a.gain for a in att], dtype=np.float64),
+        max_speed=np.array([a.max_speed for a in att], dtype=np.float64),
+    )
+
+
+def new_state(nb: int, nsens: int) -> State:
+    return State(
+        meta=np.zeros(2),
+        prev_p=np.zeros((nb, 3)),
+        prev_n=np.zeros(nb, dtype=np.int64),
+        prev_u=np.zeros((nb, nsens, 3)),
+        prev_d=np.zeros((nb, nsens)),
+        prev_v=np.zeros((nb, nsens)),
+        clear_s=np.full(1, -1.0),
+    )
