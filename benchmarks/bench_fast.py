@@ -26,7 +26,8 @@ from contarm.sensing import BandSensing, IdealSensing
 from contarm.world import Points, clearance
 
 
-def med(fn, n, repeat):
+def stats(fn, n, repeat):
+    """(min, median, max) seconds per call of ``fn`` over ``repeat`` timed loops of ``n`` calls."""
     fn()
     ts = []
     for _ in range(repeat):
@@ -34,49 +35,56 @@ def med(fn, n, repeat):
         for _ in range(n):
             fn()
         ts.append((time.perf_counter() - t0) / n)
-    return statistics.median(ts)
+    return min(ts), statistics.median(ts), max(ts)
+
+
+def med(fn, n, repeat):
+    return stats(fn, n, repeat)[1]
 
 
 @njit(cache=True)
-def loop_step(q, t, goal, A, W, S, C, AT, ST, reps):
+def loop_step(q, t, goal, B, reps):
     acc = 0.0
     for _ in range(reps):
-        acc += K.step(q, t, goal, A, W, S, C, AT, ST)[0][0]
+        acc += K.step(q, t, goal, B.A, B.W, B.S, B.C, B.AT, B.ST)[0][0]
     return acc
 
 
 @njit(cache=True)
-def loop_clear(q, t, A, W, reps):
+def loop_clear_traj(Q, T, B, hint, reps):
+    """The clearance of every pose of a trajectory in order (warm-started as plan() runs it)."""
     acc = 0.0
     for _ in range(reps):
-        acc += K.clearance(q, t, A, W, 64)[0]
+        hint[0] = -1.0
+        for k in range(Q.shape[0]):
+            acc += K.clearance(Q[k], T[k], B.A, B.W, 64, hint)[0]
     return acc
 
 
 @njit(cache=True)
-def loop_kin(q, s, A, T, J, reps):
+def loop_kin(q, s, B, T, J, reps):
     for _ in range(reps):
-        kin_kernel(q, s, A[0], A[1], A[2], A[3], A[4], A[5], T, J, True)
+        kin_kernel(q, s, B.A, T, J, True)
     return T[0, 0, 0]
 
 
 @njit(cache=True)
-def loop_bands(q, t, A, W, S, ST, reps):
-    bs = S[1]
+def loop_bands(q, t, B, reps):
+    bs = B.S.band_s
     T = np.empty((bs.shape[0], 4, 4))
     J = np.empty((0, 6, q.shape[0]))
     acc = 0.0
     for _ in range(reps):
-        kin_kernel(q, bs, A[0], A[1], A[2], A[3], A[4], A[5], T, J, False)
-        acc += K.band_detections(T, t, W, S, ST)[1].shape[0]
+        kin_kernel(q, bs, B.A, T, J, False)
+        acc += K.band_detections(T, t, B.W, B.S, B.ST)[1].shape[0]
     return acc
 
 
 @njit(cache=True)
-def loop_ideal(q, t, A, W, S, reps):
+def loop_ideal(q, t, B, reps):
     acc = 0.0
     for _ in range(reps):
-        acc += K.ideal_detections(q, t, A, W, S)[1].shape[0]
+        acc += K.ideal_detections(q, t, B.A, B.W, B.S)[1].shape[0]
     return acc
 
 
@@ -87,7 +95,15 @@ def in_kernel(loop, args, reps, repeat):
         t0 = time.perf_counter()
         loop(*args, reps)
         ts.append((time.perf_counter() - t0) / reps)
-    return statistics.median(ts)
+    return min(ts), statistics.median(ts), max(ts)
+
+
+def us(x):
+    return " / ".join(f"{v * 1e6:.1f}" for v in x) + " µs"
+
+
+def ms(x):
+    return " / ".join(f"{v * 1e3:.1f}" for v in x) + " ms"
 
 
 def cloud_scene(n_points: int, sections: int = 3, mode: str = "bands", seed: int = 0, shape: str = "surface"):
@@ -135,7 +151,8 @@ def main() -> None:
     print(
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}"
     )
-    print(f"Date: {time.strftime('%Y-%m-%d')}")
+    print(f"Date: {time.strftime('%Y-%m-%d %H:%M')}, load average {os.getloadavg()[0]:.1f}")
+    print("Every cell: min / median / max over the timed loops.")
     print()
     rows = []
 
@@ -148,57 +165,65 @@ def main() -> None:
     q[0], q[9:] = 0.01, [0.0, 0.05, 0.1]
     s8 = BandSensing(arm).s
     T8, J8 = np.empty((8, 4, 4)), np.empty((8, 6, 12))
-    t_np = med(lambda: arm.kinematics(q, s8), 1000, r)
-    t_call = med(lambda: kin_kernel(q, s8, *fb.A[:6], T8, J8, True), 20000, r)
-    t_in = in_kernel(loop_kin, (q, s8, fb.A, T8, J8), 20000, r)
-    rows.append(("position + Jacobian, 8 points (7 bands + tip)", t_np, t_call, t_in, "≤ 5 µs"))
+    t_np = stats(lambda: arm.kinematics(q, s8), 1000, r)
+    t_in = in_kernel(loop_kin, (q, s8, fb.B, T8, J8), 20000, r)
+    rows.append(("position + Jacobian, 8 points (7 bands + tip)", t_np, None, t_in))
 
+    res = contarm.plan(tube)
+    Q, TT = np.ascontiguousarray(res.q), np.ascontiguousarray(res.t)
     goal = np.asarray(tube.targets[3])
-    t_np = med(lambda: Pn.step(q, 0.0, goal), 200, r)
-    t_call = med(lambda: fb.step(q, 0.0, goal), 2000, r)
-    t_in = in_kernel(loop_step, (q, 0.0, goal, fb.A, fb.W, fb.S, fb.C, fb.AT, fb.ST), 2000, r)
-    rows.append(
-        ("control step, paper-tube (bands vs wall rings, law, limits, integration)", t_np, t_call, t_in, "≤ 20 µs")
-    )
-    t_np = med(lambda: clearance(arm, q, tube.obstacles, 0.0), 100, r)
-    t_call = med(lambda: fb.clearance(q, 0.0), 2000, r)
-    t_in = in_kernel(loop_clear, (q, 0.0, fb.A, fb.W), 2000, r)
-    rows.append(("whole-body clearance per pose, paper-tube", t_np, t_call, t_in, "-"))
+    t_np = stats(lambda: Pn.step(q, 0.0, goal), 200, r)
+    t_call = stats(lambda: fb.step(q, 0.0, goal), 2000, r)
+    t_in = in_kernel(loop_step, (q, 0.0, goal, fb.B), 2000, r)
+    rows.append(("control step, paper-tube (bands vs wall rings, law, limits, integration)", t_np, t_call, t_in))
+    sub = Q[::8]
+    t_np = stats(lambda: [clearance(arm, qq, tube.obstacles, 0.0) for qq in sub[:8]], 1, r)
+    t_np = tuple(x / 8 for x in t_np)
+    hint = np.full(1, -1.0)
+    t_call = stats(lambda: fb.clearance(q, 0.0), 2000, r)
+    t_in = in_kernel(loop_clear_traj, (Q, TT, fb.B, hint), 5, r)
+    t_in = tuple(x / len(Q) for x in t_in)
+    rows.append(("whole-body clearance per pose, paper-tube (along its trajectory, warm start)", t_np, t_call, t_in))
 
     for mode, shape in (("bands", "surface"), ("ideal", "surface"), ("bands", "cylinder"), ("ideal", "cylinder")):
         sc = cloud_scene(100_000, mode=mode, shape=shape)
-        Pc, Pcn = Planner(sc, "numba"), Planner(sc, "numpy")
+        Pc = Planner(sc, "numba")
         qc = pose(sc.arm, rng)
         model = BandSensing(sc.arm) if mode == "bands" else IdealSensing(0.05)
-        t_np = med(lambda m=model, sc=sc, qc=qc: m.sense(sc.arm, qc, 0.0, sc.obstacles), 20, r)
+        t_np = stats(lambda m=model, sc=sc, qc=qc: m.sense(sc.arm, qc, 0.0, sc.obstacles), 5, r)
         f = Pc.fast
         if mode == "bands":
-            t_in = in_kernel(loop_bands, (qc, 0.0, f.A, f.W, f.S, f.ST), 500, r)
+            t_in = in_kernel(loop_bands, (qc, 0.0, f.B), 500, r)
         else:
-            t_in = in_kernel(loop_ideal, (qc, 0.0, f.A, f.W, f.S), 200, r)
-        t_step = in_kernel(loop_step, (qc, 0.0, goal, f.A, f.W, f.S, f.C, f.AT, f.ST), 200, r)
-        rows.append(
-            (f"{mode} sensing, 10^5-point cloud, {shape} (sensing only / whole step)", t_np, t_in, t_step, "≤ 100 µs")
-        )
-        _ = Pcn
+            t_in = in_kernel(loop_ideal, (qc, 0.0, f.B), 200, r)
+        t_step = in_kernel(loop_step, (qc, 0.0, goal, f.B), 200, r)
+        rows.append((f"{mode} sensing, 10^5-point cloud, {shape} (sensing only / whole step)", t_np, t_in, t_step))
 
-    print("| what | numpy | numba | numba | target |")
-    print("|---|---|---|---|---|")
-    print("| | per call | per call | in-kernel | |")
-    for name, a, b, c, tgt in rows:
-        print(f"| {name} | {a * 1e6:.1f} µs | {b * 1e6:.1f} µs | {c * 1e6:.1f} µs | {tgt} |")
+    print("| what | numpy, per call | numba, per call | numba, in-kernel |")
+    print("|---|---|---|---|")
+    for name, a, b, c in rows:
+        print(f"| {name} | {us(a)} | {'-' if b is None else us(b)} | {us(c)} |")
     print()
     print("(for the 10^5-point rows the two numba columns are: sensing in-kernel, whole step in-kernel)")
     print()
 
-    print("| whole run (contarm.plan) | numpy | numba | ratio | target |")
+    print("| whole run (contarm.plan) | numpy | numba | per step, numba | numpy step / numba step |")
     print("|---|---|---|---|---|")
     for name in contarm.BUILTIN:
         sc = contarm.example(name)
-        contarm.plan(sc, backend="numba")
-        t_nb = med(lambda sc=sc: contarm.plan(sc, backend="numba"), 1, max(r, 5))
-        t_np = med(lambda sc=sc: contarm.plan(sc, backend="numpy"), 1, 3)
-        print(f"| `{name}` | {t_np * 1e3:.0f} ms | {t_nb * 1e3:.1f} ms | {t_np / t_nb:.0f}× | ≤ 50 ms |")
+        res = contarm.plan(sc, backend="numba")
+        t_nb = stats(lambda sc=sc: contarm.plan(sc, backend="numba"), 1, max(r, 7))
+        t_np = stats(lambda sc=sc: contarm.plan(sc, backend="numpy"), 1, 3)
+        per = tuple(x / res.steps for x in t_nb)
+        pn = Planner(sc, "numpy")
+        qs = res.q[:: max(1, res.steps // 40)]
+        goal = np.asarray(sc.targets[0])
+        t_ctl = stats(lambda pn=pn, qs=qs, goal=goal: [pn.step(qq, 0.0, goal) for qq in qs], 1, r)
+        t_ctl = tuple(x / len(qs) for x in t_ctl)
+        print(
+            f"| `{name}` ({res.steps} steps) | {ms(t_np)} | {ms(t_nb)} | {us(per)} | "
+            f"{t_ctl[1] / per[1]:.0f}× (numpy control step {us(t_ctl)}) |"
+        )
     print()
 
     print("| obstacle points | numba step, bands (in-kernel) | numba step, ideal (in-kernel) |")
@@ -209,20 +234,9 @@ def main() -> None:
             sc = cloud_scene(n, mode=mode)
             f = Planner(sc, "numba").fast
             qc = pose(sc.arm, np.random.default_rng(1))
-            out.append(in_kernel(loop_step, (qc, 0.0, goal, f.A, f.W, f.S, f.C, f.AT, f.ST), 300, r))
-        print(f"| {n:,} | {out[0] * 1e6:.1f} µs | {out[1] * 1e6:.1f} µs |")
+            out.append(in_kernel(loop_step, (qc, 0.0, goal, f.B), 300, r))
+        print(f"| {n:,} | {us(out[0])} | {us(out[1])} |")
     print()
-    print("| sections N | dof | kinematics, 8 points (in-kernel) | step, 10^3-point cloud, bands (in-kernel) |")
-    print("|---|---|---|---|")
-    for n in (3, 6, 9, 12):
-        sc = cloud_scene(1000, sections=n)
-        f = Planner(sc, "numba").fast
-        qc = pose(sc.arm, np.random.default_rng(2))
-        T8, J8 = np.empty((8, 4, 4)), np.empty((8, 6, sc.arm.dof))
-        s8n = BandSensing(sc.arm).s
-        tk = in_kernel(loop_kin, (qc, s8n, f.A, T8, J8), 5000, r)
-        ts = in_kernel(loop_step, (qc, 0.0, np.array([0.0, 0.0, 0.5]), f.A, f.W, f.S, f.C, f.AT, f.ST), 500, r)
-        print(f"| {n} | {sc.arm.dof} | {tk * 1e6:.1f} µs | {ts * 1e6:.1f} µs |")
 
 
 if __name__ == "__main__":

@@ -309,3 +309,17 @@ def test_progress_display_on_a_terminal_only(tmp_path):
     assert "paper-tube [" in shown and "target" in shown
     code, _, err = run_cli("run", "paper-tube", "--backend", "numpy")
     assert code == 0 and err == ""
+
+
+def test_cold_cache_first_run_uses_the_numpy_twin_and_says_so(tmp_path, small_scene):
+    """On a cache not known to be warm, ``run`` plans on the numpy twin and prints one line; with
+    CONTARM_WARMUP=off it starts no background compile (what the default does)."""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "CONTARM_WARMUP": "off"}
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", small_scene, "--json"],
+        capture_output=True, text=True, timeout=600, env=env,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.count("compiling the fast path") == 1 and "numpy twin" in r.stderr
+    assert json.loads(r.stdout)["backend"] == "numpy"
+    assert not list((tmp_path / "cache").glob("*.lock"))

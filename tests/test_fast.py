@@ -186,3 +186,111 @@ def test_recovery_and_failure_paths_equal():
 def test_backend_option_checked():
     with pytest.raises(ValueError, match="backend in"):
         contarm.plan(contarm.example("paper-tube"), backend="gpu")
+
+
+def _dense_clearance(arm, q, obstacles, t, per_section=20_000):
+    """A brute-force reference: the smallest distance over a dense grid of the arc parameter, and
+    a lower bound of the true minimum (the grid value less half the largest arc between samples)."""
+    n = arm.n_sections
+    s = np.linspace(0.0, n, n * per_section + 1)
+    from contarm.world._clearance import distance_along
+
+    f = distance_along(arm, q, obstacles, t, s).min(axis=0) - arm.body_radius
+    h = float(np.max(arm.rest_length + arm.extension[:, 1])) / per_section
+    return float(f.min()), float(f.min()) - 0.5 * h
+
+
+def _clearance_scenes():
+    rng = np.random.default_rng(7)
+    wavy = rng.uniform(-0.1, 0.1, (4000, 2))
+    cloud = np.column_stack([0.03 + 0.005 * np.sin(40 * wavy[:, 0]), wavy[:, 0], 0.2 + 2 * wavy[:, 1]])
+    return {
+        "tube": [Tube.bend()],
+        "narrow tube": [Tube.bend(radius=0.03, entrance=(0.0, 0.0, 0.2))],
+        "sphere": [Sphere(0.05, center=[0.07, 0.0, 0.3])],
+        "moving sphere": [Sphere(0.03, times=[0.0, 2.0], centers=[[0.1, -0.2, 0.3], [0.0, 0.2, 0.4]])],
+        "cloud and sphere": [Points(cloud), Sphere(0.02, center=[-0.05, 0.02, 0.25])],
+    }
+
+
+@pytest.mark.parametrize("scene", list(_clearance_scenes()))
+def test_clearance_guarantee_against_dense_reference(scene):
+    """The compiled clearance is never below the true minimum and at most ACCURACY above it, with
+    and without a warm start, after a jump, and in a batch."""
+    from contarm._fast.control import clearance as fast_clearance
+
+    obs = _clearance_scenes()[scene]
+    sc, P = _backend(obs)
+    fb, arm = P.fast, sc.arm
+    rng = np.random.default_rng(11)
+    hint = np.full(1, -1.0)
+    poses = []
+    q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.2, 0.2, 0.4]
+    for i in range(12):
+        if i % 4 == 3:  # a jump: the warm start comes from a far pose
+            q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.2, 0.2, 0.4]
+        else:  # a small move, as between control steps
+            q = np.clip(q + rng.normal(0, 0.002, arm.dof), arm.lower, arm.upper)
+        poses.append(q)
+    for i, q in enumerate(poses):
+        t = 0.1 * i
+        ref, lower = _dense_clearance(arm, q, obs, t)
+        for h in (hint, np.full(1, -1.0), np.full(1, float(i % 3))):
+            c, s_min, ob = fast_clearance(q, t, fb.A, fb.W, 64, h)
+            assert lower - 1e-12 <= c <= ref + ACCURACY, (scene, i, c, ref)
+            assert 0 <= s_min <= arm.n_sections and 0 <= ob < len(obs)
+            assert abs(fb.clearance(q, t) - ref) <= ACCURACY
+    Q = np.array(poses)
+    many = fb.clearance_many(Q, 0.0)
+    one = [_dense_clearance(arm, q, obs, 0.0) for q in Q]
+    for c, (ref, lower) in zip(many, one, strict=True):
+        assert lower - 1e-12 <= c <= ref + ACCURACY
+
+
+def test_clearance_many_is_a_loop_of_single_calls():
+    sc, P = _backend(_world())
+    fb, arm = P.fast, sc.arm
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(arm.lower, arm.upper, (20, arm.dof)) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
+    fb._hint[0] = -1.0
+    loop = [fb.clearance(q, 0.7) for q in Q]
+    fb._hint[0] = -1.0
+    np.testing.assert_array_equal(fb.clearance_many(Q, 0.7), loop)
+
+
+def test_world_records_have_one_field_per_kind():
+    from contarm._fast import obstacles
+
+    W = obstacles.pack_world(_world(), 0.05)
+    assert W._fields == ("kind", "index", "points", "sphere", "tube")
+    assert [m.NAME for m, _ in obstacles.KINDS] == list(W._fields[2:])
+    assert len({m.KIND for m, _ in obstacles.KINDS}) == len(obstacles.KINDS)
+    np.testing.assert_array_equal(W.kind, [obstacles.tube.KIND, obstacles.sphere.KIND, obstacles.sphere.KIND, 0])
+    np.testing.assert_array_equal(W.index, [0, 0, 1, 0])
+    with pytest.raises(TypeError, match="no compiled geometry"):
+        obstacles.pack_world([object()], 0.05)
+
+
+def test_compile_notice_printed_once_on_compilation_only():
+    import io
+
+    from numba import njit
+
+    from contarm._fast import warm
+
+    from numba.core import event
+
+    buf = io.StringIO()
+    listener = warm.notice_compiles(buf)
+
+    def f(x):
+        return x + 1
+
+    f.__module__ = "contarm._notice_probe"
+    g = njit(f)
+    try:
+        g(1)
+        g(2.0)
+    finally:
+        event.unregister("numba:compile", listener)
+    assert buf.getvalue() == warm.NOTICE + "\n"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -122,12 +123,38 @@ def _run(args) -> int:
         sc = load_scenario(args.scenario)
     except ScenarioError as e:
         return _bad(str(e))
+    backend = args.backend
+    if backend != "numpy":
+        from . import _fast
+
+        if _fast.available():
+            from ._fast import warm
+
+            warm.notice_compiles()
+            how = os.environ.get("CONTARM_WARMUP", "background")
+            if backend == "auto" and how != "inline" and not warm.is_warm():
+                # an empty compile cache: plan this run on the numpy twin while a background
+                # process fills the cache (contarm._fast.warm); later runs are compiled
+                started = how != "off" and warm.start_background_warmup()
+                where = "started in the background" if started else "not started (CONTARM_WARMUP=off)"
+                if how != "off" and not started:
+                    where = "already running in the background"
+                sys.stderr.write(
+                    f"{warm.NOTICE}: {where}; this run uses the numpy twin (the same plan), later runs the "
+                    "compiled path\n"
+                )
+                backend = "numpy"
     bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
     try:
-        res = plan(sc, progress=bar, backend=args.backend)
+        res = plan(sc, progress=bar, backend=backend)
     finally:
         if bar is not None:
             bar.close()
+    if res.settings.get("backend") == "numba" and backend != "numpy":
+        from ._fast import warm
+
+        if not warm.is_warm():
+            warm.mark_warm()
     if args.out:
         write_outputs(res, args.out, sc.arm)
     if args.plot:
@@ -137,7 +164,15 @@ def _run(args) -> int:
     if args.animate:
         from .viz import animate_result
 
-        animate_result(res, sc, args.animate)
+        show = sys.stderr.isatty() and not args.quiet and not args.json
+
+        def frame_done(k, n):
+            sys.stderr.write(f"\rwriting {Path(args.animate).name}: frame {k}/{n}")
+            if k == n:
+                sys.stderr.write("\r" + " " * 60 + "\r")
+            sys.stderr.flush()
+
+        animate_result(res, sc, args.animate, progress=frame_done if show else None)
     if args.html:
         from .viz import write_html
 

@@ -29,7 +29,9 @@ class FastBackend:
 
     Attributes (the records the kernels take): ``A`` the arm (:class:`.kinematics.PackedArm`),
     ``W`` the world (:class:`.obstacles.World`), ``S`` :class:`.records.Sensing`, ``C``
-    :class:`.records.Controller`, ``AT`` :class:`.records.Attractors`, ``ST`` :class:`.records.State`.
+    :class:`.records.Controller`, ``AT`` :class:`.records.Attractors`, ``ST`` :class:`.records.State`;
+    ``B`` all of them in one :class:`.records.Bundle` (a numba structref), which is what the methods
+    pass to the compiled entry points (one pointer to unbox per call).
     """
 
     name = "numba"
@@ -52,7 +54,10 @@ class FastBackend:
         self.C = pack_controller(c, winv)
         self.AT = pack_attractors(scenario.attractors)
         self._nb, self._ns = len(band_s), int(s["sensors_per_band"])
-        self.reset()
+        from .records import make_bundle, new_state
+
+        self.ST = new_state(self._nb, self._ns)
+        self.B = make_bundle(self.A, self.W, self.S, self.C, self.AT, self.ST)
         self._tip_s = np.array([float(arm.n_sections)])
         self._T1 = np.empty((1, 4, 4))
         self._J0 = np.empty((0, 6, arm.dof))
@@ -60,46 +65,45 @@ class FastBackend:
 
     def reset(self) -> None:
         """Forget the state carried between steps (band readings, clearance warm start)."""
-        from .records import new_state
-
-        self.ST = new_state(self._nb, self._ns)
+        for a in self.ST:
+            a[...] = 0
+        self.ST.clear_s[0] = -1.0
 
     def tip(self, q) -> np.ndarray:
-        from .kinematics import kinematics
+        from .control import py_tip
 
-        kinematics(q, self._tip_s, self.A, self._T1, self._J0, False)
+        py_tip(np.ascontiguousarray(q, dtype=np.float64), self.B, self._tip_s, self._T1, self._J0)
         return self._T1[0, :3, 3].copy()
 
     def step(self, q, t, goal):
         """One control step: ``(q_new, n_active, n_saturated)``."""
-        from .control import step
+        from .control import py_step
 
-        return step(q, float(t), np.ascontiguousarray(goal, dtype=np.float64), self.A, self.W, self.S, self.C,
-                    self.AT, self.ST)  # fmt: skip
+        return py_step(np.ascontiguousarray(q, dtype=np.float64), float(t),
+                       np.ascontiguousarray(goal, dtype=np.float64), self.B)  # fmt: skip
 
     def clearance(self, q, t) -> float:
         """Whole-body clearance of pose ``q`` at time ``t`` (m), within 0.05 mm of the true value."""
-        from .control import clearance
+        from .control import py_clearance
 
-        q = np.ascontiguousarray(q, dtype=np.float64)
-        return float(clearance(q, float(t), self.A, self.W, self.C.clearance_samples, self._hint)[0])
+        return py_clearance(np.ascontiguousarray(q, dtype=np.float64), float(t), self.B, self._hint)
 
     def clearance_many(self, Q, t) -> np.ndarray:
         """:meth:`clearance` of every row of ``Q (k, dof)`` at time ``t``: ``(k,)``."""
-        from .control import clearance_many
+        from .control import py_clearance_many
 
         Q = np.ascontiguousarray(np.atleast_2d(Q), dtype=np.float64)
         out = np.empty(len(Q))
-        clearance_many(Q, float(t), self.A, self.W, self.C.clearance_samples, self._hint, out)
+        py_clearance_many(Q, float(t), self.B, self._hint, out)
         return out
 
     def run_inner(self, q, t, target, detour, hist, hs, steps_k, best, resume, K, R, limit):
-        from .control import run_inner
+        from .control import py_run_inner
 
         has = detour is not None
         d = np.zeros(3) if detour is None else np.ascontiguousarray(detour, dtype=np.float64)
-        code, q, t, has, steps_k = run_inner(
+        code, q, t, has, steps_k = py_run_inner(
             q, float(t), np.ascontiguousarray(target, dtype=np.float64), d, has, hist, hs, int(steps_k), best,
-            bool(resume), self.A, self.W, self.S, self.C, self.AT, self.ST, K, R, int(limit),
+            bool(resume), self.B, K, R, int(limit),
         )  # fmt: skip
         return int(code), q, float(t), (d if has else None), int(steps_k)

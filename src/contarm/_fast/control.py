@@ -120,8 +120,8 @@ COARSE = 8
 
 @njit(cache=True)
 def _eval_batch(A, W, t, P, La, aa, ba, s, k, X, D, N, f, fo):
-    """``f[:k]`` the distance of the arm points at ``s[:k]`` to the nearest obstacle, ``fo[:k]``
-    which obstacle (the lowest index among equally near ones)."""
+    """``f[:k]`` the distance of the arm points ``X[:k]`` at ``s[:k]`` to the nearest obstacle,
+    ``fo[:k]`` which obstacle (the lowest index among equally near ones)."""
     for j in range(k):
         X[j, 0], X[j, 1], X[j, 2] = point(A, P, La, aa, ba, s[j])
     for ob in range(W.kind.shape[0]):
@@ -133,21 +133,46 @@ def _eval_batch(A, W, t, P, La, aa, ba, s, k, X, D, N, f, fo):
 
 
 @njit(cache=True)
+def _bound(W, t, fa, fb, xa, xb, h, kappa, thr):
+    """A lower bound of the distance over an arc of the arm ``h`` metres long with curvature
+    ``kappa`` (< 0: unknown) from point ``xa`` (value ``fa``) to ``xb`` (``fb``): the 1-Lipschitz
+    bound ``(fa + fb - h) / 2`` and, when that does not reach ``thr``, the obstacles' bounds over
+    the chord less the arc's sagitta ``kappa h^2 / 8``."""
+    lb = 0.5 * (fa + fb - h)
+    if lb >= thr or kappa < 0.0 or kappa * h > math.pi:
+        return lb
+    cb = np.inf
+    for ob in range(W.kind.shape[0]):
+        c = ob_.chord_bound(W, ob, xa[0], xa[1], xa[2], xb[0], xb[1], xb[2], t)
+        if c < cb:
+            cb = c
+            if cb == -np.inf:
+                return lb
+    return max(lb, cb - 0.125 * kappa * h * h)
+
+
+@njit(cache=True)
 def clearance(q, t, A, W, samples_per_section, hint):
     """contarm.world.clearance, guaranteed within ``ACC`` of the true minimum: returns
     ``(value, s, obstacle)``.
 
-    Branch and bound on the arc parameter.  The distance to the obstacles is 1-Lipschitz in
+    Branch and bound on the arc parameter.  The distance ``f`` to the obstacles is 1-Lipschitz in
     space and a section's neutral axis has arc length ``L`` per unit of ``s`` (``L`` its current
     length, exact for the closed-form model; the largest section length for the modal series), so
-    between two points ``h`` metres of arc apart it cannot dip below ``(f_a + f_b - h) / 2``.  A
-    grid of ``COARSE`` intervals per section is evaluated, then every interval whose bound is below
-    the best value found less ``ACC`` is halved (all of them at once, in order along the arm),
-    until none is left: whole sections far from every obstacle drop out at the first grid, and the
-    search ends when the intervals are ``2 ACC`` long.  ``hint (1,)`` is a warm start: the previous
-    pose's minimiser (-1: none), evaluated with four neighbours first so that the bound prunes
-    from the start; it is updated.  The result does not depend on ``samples_per_section`` (kept
-    for the twin's signature) except through the warm start, within ``ACC``.
+    on an interval ``h`` metres of arc long it cannot dip below ``(f_a + f_b - h) / 2``.  For the
+    closed-form model the section is a circular arc of curvature ``kappa = phi / L``, which stays
+    within ``kappa h^2 / 8`` (its sagitta) of the chord between the interval's ends; the obstacle
+    kinds bound their distance over a straight segment (:func:`.obstacles.chord_bound`: exactly
+    for a sphere, by concavity inside a tube), which gives a second bound: that is what makes an
+    arm running along a wall, or up a tube's centerline, cheap to certify.
+
+    A grid of ``COARSE`` intervals per section is evaluated, then every interval whose bound is
+    below the best value found less ``ACC`` is halved (all of them at once, in order along the
+    arm), until none is left: whole sections far from every obstacle drop out at the first grid.
+    ``hint (1,)`` is a warm start: the previous pose's minimiser (-1: none), evaluated with four
+    neighbours first so that the bounds prune from the start; it is updated.  The result does not
+    depend on ``samples_per_section`` (kept for the twin's signature); the warm start can change
+    it only within ``ACC``.
     """
     nob = W.kind.shape[0]
     if nob == 0:
@@ -156,17 +181,17 @@ def clearance(q, t, A, W, samples_per_section, hint):
     P = np.empty((n, 4, 4))
     La, aa, ba = np.empty(n), np.empty(n), np.empty(n)
     base_frames(q, A, P, La, aa, ba)
+    exact = A.model == 0
     Ls = np.empty(n)  # arc length per unit s, a bound on |dx/ds|
+    kap = np.empty(n)  # curvature (exact model), -1: unknown
     for i in range(n):
-        Ls[i] = La[i] if A.model == 0 else A.seg_len_max
+        Ls[i] = La[i] if exact else A.seg_len_max
+        kap[i] = math.sqrt(aa[i] * aa[i] + ba[i] * ba[i]) / La[i] if exact else -1.0
     m0 = n * COARSE + 1
-    cap = 2 * m0 + 16
-    X = np.empty((cap, 3))
-    D = np.empty(cap)
-    N = np.empty((cap, 3))
-    f = np.empty(cap)
+    cap = 3 * m0 + 16
+    X, N = np.empty((cap, 3)), np.empty((cap, 3))
+    D, f, sv = np.empty(cap), np.empty(cap), np.empty(cap)
     fo = np.empty(cap, dtype=np.int64)
-    sv = np.empty(cap)
     best_v, best_s, best_k = np.inf, 0.0, 0
     # warm start
     if hint[0] >= 0.0:
@@ -184,26 +209,30 @@ def clearance(q, t, A, W, samples_per_section, hint):
     for j in range(m0):
         if f[j] < best_v:
             best_v, best_s, best_k = f[j], sv[j], fo[j]
-    # live intervals: [a, b] with values fa, fb and arc length h
-    ia = np.empty(cap)
-    ib = np.empty(cap)
-    fa = np.empty(cap)
-    fb = np.empty(cap)
-    hh = np.empty(cap)
+    # live intervals [a, b]: end values fa, fb, end points xa, xb, section
+    ia, ib, fa, fb = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
+    xa, xb = np.empty((cap, 3)), np.empty((cap, 3))
+    isec = np.empty(cap, dtype=np.int64)
+    thr = best_v - ACC
     nl = 0
     for j in range(m0 - 1):
-        h = Ls[j // COARSE] / COARSE
-        if 0.5 * (f[j] + f[j + 1] - h) < best_v - ACC:
-            ia[nl], ib[nl], fa[nl], fb[nl], hh[nl] = sv[j], sv[j + 1], f[j], f[j + 1], h
+        i = j // COARSE
+        if _bound(W, t, f[j], f[j + 1], X[j], X[j + 1], Ls[i] / COARSE, kap[i], thr) < thr:
+            ia[nl], ib[nl], fa[nl], fb[nl], isec[nl] = sv[j], sv[j + 1], f[j], f[j + 1], i
+            xa[nl], xb[nl] = X[j], X[j + 1]
             nl += 1
     while nl > 0:
         if 3 * nl > cap:  # grow every buffer (the children are written behind the parents)
             cap = 6 * nl
             X, N = np.empty((cap, 3)), np.empty((cap, 3))
-            D, f, fo, sv = np.empty(cap), np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap)
-            ia2, ib2, fa2, fb2, hh2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
-            ia2[:nl], ib2[:nl], fa2[:nl], fb2[:nl], hh2[:nl] = ia[:nl], ib[:nl], fa[:nl], fb[:nl], hh[:nl]
-            ia, ib, fa, fb, hh = ia2, ib2, fa2, fb2, hh2
+            D, f, sv = np.empty(cap), np.empty(cap), np.empty(cap)
+            fo = np.empty(cap, dtype=np.int64)
+            ia2, ib2, fa2, fb2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
+            xa2, xb2 = np.empty((cap, 3)), np.empty((cap, 3))
+            isec2 = np.empty(cap, dtype=np.int64)
+            ia2[:nl], ib2[:nl], fa2[:nl], fb2[:nl] = ia[:nl], ib[:nl], fa[:nl], fb[:nl]
+            xa2[:nl], xb2[:nl], isec2[:nl] = xa[:nl], xb[:nl], isec[:nl]
+            ia, ib, fa, fb, xa, xb, isec = ia2, ib2, fa2, fb2, xa2, xb2, isec2
         for r in range(nl):
             sv[r] = 0.5 * (ia[r] + ib[r])
         _eval_batch(A, W, t, P, La, aa, ba, sv, nl, X, D, N, f, fo)
@@ -212,21 +241,23 @@ def clearance(q, t, A, W, samples_per_section, hint):
                 best_v, best_s, best_k = f[r], sv[r], fo[r]
         # the halves that may still hold a value ACC below the best, in order: written behind
         # the parents (at most two per parent), then moved down
-        c = 0
         thr = best_v - ACC
-        n_old = nl
-        base = cap - 2 * n_old
-        for r in range(n_old):
-            h2 = 0.5 * hh[r]
-            a, b, m, fam, fbm, fm = ia[r], ib[r], sv[r], fa[r], fb[r], f[r]
-            if 0.5 * (fam + fm - h2) < thr:
-                ia[base + c], ib[base + c], fa[base + c], fb[base + c], hh[base + c] = a, m, fam, fm, h2
+        base = cap - 2 * nl
+        c = 0
+        for r in range(nl):
+            i = isec[r]
+            h = 0.5 * Ls[i] * (ib[r] - ia[r])
+            if _bound(W, t, fa[r], f[r], xa[r], X[r], h, kap[i], thr) < thr:
+                ia[base + c], ib[base + c], fa[base + c], fb[base + c] = ia[r], sv[r], fa[r], f[r]
+                xa[base + c], xb[base + c], isec[base + c] = xa[r], X[r], i
                 c += 1
-            if 0.5 * (fm + fbm - h2) < thr:
-                ia[base + c], ib[base + c], fa[base + c], fb[base + c], hh[base + c] = m, b, fm, fbm, h2
+            if _bound(W, t, f[r], fb[r], X[r], xb[r], h, kap[i], thr) < thr:
+                ia[base + c], ib[base + c], fa[base + c], fb[base + c] = sv[r], ib[r], f[r], fb[r]
+                xa[base + c], xb[base + c], isec[base + c] = X[r], xb[r], i
                 c += 1
         for r in range(c):
-            ia[r], ib[r], fa[r], fb[r], hh[r] = ia[base + r], ib[base + r], fa[base + r], fb[base + r], hh[base + r]
+            ia[r], ib[r], fa[r], fb[r] = ia[base + r], ib[base + r], fa[base + r], fb[base + r]
+            xa[r], xb[r], isec[r] = xa[base + r], xb[base + r], isec[base + r]
         nl = c
     hint[0] = best_s
     return best_v - A.body_radius, best_s, best_k
@@ -477,7 +508,41 @@ def pinv_w(Am, winv, lam):
     M = AW @ Am.T
     for i in range(rows):
         M[i, i] += lam * lam
-    return np.linalg.solve(M, AW).T.copy()
+    return _solve(M, AW).T.copy()
+
+
+@njit(cache=True)
+def _solve(M, B):
+    """``M^-1 B`` by Gaussian elimination with partial pivoting (``M (n, n)`` is overwritten):
+    what np.linalg.solve computes, without numba's LAPACK bindings and their compile time."""
+    n, k = M.shape[0], B.shape[1]
+    X = B.copy()
+    for c in range(n):
+        p = c
+        big = abs(M[c, c])
+        for r in range(c + 1, n):
+            if abs(M[r, c]) > big:
+                p, big = r, abs(M[r, c])
+        if p != c:
+            for j in range(n):
+                M[c, j], M[p, j] = M[p, j], M[c, j]
+            for j in range(k):
+                X[c, j], X[p, j] = X[p, j], X[c, j]
+        piv = M[c, c]
+        for r in range(c + 1, n):
+            f = M[r, c] / piv
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    M[r, j] -= f * M[c, j]
+                for j in range(k):
+                    X[r, j] -= f * X[c, j]
+    for c in range(n - 1, -1, -1):
+        for j in range(k):
+            acc = X[c, j]
+            for r in range(c + 1, n):
+                acc -= M[c, r] * X[r, j]
+            X[c, j] = acc / M[c, c]
+    return X
 
 
 @njit(cache=True)
@@ -777,3 +842,31 @@ def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume,
         Kc[row] = clearance(q, t, A, W, C.clearance_samples, ST.clear_s)[0]
         Ka[row] = nact
         Ks[row] = nsat
+
+
+# ------------------------------------------------------------------ entry points from Python
+# (they take the :class:`.records.Bundle`: one pointer to unbox per call)
+@njit(cache=True)
+def py_tip(q, B, s, T1, J0):
+    kinematics(q, s, B.A, T1, J0, False)
+
+
+@njit(cache=True)
+def py_step(q, t, goal, B):
+    return step(q, t, goal, B.A, B.W, B.S, B.C, B.AT, B.ST)
+
+
+@njit(cache=True)
+def py_clearance(q, t, B, hint):
+    return clearance(q, t, B.A, B.W, B.C.clearance_samples, hint)[0]
+
+
+@njit(cache=True)
+def py_clearance_many(Q, t, B, hint, out):
+    clearance_many(Q, t, B.A, B.W, B.C.clearance_samples, hint, out)
+
+
+@njit(cache=True)
+def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B, K, R, limit):
+    return run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B.A, B.W, B.S, B.C, B.AT,
+                     B.ST, K, R, limit)  # fmt: skip

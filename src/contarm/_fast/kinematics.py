@@ -99,6 +99,15 @@ def terms(u, model, coef):
 
 
 @njit(cache=True)
+def terms_sf(u, model, coef):
+    """S and F alone (what a point needs), as :func:`terms` computes them."""
+    if model == 1 or math.sqrt(u) < SWITCH:
+        return _horner(coef[0], _nterms(coef[0]), u), _horner(coef[1], _nterms(coef[1]), u)
+    x = math.sqrt(u)
+    return math.sin(x) / x, (1.0 - math.cos(x)) / (x * x)
+
+
+@njit(cache=True)
 def curve_parameters(q, L0, r):
     """``(L, a, b)`` of every section, shapes (N,) (contarm.kinematics.curve_parameters)."""
     n = L0.shape[0]
@@ -409,7 +418,7 @@ def point(arm, P, La, aa, ba, s):
     xi = s - i
     a, b, L = aa[i], ba[i], La[i]
     u = xi * xi * (a * a + b * b)
-    S, F, _dS, _dF = terms(u, arm.model, arm.coef)
+    S, F = terms_sf(u, arm.model, arm.coef)
     Lxi = L * xi
     x0 = Lxi * F * xi * a
     x1 = Lxi * F * xi * b
@@ -418,6 +427,27 @@ def point(arm, P, La, aa, ba, s):
         P[i, 0, 0] * x0 + P[i, 0, 1] * x1 + P[i, 0, 2] * x2 + P[i, 0, 3],
         P[i, 1, 0] * x0 + P[i, 1, 1] * x1 + P[i, 1, 2] * x2 + P[i, 1, 3],
         P[i, 2, 0] * x0 + P[i, 2, 1] * x1 + P[i, 2, 2] * x2 + P[i, 2, 3],
+    )
+
+
+@njit(cache=True)
+def point_tangent(arm, P, La, aa, ba, i, xi):
+    """Point and derivative ``dx/ds`` on section ``i`` (0-based) at ``xi``, from
+    :func:`base_frames`: ``(x, y, z, dx, dy, dz)``; ``|dx/ds|`` is the section's length."""
+    a, b, L = aa[i], ba[i], La[i]
+    xa, xb = xi * a, xi * b
+    u = xi * xi * (a * a + b * b)
+    S, F = terms_sf(u, arm.model, arm.coef)
+    Lxi = L * xi
+    x0, x1, x2 = Lxi * F * xa, Lxi * F * xb, Lxi * S
+    t0, t1, t2 = L * S * xa, L * S * xb, L * (1.0 - F * (xa * xa + xb * xb))
+    return (
+        P[i, 0, 0] * x0 + P[i, 0, 1] * x1 + P[i, 0, 2] * x2 + P[i, 0, 3],
+        P[i, 1, 0] * x0 + P[i, 1, 1] * x1 + P[i, 1, 2] * x2 + P[i, 1, 3],
+        P[i, 2, 0] * x0 + P[i, 2, 1] * x1 + P[i, 2, 2] * x2 + P[i, 2, 3],
+        P[i, 0, 0] * t0 + P[i, 0, 1] * t1 + P[i, 0, 2] * t2,
+        P[i, 1, 0] * t0 + P[i, 1, 1] * t1 + P[i, 1, 2] * t2,
+        P[i, 2, 0] * t0 + P[i, 2, 1] * t1 + P[i, 2, 2] * t2,
     )
 
 

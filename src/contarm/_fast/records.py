@@ -86,3 +86,29 @@ def new_state(nb: int, nsens: int) -> State:
         prev_v=np.zeros((nb, nsens)),
         clear_s=np.full(1, -1.0),
     )
+
+
+# ---------------------------------------------------------------- the bundle passed from Python
+# A numba structref holding every record of a run: Python calls the entry kernels with it, so
+# that numba unboxes one pointer instead of typing some sixty arrays in nested tuples on every
+# call (measured: ~2 us per call instead of 25-150 us for the namedtuples, 7 us for plain tuples).
+from numba import njit, types  # noqa: E402
+from numba.experimental import structref  # noqa: E402
+
+
+@structref.register
+class BundleType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class Bundle(structref.StructRefProxy):
+    """``A`` arm, ``W`` world, ``S`` sensing, ``C`` controller, ``AT`` attractors, ``ST`` state."""
+
+
+structref.define_proxy(Bundle, BundleType, ["A", "W", "S", "C", "AT", "ST"])
+
+
+@njit(cache=True)
+def make_bundle(A, W, S, C, AT, ST):
+    return Bundle(A, W, S, C, AT, ST)

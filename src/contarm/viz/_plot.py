@@ -114,8 +114,11 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     return path
 
 
-def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> Path:
-    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles."""
+def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi: int = 80, progress=None) -> Path:
+    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles.
+
+    The static obstacles are drawn once; each frame only moves the arm, the tip path and the
+    moving spheres.  ``progress(frame, n_frames)`` is called after each frame when given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -132,24 +135,37 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> P
     tg = np.asarray(scenario.targets)
     bbs = [arm.position(result.q[i], s) for i in idx]
     allpts = np.concatenate([*bbs, tg, *[ob.rings for ob in scenario.obstacles if hasattr(ob, "rings")]])
+    static = [ob for ob in scenario.obstacles if not getattr(ob, "moving", False)]
+    moving = [ob for ob in scenario.obstacles if getattr(ob, "moving", False)]
+    _draw_obstacles(ax, static, 0.0)
+    ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
+    (tip_line,) = ax.plot([], [], [], color="k", lw=0.8)
+    (arm_line,) = ax.plot([], [], [], color="tab:purple", lw=4)
+    _set_equal_3d(ax, allpts)
+    title = ax.set_title("")
+    shown = []
 
     def draw(j):
-        ax.cla()
         i = idx[j]
-        _draw_obstacles(ax, scenario.obstacles, float(result.t[i]))
-        ax.plot(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2], color="k", lw=0.8)
-        ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
+        for a in shown:
+            a.remove()
+        shown.clear()
+        if moving:
+            before = set(ax.collections)
+            _draw_obstacles(ax, moving, float(result.t[i]))
+            shown.extend(a for a in ax.collections if a not in before)
+        tip_line.set_data_3d(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2])
         b = bbs[j]
-        ax.plot(b[:, 0], b[:, 1], b[:, 2], color="tab:purple", lw=4)
-        _set_equal_3d(ax, allpts)
-        ax.set_title(f"{result.scenario}  t = {result.t[i]:.2f} s")
+        arm_line.set_data_3d(b[:, 0], b[:, 1], b[:, 2])
+        title.set_text(f"{result.scenario}  t = {result.t[i]:.2f} s")
         return []
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    cb = None if progress is None else (lambda k, n: progress(k + 1, n))
     if path.suffix.lower() == ".gif":
-        anim.save(tmp, writer=PillowWriter(fps=fps))
+        anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi, progress_callback=cb)
     else:
         from matplotlib.animation import FFMpegWriter
 
@@ -159,7 +175,7 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15) -> P
             matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
         except ImportError:
             pass
-        anim.save(tmp, writer=FFMpegWriter(fps=fps))
+        anim.save(tmp, writer=FFMpegWriter(fps=fps), dpi=dpi, progress_callback=cb)
     plt.close(fig)
     tmp.replace(path)
     return path

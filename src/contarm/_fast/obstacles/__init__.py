@@ -16,14 +16,19 @@ Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`) defines
   guarantee rests on it);
 * ``read_bands(rec, T, t, rng, psi, half, out)``: lowers the band readings ``out (nb, nsens)``
   by what the sensors of the bands with frames ``T (nb, 4, 4)`` see of every obstacle of the kind;
-* ``velocity(rec, i, t, out)``: the obstacle's velocity ``(3,)``.
+* ``velocity(rec, i, t, out)``: the obstacle's velocity ``(3,)``;
+* ``chord_bound(rec, i, a0, a1, a2, b0, b1, b2, t)``: a lower bound of the distance over the
+  straight segment from ``a`` to ``b``, or ``-inf`` when the kind has none (always a safe
+  answer): the clearance prunes with it (a short arc of the arm lies within its sagitta of its
+  chord).
 
 Adding a kind (a triangle mesh, say), with no index shifts anywhere:
 
-1. write ``_fast/obstacles/mesh.py`` with the four names above (``KIND = 3``, ``NAME = "mesh"``),
+1. write ``_fast/obstacles/mesh.py`` with the names above (``KIND = 3``, ``NAME = "mesh"``),
    its kernels taking the record (or the plain arrays it holds);
 2. register it here: import it, add it to ``KINDS`` with the Python obstacle class it packs, and
-   add one ``elif`` for it in :func:`distance`, :func:`velocity` and :func:`read_bands`.
+   add one ``elif`` for it in :func:`distance`, :func:`velocity` and :func:`chord_bound`, and one
+   call in :func:`read_bands`.
 
 Nothing else changes: the sensing, clearance and control kernels only call the three dispatchers.
 """
@@ -94,3 +99,16 @@ def read_bands(W, T, t, rng, psi, half, out):
     points.read_bands(W.points, T, t, rng, psi, half, out)
     sphere.read_bands(W.sphere, T, t, rng, psi, half, out)
     tube.read_bands(W.tube, T, t, rng, psi, half, out)
+
+
+@njit(cache=True)
+def chord_bound(W, ob, a0, a1, a2, b0, b1, b2, t):
+    """A lower bound of obstacle ``ob``'s distance over the straight segment ``ab`` (-inf: none)."""
+    k, i = W.kind[ob], W.index[ob]
+    if k == tube.KIND:
+        return tube.chord_bound(W.tube, i, a0, a1, a2, b0, b1, b2, t)
+    elif k == sphere.KIND:
+        return sphere.chord_bound(W.sphere, i, a0, a1, a2, b0, b1, b2, t)
+    elif k == points.KIND:
+        return points.chord_bound(W.points, i, a0, a1, a2, b0, b1, b2, t)
+    return -np.inf

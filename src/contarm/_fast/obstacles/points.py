@@ -245,3 +245,9 @@ def read_bands(P, T, t, rng, psi, half, out):
 @njit(cache=True)
 def velocity(P, i, t, out):
     out[:] = 0.0
+
+
+@njit(cache=True)
+def chord_bound(P, i, a0, a1, a2, b0, b1, b2, t):
+    """No cheap bound over a segment for a point set: -inf."""
+    return -np.inf

@@ -127,3 +127,17 @@ def read_bands(S, T, t, rng, psi, half, out):
                             d = dd
                 if d <= rng and d < out[b, j]:
                     out[b, j] = d
+
+
+@njit(cache=True)
+def chord_bound(S, i, a0, a1, a2, b0, b1, b2, t):
+    """The smallest distance over the straight segment from ``a`` to ``b``: the distance from the
+    centre to the segment less the radius (exact)."""
+    c = np.empty(3)
+    center(S, i, t, c)
+    d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
+    e0, e1, e2 = c[0] - a0, c[1] - a1, c[2] - a2
+    dd = d0 * d0 + d1 * d1 + d2 * d2
+    w = 0.0 if dd == 0.0 else min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0)
+    f0, f1, f2 = e0 - w * d0, e1 - w * d1, e2 - w * d2
+    return math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - S.radius[i]
