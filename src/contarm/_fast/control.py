@@ -133,22 +133,28 @@ def _eval_batch(A, W, t, P, La, aa, ba, s, k, X, D, N, f, fo):
 
 
 @njit(cache=True)
-def _bound(W, t, fa, fb, xa, xb, h, kappa, thr):
-    """A lower bound of the distance over an arc of the arm ``h`` metres long with curvature
-    ``kappa`` (< 0: unknown) from point ``xa`` (value ``fa``) to ``xb`` (``fb``): the 1-Lipschitz
-    bound ``(fa + fb - h) / 2`` and, when that does not reach ``thr``, the obstacles' bounds over
-    the chord less the arc's sagitta ``kappa h^2 / 8``."""
-    lb = 0.5 * (fa + fb - h)
-    if lb >= thr or kappa < 0.0 or kappa * h > math.pi:
-        return lb
-    cb = np.inf
+def _prune(W, t, ia, ib, fa, fb, xa, xb, isec, c0, c, Ls, kap, thr, cb, cbo):
+    """Keep, of the candidate intervals ``c0:c`` (moved down to ``0:``), those whose lower bound
+    is below ``thr``: the 1-Lipschitz bound was checked when they were made; here the obstacles'
+    bounds over each interval's chord less the arc's sagitta ``kappa h^2 / 8`` (closed-form model,
+    ``kappa h <= pi``), one batch per obstacle.  Returns how many are kept."""
+    k = c - c0
+    cb[:k] = np.inf
     for ob in range(W.kind.shape[0]):
-        c = ob_.chord_bound(W, ob, xa[0], xa[1], xa[2], xb[0], xb[1], xb[2], t)
-        if c < cb:
-            cb = c
-            if cb == -np.inf:
-                return lb
-    return max(lb, cb - 0.125 * kappa * h * h)
+        ob_.chord_bounds(W, ob, xa[c0:c], xb[c0:c], t, cbo[:k])
+        for j in range(k):
+            if cbo[j] < cb[j]:
+                cb[j] = cbo[j]
+    n = 0
+    for j in range(k):
+        r = c0 + j
+        i = isec[r]
+        h = Ls[i] * (ib[r] - ia[r])
+        if kap[i] >= 0.0 and kap[i] * h <= math.pi and cb[j] - 0.125 * kap[i] * h * h >= thr:
+            continue
+        ia[n], ib[n], fa[n], fb[n], xa[n], xb[n], isec[n] = ia[r], ib[r], fa[r], fb[r], xa[r], xb[r], i
+        n += 1
+    return n
 
 
 @njit(cache=True)
@@ -162,7 +168,7 @@ def clearance(q, t, A, W, samples_per_section, hint):
     on an interval ``h`` metres of arc long it cannot dip below ``(f_a + f_b - h) / 2``.  For the
     closed-form model the section is a circular arc of curvature ``kappa = phi / L``, which stays
     within ``kappa h^2 / 8`` (its sagitta) of the chord between the interval's ends; the obstacle
-    kinds bound their distance over a straight segment (:func:`.obstacles.chord_bound`: exactly
+    kinds bound their distance over a straight segment (:func:`.obstacles.chord_bounds`: exactly
     for a sphere, by concavity inside a tube), which gives a second bound: that is what makes an
     arm running along a wall, or up a tube's centerline, cheap to certify.
 
@@ -209,23 +215,26 @@ def clearance(q, t, A, W, samples_per_section, hint):
     for j in range(m0):
         if f[j] < best_v:
             best_v, best_s, best_k = f[j], sv[j], fo[j]
-    # live intervals [a, b]: end values fa, fb, end points xa, xb, section
+    # live intervals [a, b]: end values fa, fb, end points xa, xb, section; the candidates of
+    # each round are made behind the live ones (at most two per live one), then pruned down
     ia, ib, fa, fb = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
     xa, xb = np.empty((cap, 3)), np.empty((cap, 3))
     isec = np.empty(cap, dtype=np.int64)
+    cb, cbo = np.empty(cap), np.empty(cap)
     thr = best_v - ACC
-    nl = 0
+    c = 0
     for j in range(m0 - 1):
         i = j // COARSE
-        if _bound(W, t, f[j], f[j + 1], X[j], X[j + 1], Ls[i] / COARSE, kap[i], thr) < thr:
-            ia[nl], ib[nl], fa[nl], fb[nl], isec[nl] = sv[j], sv[j + 1], f[j], f[j + 1], i
-            xa[nl], xb[nl] = X[j], X[j + 1]
-            nl += 1
+        if 0.5 * (f[j] + f[j + 1] - Ls[i] / COARSE) < thr:
+            ia[c], ib[c], fa[c], fb[c], isec[c] = sv[j], sv[j + 1], f[j], f[j + 1], i
+            xa[c], xb[c] = X[j], X[j + 1]
+            c += 1
+    nl = _prune(W, t, ia, ib, fa, fb, xa, xb, isec, 0, c, Ls, kap, thr, cb, cbo)
     while nl > 0:
-        if 3 * nl > cap:  # grow every buffer (the children are written behind the parents)
+        if 3 * nl > cap:  # grow every buffer
             cap = 6 * nl
             X, N = np.empty((cap, 3)), np.empty((cap, 3))
-            D, f, sv = np.empty(cap), np.empty(cap), np.empty(cap)
+            D, f, sv, cb, cbo = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
             fo = np.empty(cap, dtype=np.int64)
             ia2, ib2, fa2, fb2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
             xa2, xb2 = np.empty((cap, 3)), np.empty((cap, 3))
@@ -239,26 +248,19 @@ def clearance(q, t, A, W, samples_per_section, hint):
         for r in range(nl):
             if f[r] < best_v:
                 best_v, best_s, best_k = f[r], sv[r], fo[r]
-        # the halves that may still hold a value ACC below the best, in order: written behind
-        # the parents (at most two per parent), then moved down
         thr = best_v - ACC
-        base = cap - 2 * nl
-        c = 0
+        base = nl
+        c = base
         for r in range(nl):
             i = isec[r]
             h = 0.5 * Ls[i] * (ib[r] - ia[r])
-            if _bound(W, t, fa[r], f[r], xa[r], X[r], h, kap[i], thr) < thr:
-                ia[base + c], ib[base + c], fa[base + c], fb[base + c] = ia[r], sv[r], fa[r], f[r]
-                xa[base + c], xb[base + c], isec[base + c] = xa[r], X[r], i
+            if 0.5 * (fa[r] + f[r] - h) < thr:
+                ia[c], ib[c], fa[c], fb[c], xa[c], xb[c], isec[c] = ia[r], sv[r], fa[r], f[r], xa[r], X[r], i
                 c += 1
-            if _bound(W, t, f[r], fb[r], X[r], xb[r], h, kap[i], thr) < thr:
-                ia[base + c], ib[base + c], fa[base + c], fb[base + c] = sv[r], ib[r], f[r], fb[r]
-                xa[base + c], xb[base + c], isec[base + c] = X[r], xb[r], i
+            if 0.5 * (f[r] + fb[r] - h) < thr:
+                ia[c], ib[c], fa[c], fb[c], xa[c], xb[c], isec[c] = sv[r], ib[r], f[r], fb[r], X[r], xb[r], i
                 c += 1
-        for r in range(c):
-            ia[r], ib[r], fa[r], fb[r] = ia[base + r], ib[base + r], fa[base + r], fb[base + r]
-            xa[r], xb[r], isec[r] = xa[base + r], xb[base + r], isec[base + r]
-        nl = c
+        nl = _prune(W, t, ia, ib, fa, fb, xa, xb, isec, base, c, Ls, kap, thr, cb, cbo)
     hint[0] = best_s
     return best_v - A.body_radius, best_s, best_k
 

@@ -11,23 +11,29 @@ Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`) defines
 * ``KIND`` (its code), ``NAME`` (its field in :class:`World`), its record (a namedtuple of arrays,
   the layout written down in the module docstring) and ``pack(obstacles, sensing_range)``, which
   packs the world's obstacles of that kind, in order, into the record;
+* the kernels below, each taking the world ``W`` and ``i``, the obstacle's position among those
+  of its kind, and reading its own record as ``W.<NAME>`` inside (``U = W.tube``);
 * ``distance(rec, i, x, t, d_out, n_out)``: distances ``(m,)`` and away-directions ``(m, 3)`` of
   points ``x (m, 3)`` to obstacle ``i`` of the kind, 1-Lipschitz in space (the clearance's
   guarantee rests on it);
 * ``read_bands(rec, T, t, rng, psi, half, out)``: lowers the band readings ``out (nb, nsens)``
   by what the sensors of the bands with frames ``T (nb, 4, 4)`` see of every obstacle of the kind;
 * ``velocity(rec, i, t, out)``: the obstacle's velocity ``(3,)``;
-* ``chord_bound(rec, i, a0, a1, a2, b0, b1, b2, t)``: a lower bound of the distance over the
-  straight segment from ``a`` to ``b``, or ``-inf`` when the kind has none (always a safe
-  answer): the clearance prunes with it (a short arc of the arm lies within its sagitta of its
-  chord).
+* ``chord_bounds(rec, i, XA, XB, t, out)``: ``out[j]`` a lower bound of the distance over the
+  straight segment from ``XA[j]`` to ``XB[j]`` (``(k, 3)`` each), or ``-inf`` when the kind has
+  none (always a safe answer): the clearance prunes with it (a short arc of the arm lies within
+  its sagitta of its chord).
+
+The kernels take the whole world and work on batches of points (one call per batch): taking a
+kind's record out of the world and passing it to a function costs about a microsecond in numba
+(it takes a reference to each of its arrays), reading it inside the function costs nothing.
 
 Adding a kind (a triangle mesh, say), with no index shifts anywhere:
 
 1. write ``_fast/obstacles/mesh.py`` with the names above (``KIND = 3``, ``NAME = "mesh"``),
    its kernels taking the record (or the plain arrays it holds);
 2. register it here: import it, add it to ``KINDS`` with the Python obstacle class it packs, and
-   add one ``elif`` for it in :func:`distance`, :func:`velocity` and :func:`chord_bound`, and one
+   add one ``elif`` for it in :func:`distance`, :func:`velocity` and :func:`chord_bounds`, and one
    call in :func:`read_bands`.
 
 Nothing else changes: the sensing, clearance and control kernels only call the three dispatchers.
@@ -74,11 +80,11 @@ def distance(W, ob, x, t, d_out, n_out):
     obstacle ``ob`` (scenario order)."""
     k, i = W.kind[ob], W.index[ob]
     if k == points.KIND:
-        points.distance(W.points, i, x, t, d_out, n_out)
+        points.distance(W, i, x, t, d_out, n_out)
     elif k == sphere.KIND:
-        sphere.distance(W.sphere, i, x, t, d_out, n_out)
+        sphere.distance(W, i, x, t, d_out, n_out)
     elif k == tube.KIND:
-        tube.distance(W.tube, i, x, t, d_out, n_out)
+        tube.distance(W, i, x, t, d_out, n_out)
 
 
 @njit(cache=True)
@@ -86,29 +92,31 @@ def velocity(W, ob, t, out):
     """Velocity ``(3,)`` of obstacle ``ob`` at time ``t``."""
     k, i = W.kind[ob], W.index[ob]
     if k == sphere.KIND:
-        sphere.velocity(W.sphere, i, t, out)
+        sphere.velocity(W, i, t, out)
     elif k == points.KIND:
-        points.velocity(W.points, i, t, out)
+        points.velocity(W, i, t, out)
     else:
-        tube.velocity(W.tube, i, t, out)
+        tube.velocity(W, i, t, out)
 
 
 @njit(cache=True)
 def read_bands(W, T, t, rng, psi, half, out):
     """Band readings of every obstacle: lowers ``out (nb, nsens)`` (start it at ``inf``)."""
-    points.read_bands(W.points, T, t, rng, psi, half, out)
-    sphere.read_bands(W.sphere, T, t, rng, psi, half, out)
-    tube.read_bands(W.tube, T, t, rng, psi, half, out)
+    points.read_bands(W, T, t, rng, psi, half, out)
+    sphere.read_bands(W, T, t, rng, psi, half, out)
+    tube.read_bands(W, T, t, rng, psi, half, out)
 
 
 @njit(cache=True)
-def chord_bound(W, ob, a0, a1, a2, b0, b1, b2, t):
-    """A lower bound of obstacle ``ob``'s distance over the straight segment ``ab`` (-inf: none)."""
+def chord_bounds(W, ob, XA, XB, t, out):
+    """``out[j]``: a lower bound of obstacle ``ob``'s distance over the straight segment from
+    ``XA[j]`` to ``XB[j]`` (-inf: none)."""
     k, i = W.kind[ob], W.index[ob]
     if k == tube.KIND:
-        return tube.chord_bound(W.tube, i, a0, a1, a2, b0, b1, b2, t)
+        tube.chord_bounds(W, i, XA, XB, t, out)
     elif k == sphere.KIND:
-        return sphere.chord_bound(W.sphere, i, a0, a1, a2, b0, b1, b2, t)
+        sphere.chord_bounds(W, i, XA, XB, t, out)
     elif k == points.KIND:
-        return points.chord_bound(W.points, i, a0, a1, a2, b0, b1, b2, t)
-    return -np.inf
+        points.chord_bounds(W, i, XA, XB, t, out)
+    else:
+        out[:] = -np.inf

@@ -142,9 +142,10 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
 
 
 @njit(cache=True)
-def nearest(P, st, x0, x1, x2):
-    """Nearest point of set ``st`` to ``x`` through its KD-tree: (distance, point index into
-    ``P.pts``); equally near points go to the lowest index."""
+def nearest(W, st, x0, x1, x2):
+    """Nearest point of cloud ``st`` to ``x`` through its KD-tree: (distance, point index into
+    ``W.points.pts``); equally near points go to the lowest index."""
+    P = W.points
     pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
     stack = np.empty(128, dtype=np.int64)
     sp = 1
@@ -176,11 +177,12 @@ def nearest(P, st, x0, x1, x2):
 
 
 @njit(cache=True)
-def distance(P, i, x, t, d_out, n_out):
+def distance(W, i, x, t, d_out, n_out):
     """Distances ``d_out (m,)`` and away-directions ``n_out (m, 3)`` of ``x (m, 3)`` to set ``i``."""
+    P = W.points
     pts = P.pts
     for p in range(x.shape[0]):
-        d, q = nearest(P, i, x[p, 0], x[p, 1], x[p, 2])
+        d, q = nearest(W, i, x[p, 0], x[p, 1], x[p, 2])
         d_out[p] = d
         if d > 0:
             for k in range(3):
@@ -218,7 +220,13 @@ def see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
 
 
 @njit(cache=True)
-def read_bands(P, T, t, rng, psi, half, out):
+def read_bands(W, T, t, rng, psi, half, out):
+    """The band readings of the point clouds (:func:`read_sets`)."""
+    read_sets(W.points, T, t, rng, psi, half, out)
+
+
+@njit(cache=True)
+def read_sets(P, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by every point of every set within ``rng`` of a
     band centre ``T[b, :3, 3]`` (through the grids)."""
     pts, origin, hh, dims, coff, start, idx = P.pts, P.g_origin, P.g_h, P.g_dims, P.g_cell_off, P.g_start, P.g_idx
@@ -243,11 +251,11 @@ def read_bands(P, T, t, rng, psi, half, out):
 
 
 @njit(cache=True)
-def velocity(P, i, t, out):
+def velocity(W, i, t, out):
     out[:] = 0.0
 
 
 @njit(cache=True)
-def chord_bound(P, i, a0, a1, a2, b0, b1, b2, t):
+def chord_bounds(W, i, XA, XB, t, out):
     """No cheap bound over a segment for a point set: -inf."""
-    return -np.inf
+    out[:] = -np.inf

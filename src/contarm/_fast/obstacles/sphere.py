@@ -36,7 +36,8 @@ def pack(obstacles, sensing_range: float) -> Spheres:
 
 
 @njit(cache=True)
-def center(S, i, t, out):
+def center(W, i, t, out):
+    S = W.sphere
     times, centers, nk = S.times, S.centers, S.nk[i]
     if nk == 1 or t <= times[i, 0]:
         out[:] = centers[i, 0]
@@ -53,7 +54,8 @@ def center(S, i, t, out):
 
 
 @njit(cache=True)
-def velocity(S, i, t, out):
+def velocity(W, i, t, out):
+    S = W.sphere
     times, centers, nk = S.times, S.centers, S.nk[i]
     out[:] = 0.0
     if nk == 1 or t < times[i, 0] or t >= times[i, nk - 1]:
@@ -66,10 +68,11 @@ def velocity(S, i, t, out):
 
 
 @njit(cache=True)
-def distance(S, i, x, t, d_out, n_out):
+def distance(W, i, x, t, d_out, n_out):
     """Signed distances ``d_out (m,)`` (negative inside) and away-directions ``n_out (m, 3)``."""
+    S = W.sphere
     c = np.empty(3)
-    center(S, i, t, c)
+    center(W, i, t, c)
     R = S.radius[i]
     for p in range(x.shape[0]):
         v0, v1, v2 = x[p, 0] - c[0], x[p, 1] - c[1], x[p, 2] - c[2]
@@ -82,14 +85,15 @@ def distance(S, i, x, t, d_out, n_out):
 
 
 @njit(cache=True)
-def read_bands(S, T, t, rng, psi, half, out):
+def read_bands(W, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by the exact readings of every sphere
     (contarm.world.Sphere.sector_distances)."""
+    S = W.sphere
     ns = psi.shape[0]
     c = np.empty(3)
     for i in range(S.radius.shape[0]):
         R = S.radius[i]
-        center(S, i, t, c)
+        center(W, i, t, c)
         for b in range(T.shape[0]):
             p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
             g0, g1, g2 = c[0] - p0, c[1] - p1, c[2] - p2
@@ -130,14 +134,18 @@ def read_bands(S, T, t, rng, psi, half, out):
 
 
 @njit(cache=True)
-def chord_bound(S, i, a0, a1, a2, b0, b1, b2, t):
-    """The smallest distance over the straight segment from ``a`` to ``b``: the distance from the
-    centre to the segment less the radius (exact)."""
+def chord_bounds(W, i, XA, XB, t, out):
+    """``out[j]``: the smallest distance over the straight segment from ``XA[j]`` to ``XB[j]``:
+    the distance from the centre to the segment less the radius (exact)."""
+    S = W.sphere
     c = np.empty(3)
-    center(S, i, t, c)
-    d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
-    e0, e1, e2 = c[0] - a0, c[1] - a1, c[2] - a2
-    dd = d0 * d0 + d1 * d1 + d2 * d2
-    w = 0.0 if dd == 0.0 else min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0)
-    f0, f1, f2 = e0 - w * d0, e1 - w * d1, e2 - w * d2
-    return math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - S.radius[i]
+    center(W, i, t, c)
+    R = S.radius[i]
+    for j in range(XA.shape[0]):
+        a0, a1, a2 = XA[j, 0], XA[j, 1], XA[j, 2]
+        d0, d1, d2 = XB[j, 0] - a0, XB[j, 1] - a1, XB[j, 2] - a2
+        e0, e1, e2 = c[0] - a0, c[1] - a1, c[2] - a2
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        w = 0.0 if dd == 0.0 else min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0)
+        f0, f1, f2 = e0 - w * d0, e1 - w * d1, e2 - w * d2
+        out[j] = math.sqrt(f0 * f0 + f1 * f1 + f2 * f2) - R

@@ -62,11 +62,12 @@ def pack(obstacles, sensing_range: float) -> Tubes:
 
 
 @njit(cache=True)
-def nearest_segment(U, i, x0, x1, x2, hint):
+def nearest_segment(W, i, x0, x1, x2, hint):
     """The segment of tube ``i`` nearest to ``x``: ``(squared distance, segment, raw projection
     parameter)``; the first of equally near ones.  Segment ``hint`` is tried first (points usually
     come in order along the arm), then every group of segments whose bounding sphere could hold a
     nearer one."""
+    U = W.tube
     a, seg, len2, gc, gr, gk = U.a, U.seg, U.len2, U.gc, U.gr, U.gk
     k0 = U.off[i]
     ga0, ga1 = U.goff[i], U.goff[i + 1]
@@ -92,16 +93,17 @@ def nearest_segment(U, i, x0, x1, x2, hint):
 
 
 @njit(cache=True)
-def distance(U, i, x, t, d_out, n_out):
+def distance(W, i, x, t, d_out, n_out):
     """Unsigned distances ``d_out (m,)`` of ``x (m, 3)`` to the wall of tube ``i`` (to the rim
     circle beyond an open end) and away-directions ``n_out (m, 3)``."""
+    U = W.tube
     a, seg, len2, tan, perp, R = U.a, U.seg, U.len2, U.tan, U.perp, U.radius[i]
     k0, k1 = U.off[i], U.off[i + 1]
     last = k1 - 1
     hint = k0
     for p in range(x.shape[0]):
         x0, x1, x2 = x[p, 0], x[p, 1], x[p, 2]
-        best, bk, braw = nearest_segment(U, i, x0, x1, x2, hint)
+        best, bk, braw = nearest_segment(W, i, x0, x1, x2, hint)
         hint = bk
         w = min(max(braw, 0.0), 1.0)
         sl = math.sqrt(len2[bk])
@@ -145,18 +147,19 @@ def distance(U, i, x, t, d_out, n_out):
 
 
 @njit(cache=True)
-def read_bands(U, T, t, rng, psi, half, out):
+def read_bands(W, T, t, rng, psi, half, out):
     """The sensors see the wall rings (the paper's model), not the swept wall."""
-    points.read_bands(U.rings, T, t, rng, psi, half, out)
+    points.read_sets(W.tube.rings, T, t, rng, psi, half, out)
 
 
 @njit(cache=True)
-def velocity(U, i, t, out):
+def velocity(W, i, t, out):
     out[:] = 0.0
 
 
 @njit(cache=True)
-def _seg_dist(U, k, x0, x1, x2):
+def _seg_dist(W, k, x0, x1, x2):
+    U = W.tube
     a, seg = U.a, U.seg
     r0, r1, r2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
     w = min(max((r0 * seg[k, 0] + r1 * seg[k, 1] + r2 * seg[k, 2]) / U.len2[k], 0.0), 1.0)
@@ -165,27 +168,41 @@ def _seg_dist(U, k, x0, x1, x2):
 
 
 @njit(cache=True)
-def chord_bound(U, i, a0, a1, a2, b0, b1, b2, t):
-    """A lower bound of the distance to the wall of tube ``i`` over the straight segment from
-    ``a`` to ``b``, or -inf.
+def chord_bounds(W, i, XA, XB, t, out):
+    """``out[j]``: a lower bound of the distance to the wall of tube ``i`` over the straight
+    segment from ``XA[j]`` to ``XB[j]``, or -inf.
 
     Inside the tube and in front of both end planes the distance is ``R - min_k dist_k``
     (``dist_k`` the distance to centerline segment ``k``), which is at least ``R - dist_k`` for
     any one ``k``; ``dist_k`` is convex, so along a straight segment ``R - dist_k`` is concave and
-    smallest at an end.  With ``k`` the segment nearest to the middle of ``ab``: the bound is
+    smallest at an end.  With ``k`` the segment nearest to the middle of the segment, the bound is
     ``min(R - dist_k(a), R - dist_k(b))`` when that is positive (then the whole segment is inside)
     and both ends are in front of both end planes (linear along it)."""
+    U = W.tube
     k0, last = U.off[i], U.off[i + 1] - 1
     a, seg, tan, R = U.a, U.seg, U.tan, U.radius[i]
-    for x0, x1, x2 in ((a0, a1, a2), (b0, b1, b2)):
-        e_in = (x0 - a[k0, 0]) * tan[k0, 0] + (x1 - a[k0, 1]) * tan[k0, 1] + (x2 - a[k0, 2]) * tan[k0, 2]
-        e_out = (
-            (a[last, 0] + seg[last, 0] - x0) * tan[last, 0]
-            + (a[last, 1] + seg[last, 1] - x1) * tan[last, 1]
-            + (a[last, 2] + seg[last, 2] - x2) * tan[last, 2]
-        )
-        if e_in <= 0.0 or e_out <= 0.0:
-            return -np.inf
-    k = nearest_segment(U, i, 0.5 * (a0 + b0), 0.5 * (a1 + b1), 0.5 * (a2 + b2), k0)[1]
-    lb = min(R - _seg_dist(U, k, a0, a1, a2), R - _seg_dist(U, k, b0, b1, b2))
-    return lb if lb > 0.0 else -np.inf
+    hint = k0
+    for j in range(XA.shape[0]):
+        out[j] = -np.inf
+        ok = True
+        for e in range(2):
+            if e == 0:
+                x0, x1, x2 = XA[j, 0], XA[j, 1], XA[j, 2]
+            else:
+                x0, x1, x2 = XB[j, 0], XB[j, 1], XB[j, 2]
+            e_in = (x0 - a[k0, 0]) * tan[k0, 0] + (x1 - a[k0, 1]) * tan[k0, 1] + (x2 - a[k0, 2]) * tan[k0, 2]
+            e_out = (
+                (a[last, 0] + seg[last, 0] - x0) * tan[last, 0]
+                + (a[last, 1] + seg[last, 1] - x1) * tan[last, 1]
+                + (a[last, 2] + seg[last, 2] - x2) * tan[last, 2]
+            )
+            if e_in <= 0.0 or e_out <= 0.0:
+                ok = False
+        if not ok:
+            continue
+        m0, m1, m2 = 0.5 * (XA[j, 0] + XB[j, 0]), 0.5 * (XA[j, 1] + XB[j, 1]), 0.5 * (XA[j, 2] + XB[j, 2])
+        k = nearest_segment(W, i, m0, m1, m2, hint)[1]
+        hint = k
+        lb = min(R - _seg_dist(W, k, XA[j, 0], XA[j, 1], XA[j, 2]), R - _seg_dist(W, k, XB[j, 0], XB[j, 1], XB[j, 2]))
+        if lb > 0.0:
+            out[j] = lb
