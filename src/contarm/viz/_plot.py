@@ -118,7 +118,8 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
     """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles.
 
     The static obstacles are drawn once; each frame only moves the arm, the tip path and the
-    moving spheres.  ``progress(frame, n_frames)`` is called after each frame when given."""
+    moving spheres; the 3-D axes are off (drawing them took ~70 ms a frame, the scene ~6 ms).
+    ``progress(frame, n_frames)`` is called after each frame when given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -142,6 +143,7 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
     (tip_line,) = ax.plot([], [], [], color="k", lw=0.8)
     (arm_line,) = ax.plot([], [], [], color="tab:purple", lw=4)
     _set_equal_3d(ax, allpts)
+    ax.set_axis_off()  # the 3-D axes (panes, ticks, labels) cost ~90 % of each frame's drawing
     title = ax.set_title("")
     shown = []
 
