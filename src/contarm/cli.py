@@ -249,13 +249,40 @@ def _run(args) -> int:
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):
             sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")
+    backend = args.backend
+    if backend != "numpy":
+        from . import _fast
+
+        if _fast.available():
+            from ._fast import warm
+
+            warm.notice_compiles()
+            how = os.environ.get("CONTARM_WARMUP", "background")
+            if backend == "auto" and how != "inline" and not warm.is_warm():
+                # an empty compile cache: plan this run on the numpy twin while a background
+                # process fills the cache (contarm._fast.warm); later runs are compiled
+                started = how != "off" and warm.start_background_warmup()
+                where = "started in the background" if started else "not started (CONTARM_WARMUP=off)"
+                if how != "off" and not started:
+                    where = "already running in the background"
+                if not args.quiet:
+                    sys.stderr.write(
+                        f"{warm.NOTICE}: {where}; this run uses the numpy twin (the same plan), later runs the "
+                        "compiled path\n"
+                    )
+                backend = "numpy"
     tty = sys.stderr.isatty() and not args.quiet and not args.json
     bar = _Progress(sc.name) if tty else None
     try:
-        res = plan(sc, progress=bar, backend=args.backend)
+        res = plan(sc, progress=bar, backend=backend)
     finally:
         if bar is not None:
             bar.close()
+    if res.settings.get("backend") == "numba" and backend != "numpy":
+        from ._fast import warm
+
+        if not warm.is_warm():
+            warm.mark_warm()
     with OutputSet() as staged:
         if out is not None:
             write_outputs(res, staged.folder(out), sc.arm)

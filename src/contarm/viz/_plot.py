@@ -157,9 +157,12 @@ def mp4_available() -> bool:
     return writers.is_available("ffmpeg")
 
 
-def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, progress=None) -> Path:
-    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles;
-    ``progress(frame, n_frames)`` is called as each frame is written, when given."""
+def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi: int = 80, progress=None) -> Path:
+    """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles.
+
+    The static obstacles are drawn once; each frame only moves the arm, the tip path and the
+    moving spheres; the 3-D axes are off (drawing them took ~70 ms a frame, the scene ~6 ms).
+    ``progress(frame, n_frames)`` is called after each frame when given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -179,20 +182,33 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, prog
         [*bbs, tg, *[ob.rings for ob in scenario.obstacles if hasattr(ob, "rings")]]
         + [ob.vertices for ob in scenario.obstacles if getattr(ob, "kind", "") == "mesh"]
     )
+    static = [ob for ob in scenario.obstacles if not getattr(ob, "moving", False)]
+    moving = [ob for ob in scenario.obstacles if getattr(ob, "moving", False)]
+    _draw_obstacles(ax, static, 0.0, max_faces=2500)
+    _legend_proxies(ax, scenario.obstacles)
+    if any(getattr(ob, "kind", "") in ("mesh", "tube") for ob in scenario.obstacles):
+        ax.legend(loc="upper left", fontsize=6)
+    ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
+    (tip_line,) = ax.plot([], [], [], color="k", lw=0.8)
+    (arm_line,) = ax.plot([], [], [], color="tab:purple", lw=4)
+    _set_equal_3d(ax, allpts)
+    ax.set_axis_off()  # the 3-D axes (panes, ticks, labels) cost ~90 % of each frame's drawing
+    title = ax.set_title("")
+    shown = []
 
     def draw(j):
-        ax.cla()
         i = idx[j]
-        _draw_obstacles(ax, scenario.obstacles, float(result.t[i]), max_faces=2500)
-        _legend_proxies(ax, scenario.obstacles)
-        ax.plot(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2], color="k", lw=0.8)
-        ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
+        for a in shown:
+            a.remove()
+        shown.clear()
+        if moving:
+            before = set(ax.collections)
+            _draw_obstacles(ax, moving, float(result.t[i]))
+            shown.extend(a for a in ax.collections if a not in before)
+        tip_line.set_data_3d(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2])
         b = bbs[j]
-        ax.plot(b[:, 0], b[:, 1], b[:, 2], color="tab:purple", lw=4)
-        _set_equal_3d(ax, allpts)
-        ax.set_title(f"{result.scenario}  t = {result.t[i]:.2f} s")
-        if any(getattr(ob, "kind", "") in ("mesh", "tube") for ob in scenario.obstacles):
-            ax.legend(loc="upper left", fontsize=6)
+        arm_line.set_data_3d(b[:, 0], b[:, 1], b[:, 2])
+        title.set_text(f"{result.scenario}  t = {result.t[i]:.2f} s")
         return []
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
@@ -201,13 +217,13 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, prog
         with OutputSet() as out:
             tmp = out.file(path)
             if path.suffix.lower() == ".gif":
-                anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=cb)
+                anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi, progress_callback=cb)
             else:
                 from matplotlib.animation import FFMpegWriter
 
                 if not mp4_available():
                     raise RuntimeError("writing .mp4 needs ffmpeg (pip install imageio-ffmpeg)")
-                anim.save(tmp, writer=FFMpegWriter(fps=fps), progress_callback=cb)
+                anim.save(tmp, writer=FFMpegWriter(fps=fps), dpi=dpi, progress_callback=cb)
     finally:
         plt.close(fig)
     return path
