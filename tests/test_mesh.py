@@ -376,7 +376,8 @@ def test_varying_tube_reduces_to_constant():
 
 def test_varying_tube_compiled_equal():
     pytest.importorskip("numba")
-    from contarm._fast.world import obstacle_distance, pack_world
+    from contarm._fast.obstacles import distance as obstacle_distance
+    from contarm._fast.obstacles import pack_world
 
     T = _varying_tube()
     W = pack_world([T, Tube.bend(radius=0.06)], 0.05)
@@ -491,12 +492,12 @@ def test_varying_tube_compiled_sensing_and_clearance_equal():
     seen = 0
     for _ in range(20):
         q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
-        assert abs(fast_clearance(q, 0.0, fb.A, fb.W, 64)[0] - clearance(arm, q, obs).value) <= ACCURACY
+        assert abs(fast_clearance(q, 0.0, fb.A, fb.W, 64, np.full(1, -1.0))[0] - clearance(arm, q, obs).value) <= ACCURACY
         r_np = bands.readings(arm, q, 0.0, obs)
         np.testing.assert_allclose(band_readings(arm.transform(q, bands.s), 0.0, fb.W, fb.S), r_np, atol=1e-12)
         seen += np.isfinite(r_np).sum()
         det = ideal.sense(arm, q, 0.0, obs)
-        s_nb, d_nb, u_nb, _, _ = ideal_detections(q, 0.0, fb.A, fb.W, fb.S[:6] + (32, 0.02))
+        s_nb, d_nb, u_nb, _, _ = ideal_detections(q, 0.0, fb.A, fb.W, fb.S._replace(samples_per_section=32, merge=0.02))
         np.testing.assert_allclose(s_nb, det.s, atol=1e-12)
         np.testing.assert_allclose(d_nb, det.distance, atol=1e-12)
         np.testing.assert_allclose(u_nb, det.direction, atol=1e-9)
