@@ -148,7 +148,8 @@ def test_run_writes_outputs_that_agree_with_the_result(tmp_path, small_scene):
         "message",
     ):
         assert key in summary
-    res = contarm.plan(load_scenario(small_scene))
+    # the run's own backend: a first run on an empty compile cache plans on the numpy twin
+    res = contarm.plan(load_scenario(small_scene), backend=summary["backend"])
     assert summary["steps"] == res.steps and summary["reached"] == 3 and summary["success"] is True
     with open(out / "trajectory.csv") as f:
         rows = list(csv.reader(f))
