@@ -24,6 +24,18 @@ cloud
 moving
     The same kind of line, and 1-3 spheres (radius 2-3.5 cm) crossing the obstacle-free body at
     random times (20-80 % of the run), points (s in 1-2.8) and speeds (0.05-0.2 m/s).
+traps
+    Obstacles across the reactive path (:func:`_traps`): a plate (disk, radius 4-7 cm) 5-7 cm
+    above the resting tip, tilted up to 0.3 rad, with the target 1.5-3 cm above its centre; a
+    wall (disk, radius 7-9 cm) 5-7 cm beside the tip with the target 1.5-3 cm behind it; a dome
+    (a hemispherical shell, radius 6-7.5 cm) over the tip, or a concave cup (the dome with a
+    cylindrical skirt 1-3 cm long), with the target 1.5-3 cm above its top; a narrow tube (inner
+    radius 3.5-5.4 cm) bent once (30-70 deg) or twice (an S, 20-40 deg each way) with 4 targets
+    on its centerline.  Surfaces are point sets 7 mm apart (no gap a body can pass with
+    r_s = 5 mm: the centre of a grid cell is 4.95 mm from its corners), clearance with 16 samples
+    per section (the same 0.05 mm accuracy, half the cost of 64).  A trap scene is *feasible*
+    when the global planner solves it (``planning.mode: global``, :func:`solved_globally`), not
+    by obstacle-free tracking; its start pose is clear as for the others.
 """
 
 from __future__ import annotations
@@ -34,7 +46,9 @@ import numpy as np
 
 from ..scenarios import Scenario, example_dict
 
-FAMILIES = ("tube", "spheres", "cloud", "moving")
+FAMILIES = ("tube", "spheres", "cloud", "moving", "traps")
+TRAP_KINDS = ("plate", "wall", "dome", "cup", "tube", "s-tube")
+TRAP_SPACING = 0.007  # m between the points of a trap's surface
 MAX_TRIES = 20
 R_C = 0.025
 
@@ -182,7 +196,121 @@ def _moving(rng, seed):
     return d, free
 
 
-_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving}
+def _frame(n):
+    n = np.asarray(n, dtype=float)
+    n = n / np.linalg.norm(n)
+    a = np.cross(n, [1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.cross(n, [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    return n, a, np.cross(n, a)
+
+
+def disk_points(center, radius: float, normal, h: float = TRAP_SPACING) -> np.ndarray:
+    """Points ``h`` apart on a square grid over a disk (a plate or a wall)."""
+    _, a, b = _frame(normal)
+    g = np.arange(-radius, radius + 1e-12, h)
+    U, V = np.meshgrid(g, g)
+    m = U**2 + V**2 <= radius**2
+    return np.asarray(center, dtype=float) + U[m][:, None] * a + V[m][:, None] * b
+
+
+def dome_points(center, radius: float, axis, skirt: float = 0.0, h: float = TRAP_SPACING) -> np.ndarray:
+    """A hemispherical shell about ``axis`` (its open side toward ``-axis``), about ``h`` apart,
+    and a cylindrical skirt of length ``skirt`` below its rim (a concave cup)."""
+    from ..world._obstacles import fibonacci_sphere
+
+    n, a, b = _frame(axis)
+    f = fibonacci_sphere(int(np.ceil(4 * np.pi * radius**2 / h**2)))
+    f = f[f[:, 2] >= 0]
+    pts = [f[:, :1] * a + f[:, 1:2] * b + f[:, 2:] * n]
+    if skirt > 0:
+        z = -np.arange(h, skirt + 1e-12, h)
+        ang = np.arange(0.0, 2 * np.pi, h / radius)
+        Z, A = np.meshgrid(z, ang)
+        pts.append(np.cos(A).reshape(-1, 1) * a + np.sin(A).reshape(-1, 1) * b + (Z.reshape(-1, 1) / radius) * n)
+    return np.asarray(center, dtype=float) + radius * np.vstack(pts)
+
+
+def _s_tube(rng, entrance, radius):
+    """A tube bent twice, the second bend back the other way (an S)."""
+    from ..world import Tube
+
+    az = rng.uniform(0, 2 * np.pi)
+    u = np.array([np.cos(az), np.sin(az), 0.0])
+    t = np.array([0.0, 0.0, 1.0])
+    pts = [np.asarray(entrance, dtype=float)]
+    p = pts[0] + 0.03 * t
+    pts.append(p)
+    for sign in (1.0, -1.0):
+        R, A = rng.uniform(0.12, 0.2), rng.uniform(np.radians(20), np.radians(40))
+        side = sign * u - np.dot(sign * u, t) * t
+        side /= np.linalg.norm(side)
+        for g in np.linspace(0, A, 16)[1:]:
+            pts.append(p + R * (np.sin(g) * t + (1 - np.cos(g)) * side))
+        t = np.cos(A) * t + np.sin(A) * side
+        p = pts[-1]
+    return Tube(np.array(pts), radius)
+
+
+def solved_globally(d: dict):
+    """Plan ``d`` with ``planning.mode: global``: the feasibility of a trap scene."""
+    from ..planning import plan
+
+    g = copy.deepcopy(d)
+    g["planning"] = dict(g.get("planning", {}), mode="global")
+    return plan(Scenario.from_dict(g))
+
+
+def _traps(rng, seed):
+    from ..world import Tube
+
+    kind = TRAP_KINDS[int(rng.integers(len(TRAP_KINDS)))]
+    tip = np.array([0.0, 0.0, 0.45])  # the resting tip
+    lean = rng.normal(size=3) * np.array([1.0, 1.0, 0.0])
+    lean /= np.linalg.norm(lean)
+    if kind == "plate":
+        n = np.array([0.0, 0.0, 1.0]) + np.tan(rng.uniform(0.0, 0.3)) * lean
+        n /= np.linalg.norm(n)
+        c = tip + rng.uniform(0.05, 0.07) * np.array([0.0, 0.0, 1.0])
+        obs = [disk_points(c, rng.uniform(0.04, 0.07), n)]
+        targets = [c + rng.uniform(0.015, 0.03) * n]
+    elif kind == "wall":
+        c = tip + rng.uniform(0.05, 0.07) * lean - np.array([0.0, 0.0, rng.uniform(0.0, 0.05)])
+        obs = [disk_points(c, rng.uniform(0.07, 0.09), lean)]
+        targets = [c + rng.uniform(0.015, 0.03) * lean]
+    elif kind in ("dome", "cup"):
+        r = rng.uniform(0.06, 0.075)
+        axis = np.array([0.0, 0.0, 1.0]) + np.tan(rng.uniform(0.0, 0.2)) * lean
+        axis /= np.linalg.norm(axis)
+        skirt = rng.uniform(0.01, 0.03) if kind == "cup" else 0.0
+        obs = [dome_points(tip, r, axis, skirt)]
+        targets = [tip + (r + rng.uniform(0.015, 0.03)) * axis]
+    else:
+        radius = rng.uniform(0.035, 0.054)
+        entrance = tip + np.array([rng.uniform(-0.005, 0.005), rng.uniform(-0.005, 0.005), 0.0])
+        if kind == "tube":
+            az = rng.uniform(0, 2 * np.pi)
+            tube = Tube.bend(
+                radius=radius, bend_radius=rng.uniform(0.15, 0.25), bend_angle=rng.uniform(np.pi / 6, 7 * np.pi / 18),
+                straight=rng.uniform(0.0, 0.05), entrance=entrance, toward=(np.cos(az), np.sin(az), 0.0),
+            )  # fmt: skip
+        else:
+            tube = _s_tube(rng, entrance, radius)
+        targets = tube.point_at(np.arange(1, 5) / 4 * tube.length)
+        obs = [tube]
+    d = _base(f"traps-{seed}", targets)
+    d["description"] = f"trap: {kind}"
+    d["controller"] = dict(d.get("controller", {}), clearance_samples=16)
+    if isinstance(obs[0], Tube):
+        d["obstacles"] = [
+            {"type": "tube", "centerline": np.round(obs[0].centerline, 9).tolist(), "radius": float(round(radius, 9)),
+             "ring_spacing": 0.03927, "ring_points": 8}
+        ]  # fmt: skip
+    else:
+        d["obstacles"] = [{"type": "points", "points": np.round(obs[0], 6).tolist()}]
+    return d, None
+
+
+_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving, "traps": _traps}
 
 
 def _nonempty(o: dict) -> bool:
@@ -199,12 +327,18 @@ def start_clear(d: dict) -> bool:
 
 def generate(family: str, seed: int) -> dict:
     """A feasible scenario dict of ``family`` for ``seed`` (raises if none in ``MAX_TRIES`` draws):
-    the arm tracks every target with no obstacles, and its start pose is clear (:func:`start_clear`)."""
+    the arm tracks every target with no obstacles (traps: the global planner solves the scene), and
+    its start pose is clear (:func:`start_clear`)."""
     if family not in _GEN:
         raise ValueError(f"Expected a family in {FAMILIES}, got {family!r}")
     rng = np.random.default_rng([FAMILIES.index(family), int(seed)])
     for _ in range(MAX_TRIES):
         d, free = _GEN[family](rng, seed)
+        if family == "traps":
+            ok = bool(d["obstacles"]) and start_clear(d) and solved_globally(d).success
+            if ok:
+                return d
+            continue
         if free is None:
             ok, free = feasible(d)
         else:

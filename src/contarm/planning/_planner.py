@@ -30,11 +30,19 @@ the tip (restart ``r`` turns that side by ``r * 90`` degrees about the target
 direction), and from the pose reached there the target is tracked again.  After
 ``max_restarts`` restarts, or ``max_steps_per_target`` steps, the target is
 given up: the run ends at the pose closest to it and reports that distance.
+
+Hybrid planning (``planning.mode``, :mod:`._hybrid`): in mode ``hybrid`` (the default), when a
+target is given up (restarts used up, or the step limit), or at its first stall with
+``trigger: stall``, a global joint-space plan (OMPL) is made from the current pose and tracked; the
+reactive loop then resumes at the plan's goal pose.  In mode ``global`` every target is planned
+first.  At most ``MAX_GLOBAL_PER_TARGET`` global segments per target.  Scenes where nothing is
+given up run exactly as in mode ``reactive``.
 """
 
 from __future__ import annotations
 
 import time
+import warnings
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -47,6 +55,7 @@ from ..world._clearance import grid_refine
 from ._laws import saturate_limits, solve_tasks
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
+MAX_GLOBAL_PER_TARGET = 2
 
 
 def default_weights(arm) -> np.ndarray:
@@ -65,8 +74,13 @@ class PlanResult:
         Number of sensed obstacle tasks acting at each step.
     saturated : (K,) int
         Number of joints held at a limit at each step.
+    tracked : (K,) bool
+        Steps made while following a global path (hybrid / global planning).
     events : list of dict
-        ``{"step", "t", "kind": "reached" | "restart" | "failed", "target", ...}``.
+        ``{"step", "t", "kind": "reached" | "restart" | "global-plan" | "failed", "target", ...}``
+        (``global-plan``: ``found``, ``time``, ``length`` (m, bound metric), ``goals``, ``checks``).
+    global_plans, planning_time
+        Global plans made, and their wall time (s, goal poses and motion checks included).
     """
 
     scenario: str
@@ -88,6 +102,9 @@ class PlanResult:
     message: str
     step_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
     settings: dict[str, Any] = field(default_factory=dict)
+    global_plans: int = 0
+    planning_time: float = 0.0
+    tracked: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
     @property
     def success(self) -> bool:
@@ -117,6 +134,8 @@ class PlanResult:
             "restarts": int(self.restarts),
             "message": self.message,
             "closest_distance": float(self.closest_distance),
+            "global_plans": int(self.global_plans),
+            "planning_time": float(self.planning_time),
             **self.settings,
         }
 
@@ -124,7 +143,7 @@ class PlanResult:
 class Planner:
     """Runs one scenario; holds the per-run state that the steps share."""
 
-    def __init__(self, scenario, backend: str = "auto") -> None:
+    def __init__(self, scenario, backend: str = "auto", log_ompl: bool = False) -> None:
         self.sc = scenario
         self.arm = arm = scenario.arm
         c, s = scenario.controller, scenario.sensing
@@ -157,6 +176,67 @@ class Planner:
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
         self.fast = _fast.FastBackend(scenario, self.winv) if backend != "numpy" and _fast.available() else None
         self.backend = "numba" if self.fast is not None else "numpy"
+        self._init_planning(log_ompl)
+
+    # ------------------------------------------------------- global planning
+    def _init_planning(self, log_ompl: bool) -> None:
+        from ..scenarios import PLANNING_DEFAULTS
+
+        self.planning = dict(PLANNING_DEFAULTS)
+        self.planning.update(getattr(self.sc, "planning", None) or {})
+        self.mode = self.planning["mode"]
+        self.global_plans = self.global_attempts = 0
+        self.planning_time = 0.0
+        self._globals_k = 0
+        self._tracked: list[int] = []
+        self._jsp = None
+        if self.mode == "reactive":
+            return
+        from ._global import OmplMissing, ompl_available, set_ompl_log
+
+        if not ompl_available():
+            if self.mode == "global":
+                raise OmplMissing()
+            warnings.warn(
+                "OMPL is not installed (pip install 'contarm[plan]'): planning mode 'hybrid' runs the reactive "
+                "loop alone",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            self.mode = "reactive"
+            return
+        set_ompl_log(log_ompl)
+
+    def joint_space_planner(self):
+        """The OMPL adapter for this scenario (:class:`._global.JointSpacePlanner`), made once."""
+        if self._jsp is None:
+            from ._global import JointSpacePlanner
+
+            p = self.planning
+            self._jsp = JointSpacePlanner(
+                self.arm, self._clearance, p["margin"], self.c["collision_distance"], p["planner"], p["simplify"]
+            )
+        return self._jsp
+
+    def _global_first(self) -> bool:
+        """Hybrid with ``trigger: stall``: a stalled target is planned before any restart."""
+        return self.mode == "hybrid" and self.planning["trigger"] == "stall" and self._globals_k < MAX_GLOBAL_PER_TARGET
+
+    def _global_due(self, failed: bool) -> bool:
+        if self.mode == "reactive" or self._globals_k >= MAX_GLOBAL_PER_TARGET:
+            return False
+        return failed or (self.mode == "global" and self._globals_k == 0)
+
+    def _global_segment(self, k, target, q, t, row0):
+        """A global segment from row ``row0``; its events carry their step numbers."""
+        from ._hybrid import global_segment
+
+        self._globals_k += 1
+        seg = global_segment(self, k, target, q, t)
+        for ev in seg.events:
+            ev["step"] = row0 + int(round((ev["t"] - t) / self.c["dt"]))
+        self._tracked.extend(range(row0 + 1, row0 + 1 + len(seg)))
+        return seg
 
     # the per-step work, on either path
     def _tip(self, q):
@@ -304,6 +384,7 @@ class Planner:
         for k, target in enumerate(targets):
             steps_k = 0
             restarts_k = 0
+            self._globals_k = 0
             detour = None
             hist: deque[float] = deque(maxlen=c["stall_window"])
             best = (np.inf, len(rows_q) - 1)
@@ -329,7 +410,7 @@ class Planner:
                     hist.clear()
                     stalled = False
                 if stalled:
-                    if c["recovery"] and restarts_k < c["max_restarts"]:
+                    if c["recovery"] and restarts_k < c["max_restarts"] and not self._global_first():
                         restarts_k += 1
                         restarts_total += 1
                         detour = self._detour(q, t, target, restarts_k)
@@ -344,6 +425,28 @@ class Planner:
                 if not failed and steps_k >= c["max_steps_per_target"]:
                     failed = True
                     message = f"target {k} not reached in {steps_k} steps, closest {best[0]:.4f} m"
+                if self._global_due(failed):
+                    seg = self._global_segment(k, target, q, t, len(rows_q) - 1)
+                    events.extend(seg.events)
+                    for i in range(len(seg)):
+                        rows_q.append(seg.q[i])
+                        rows_t.append(seg.t[i])
+                        rows_target.append(k)
+                        rows_tip.append(seg.tip[i])
+                        rows_clear.append(seg.clear[i])
+                        rows_active.append(seg.active[i])
+                        rows_sat.append(0)
+                        d_i = float(np.linalg.norm(seg.tip[i] - target))
+                        if d_i < best[0]:
+                            best = (d_i, len(rows_q) - 1)
+                    if len(seg):
+                        q, t = seg.q[-1], seg.t[-1]
+                    if seg.ok:
+                        failed, message, detour, steps_k = False, "", None, 0
+                        hist.clear()
+                        continue
+                    failed = True
+                    message = f"{seg.message}, closest {best[0]:.4f} m"
                 if failed:
                     # end at the pose closest to the target
                     keep = best[1] + 1
@@ -389,6 +492,9 @@ class Planner:
         if collided:
             i = int(np.argmin(clear_arr))
             message += f"; collision: clearance {clear_arr[i]:.4f} m at step {i}"
+        tracked = np.zeros(len(T), dtype=bool)
+        rows = np.array([i for i in self._tracked if i < len(T)], dtype=int)
+        tracked[rows] = True
         return PlanResult(
             scenario=sc.name,
             joint_names=self.arm.joint_names,
@@ -413,7 +519,11 @@ class Planner:
                 "sensing": sc.sensing["mode"],
                 "avoidance": bool(c["avoidance"]),
                 "backend": self.backend,
+                "planning": self.mode,
             },
+            global_plans=self.global_plans,
+            planning_time=self.planning_time,
+            tracked=tracked,
         )
 
     def _run_fast(self, progress=None, timing: bool = False) -> PlanResult:
@@ -445,11 +555,24 @@ class Planner:
         step_times: list[float] = []
         for k, target in enumerate(targets):
             steps_k = restarts_k = 0
+            self._globals_k = 0
             detour = None
             hist = np.zeros(c["stall_window"])
             hs = np.zeros(2, dtype=np.int64)
             best = np.array([np.inf, float(R[0])])
             resume = False
+            d0 = float(np.linalg.norm(K[2][R[0]] - target))
+            if self._global_due(False) and d0 > c["tolerance"]:
+                best[0] = d0
+                seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
+                if not seg.ok:  # mode global: no plan, so no target
+                    failed, message = True, f"{seg.message}, closest {best[0]:.4f} m"
+                    keep = int(best[1])
+                    R[0] = keep
+                    q, t = K[0][keep].copy(), float(K[1][keep])
+                    closest = float(best[0])
+                    events.append({"step": keep, "t": t, "kind": "failed", "target": k, "distance": closest})
+                    break
             while True:
                 row0 = int(R[0])
                 ts0 = time.perf_counter()
@@ -473,7 +596,7 @@ class Planner:
                     events.append({"step": row, "t": t, "kind": "reached", "target": k})
                     break
                 dist = float(np.linalg.norm(K[2][row] - target))
-                if code == 2 and c["recovery"] and restarts_k < c["max_restarts"]:
+                if code == 2 and c["recovery"] and restarts_k < c["max_restarts"] and not self._global_first():
                     restarts_k += 1
                     restarts_total += 1
                     detour = self._detour(q, t, target, restarts_k)
@@ -481,11 +604,20 @@ class Planner:
                     events.append({"step": row, "t": t, "kind": "restart", "target": k, "distance": dist})
                     resume = True
                     continue
+                global_message = ""
+                if self._global_due(True):
+                    seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
+                    if seg.ok:
+                        steps_k, detour, resume = 0, None, False
+                        hs[:] = 0
+                        continue
+                    global_message = f"{seg.message}, closest {best[0]:.4f} m"
                 failed = True
                 if code == 2:
                     message = f"target {k} not reached: stalled, closest {best[0]:.4f} m"
                 else:
                     message = f"target {k} not reached in {steps_k} steps, closest {best[0]:.4f} m"
+                message = global_message or message
                 keep = int(best[1])
                 R[0] = keep
                 q, t = K[0][keep].copy(), float(K[1][keep])
@@ -502,7 +634,30 @@ class Planner:
         )  # fmt: skip
 
 
-def plan(scenario, progress=None, backend: str = "auto", timing: bool = False) -> PlanResult:
+    def _fast_global(self, k, target, q, t, K, target_rows, R, best, events):
+        """:meth:`_global_segment` writing its rows into the compiled loop's arrays (grown as needed)."""
+        row0 = int(R[0])
+        seg = self._global_segment(k, target, q, t, row0)
+        events.extend(seg.events)
+        n = len(seg)
+        while row0 + n + 2 >= len(K[0]):
+            K = tuple(np.concatenate([a, np.empty_like(a)]) for a in K)
+            target_rows = np.concatenate([target_rows, np.zeros_like(target_rows)])
+        if n:
+            sl = slice(row0 + 1, row0 + 1 + n)
+            K[0][sl], K[1][sl], K[2][sl], K[3][sl] = seg.q, seg.t, seg.tip, seg.clear
+            K[4][sl], K[5][sl] = seg.active, 0
+            target_rows[sl] = k
+            d = np.linalg.norm(np.asarray(seg.tip) - target, axis=1)
+            j = int(np.argmin(d))
+            if d[j] < best[0]:
+                best[0], best[1] = d[j], row0 + 1 + j
+            R[0] = row0 + n
+            q, t = K[0][R[0]].copy(), float(K[1][R[0]])
+        return seg, K, target_rows, q, t
+
+
+def plan(scenario, progress=None, backend: str = "auto", timing: bool = False, log_ompl: bool = False) -> PlanResult:
     """Plan a scenario (SPEC section 3).  Never prints.
 
     Parameters
@@ -516,5 +671,7 @@ def plan(scenario, progress=None, backend: str = "auto", timing: bool = False) -
     timing : bool
         Time every control step (``PlanResult.step_times``; the compiled loop then returns to
         Python after each step, so each time includes one call from Python).
+    log_ompl : bool
+        Let OMPL's own log lines through (global planning; silenced by default).
     """
-    return Planner(scenario, backend).run(progress, timing)
+    return Planner(scenario, backend, log_ompl).run(progress, timing)

@@ -20,7 +20,7 @@ import yaml
 
 from ..kinematics import Arm
 from ..world import Points, Sphere, Tube
-from ._schema import CONTROLLER_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
+from ._schema import CONTROLLER_DEFAULTS, PLANNING_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
 
 
 class ScenarioError(ValueError):
@@ -123,6 +123,7 @@ class Scenario:
     attractors: list[Attractor] = field(default_factory=list)
     sensing: dict[str, Any] = field(default_factory=lambda: dict(SENSING_DEFAULTS))
     controller: dict[str, Any] = field(default_factory=lambda: dict(CONTROLLER_DEFAULTS))
+    planning: dict[str, Any] = field(default_factory=lambda: dict(PLANNING_DEFAULTS))
     name: str = "scenario"
     description: str = ""
     source: str | None = None
@@ -192,6 +193,8 @@ class Scenario:
                 f"expected {arm.dof} weights (the arm's dof), got {len(controller['weights'])}", "controller.weights"
             )
 
+        planning = _planning(d.get("planning") or {}, controller)
+
         obstacles = []
         for i, ob in enumerate(d.get("obstacles") or []):
             path = f"obstacles[{i}]"
@@ -221,6 +224,7 @@ class Scenario:
             attractors=attractors,
             sensing=sensing,
             controller=controller,
+            planning=planning,
             name=d.get("name", "scenario"),
             description=d.get("description", ""),
             source=source,
@@ -233,17 +237,41 @@ class Scenario:
         d["arm"] = self.arm.to_dict()
         d["sensing"] = dict(self.sensing)
         d["controller"] = dict(self.controller)
+        d["planning"] = dict(self.planning)
         d["obstacles"] = [ob.to_dict() for ob in self.obstacles]
         d["attractors"] = [a.to_dict() for a in self.attractors]
         d["targets"] = np.asarray(self.targets).tolist()
         return d
 
-    def with_settings(self, sensing: dict | None = None, controller: dict | None = None) -> Scenario:
-        """A copy with some sensing or controller settings changed (validated)."""
+    def with_settings(
+        self, sensing: dict | None = None, controller: dict | None = None, planning: dict | None = None
+    ) -> Scenario:
+        """A copy with some sensing, controller or planning settings changed (validated)."""
         d = self.to_dict()
         d["sensing"].update(sensing or {})
         d["controller"].update(controller or {})
+        d["planning"].update(planning or {})
         return Scenario.from_dict(d, source=self.source)
+
+
+def _planning(given: dict, controller: dict) -> dict[str, Any]:
+    """The ``planning:`` block with its defaults; the checks the schema cannot make."""
+    planning = dict(PLANNING_DEFAULTS)
+    planning.update(given)
+    rs = controller["collision_distance"]
+    if planning["margin"] < rs:
+        raise ScenarioError(
+            f"expected >= controller.collision_distance ({rs}), got {planning['margin']}", "planning.margin"
+        )
+    if planning["planner"] != PLANNING_DEFAULTS["planner"]:
+        from ..planning._global import available_planners, ompl_available
+
+        if ompl_available() and planning["planner"] not in available_planners():
+            raise ScenarioError(
+                f"expected one of {list(available_planners())} (this OMPL build), got {planning['planner']!r}",
+                "planning.planner",
+            )
+    return planning
 
 
 def _make_obstacle(ob: dict, base_dir: Path, path: str):

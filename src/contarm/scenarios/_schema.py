@@ -48,6 +48,16 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "clearance_samples": 64,  # per section
 }
 
+PLANNING_DEFAULTS: dict[str, Any] = {
+    "mode": "hybrid",  # hybrid (reactive, a global plan when a target stalls) | reactive | global
+    "planner": "rrtconnect",  # an OMPL geometric planner (contarm.planning._global.PLANNERS)
+    "time_limit": 5.0,  # s per global plan
+    "seed": 0,  # same scenario + seed -> same trajectory
+    "margin": 0.008,  # m: whole-body clearance of every state of a global path (>= collision_distance)
+    "simplify": True,  # shorten a path found (deterministic)
+    "trigger": "restarts",  # hybrid: plan after the restarts are used up | at the first stall
+}
+
 ARM_SCHEMA = {
     "type": "object",
     "additionalProperties": False,
@@ -109,6 +119,20 @@ CONTROLLER_SCHEMA = {
         "max_restarts": {"type": "integer", "minimum": 0},
         "detour_distance": POS,
         "clearance_samples": {"type": "integer", "minimum": 4},
+    },
+}
+
+PLANNING_SCHEMA = {
+    "type": "object",
+    "additionalProperties": False,
+    "properties": {
+        "mode": {"enum": ["hybrid", "reactive", "global"]},
+        "planner": {"enum": ["rrtconnect", "rrtstar", "bitstar", "prm", "aorrtc"]},
+        "time_limit": {"type": "number", "exclusiveMinimum": 0, "maximum": 3600},
+        "seed": {"type": "integer", "minimum": 0},
+        "margin": NONNEG,
+        "simplify": {"type": "boolean"},
+        "trigger": {"enum": ["restarts", "stall"]},
     },
 }
 
@@ -185,6 +209,7 @@ SCENARIO_SCHEMA: dict[str, Any] = {
         "arm": ARM_SCHEMA,
         "sensing": SENSING_SCHEMA,
         "controller": CONTROLLER_SCHEMA,
+        "planning": PLANNING_SCHEMA,
         "obstacles": {"type": "array", "items": OBSTACLE_SCHEMA},
         "attractors": {"type": "array", "items": ATTRACTOR_SCHEMA},
         "targets": {"type": "array", "items": VEC3, "minItems": 1},
