@@ -45,6 +45,7 @@ def _build() -> argparse.ArgumentParser:
     )
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r.add_argument("--verbose", action="store_true", help="let the global planner's (OMPL's) log lines through")
     e = sub.add_parser(
         "example", help="write a built-in scenario as YAML", epilog=EXAMPLES["example"], formatter_class=fmt
     )
@@ -122,12 +123,22 @@ def _run(args) -> int:
         sc = load_scenario(args.scenario)
     except ScenarioError as e:
         return _bad(str(e))
+    import warnings
+
+    from .planning import OmplMissing
+
     bar = _Progress(sc.name) if (sys.stderr.isatty() and not args.quiet and not args.json) else None
     try:
-        res = plan(sc, progress=bar, backend=args.backend)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", RuntimeWarning)
+            res = plan(sc, progress=bar, backend=args.backend, log_ompl=args.verbose)
+    except OmplMissing as e:
+        return _bad(f"{args.scenario}: planning.mode: global: {e}")
     finally:
         if bar is not None:
             bar.close()
+    for w in caught:
+        sys.stderr.write(f"contarm: warning: {w.message}\n")
     if args.out:
         write_outputs(res, args.out, sc.arm)
     if args.plot:
@@ -150,7 +161,9 @@ def _run(args) -> int:
         mc_s = "n/a (no obstacles)" if mc is None else f"{mc * 1000:.1f} mm"
         print(
             f"{sc.name}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} targets, "
-            f"min clearance {mc_s}, {res.restarts} restarts, {res.steps} steps, "
+            f"min clearance {mc_s}, {res.restarts} restarts, "
+            + (f"{res.global_plans} global plans ({res.planning_time:.2f} s), " if summary["planning"] != "reactive" else "")
+            + f"{res.steps} steps, "
             f"{summary['sim_time']:.2f} s simulated in {res.wall_time:.2f} s"
         )
         if not res.success:

@@ -21,27 +21,34 @@ import numpy as np
 
 from ._families import FAMILIES, generate
 
-#: variant name -> (sensing overrides, controller overrides)
-VARIANTS: dict[str, tuple[dict, dict]] = {
-    "paper": ({}, {"law": "paper"}),
-    "distance": ({}, {"law": "distance"}),
-    "chiaverini": ({}, {"law": "chiaverini"}),
-    "ideal": ({"mode": "ideal"}, {"law": "distance"}),
-    "bands-q4-s4": ({"bands": 4, "sensors_per_band": 4}, {"law": "distance"}),
-    "bands-q12-s12": ({"bands": 12, "sensors_per_band": 12}, {"law": "distance"}),
-    "no-recovery": ({}, {"law": "distance", "recovery": False}),
-    "no-avoidance": ({}, {"avoidance": False}),
+_REACTIVE = {"mode": "reactive"}
+
+#: variant name -> (sensing overrides, controller overrides[, planning overrides]).  The law and
+#: sensing variants run the reactive loop alone (``planning.mode: reactive``), so that they compare
+#: laws; ``hybrid`` is the default planner (distance law, global plans where a target is given up)
+#: and ``reactive`` the same law without them.
+VARIANTS: dict[str, tuple[dict, ...]] = {
+    "paper": ({}, {"law": "paper"}, _REACTIVE),
+    "distance": ({}, {"law": "distance"}, _REACTIVE),
+    "chiaverini": ({}, {"law": "chiaverini"}, _REACTIVE),
+    "ideal": ({"mode": "ideal"}, {"law": "distance"}, _REACTIVE),
+    "bands-q4-s4": ({"bands": 4, "sensors_per_band": 4}, {"law": "distance"}, _REACTIVE),
+    "bands-q12-s12": ({"bands": 12, "sensors_per_band": 12}, {"law": "distance"}, _REACTIVE),
+    "no-recovery": ({}, {"law": "distance", "recovery": False}, _REACTIVE),
+    "no-avoidance": ({}, {"avoidance": False}, _REACTIVE),
+    "hybrid": ({}, {"law": "distance"}, {"mode": "hybrid"}),
+    "reactive": ({}, {"law": "distance"}, _REACTIVE),
 }
 
 SUITES = {
-    "smoke": {"seeds": 2, "variants": ("paper", "distance", "no-avoidance")},
+    "smoke": {"seeds": 2, "variants": ("paper", "distance", "no-avoidance", "hybrid", "reactive")},
     "full": {"seeds": 200, "variants": tuple(VARIANTS)},
 }
 
 COLUMNS = [
     "family", "seed", "variant", "success", "reached", "targets", "collided", "min_clearance", "steps",
     "step_time_median", "step_time_p99", "restarts", "time_below_rc", "rms_tip_error", "max_tip_error",
-    "tip_path_length", "peak_joint_speed", "sim_time", "wall_time", "message",
+    "tip_path_length", "peak_joint_speed", "sim_time", "wall_time", "global_plans", "planning_time", "message",
 ]  # fmt: skip
 
 
@@ -71,6 +78,8 @@ def metrics(result, scenario) -> dict[str, Any]:
         "peak_joint_speed": float(dq.max()) if dq.size else 0.0,
         "sim_time": float(result.t[-1]),
         "wall_time": float(result.wall_time),
+        "global_plans": int(result.global_plans),
+        "planning_time": float(result.planning_time),
         "message": result.message,
     }
 
@@ -81,9 +90,11 @@ def scenario_for(family: str, seed: int, variant: str, base: dict | None = None)
     from ..scenarios import Scenario
 
     d = copy.deepcopy(base) if base is not None else generate(family, seed)
-    sens, ctrl = VARIANTS[variant]
+    sens, ctrl, *plan_ = VARIANTS[variant]
     d["sensing"] = {**d.get("sensing", {}), **sens}
     d["controller"] = {**d.get("controller", {}), **ctrl}
+    if plan_:
+        d["planning"] = {**d.get("planning", {}), **plan_[0]}
     return Scenario.from_dict(d)
 
 
@@ -200,6 +211,7 @@ def summarise(rows) -> dict[str, Any]:
                 "median_time_below_rc": med("time_below_rc"),
                 "median_step_time": med("step_time_median"),
                 "median_step_time_p99": med("step_time_p99"),
+                "global_plans": int(sum(r.get("global_plans", 0) for r in rs)),
             }
     return {"families": fams}
 
@@ -261,7 +273,7 @@ def plots(rows, summary, out: Path) -> None:
 
 def read_results(path) -> list[dict[str, Any]]:
     """Rows of a ``results.csv`` with their types back (for re-summarising a finished sweep)."""
-    ints = {"seed", "reached", "targets", "steps", "restarts"}
+    ints = {"seed", "reached", "targets", "steps", "restarts", "global_plans"}
     bools = {"success", "collided"}
     out = []
     with open(path, newline="") as f:

@@ -35,7 +35,8 @@ traps
     r_s = 5 mm: the centre of a grid cell is 4.95 mm from its corners), clearance with 16 samples
     per section (the same 0.05 mm accuracy, half the cost of 64).  A trap scene is *feasible*
     when the global planner solves it (``planning.mode: global``, :func:`solved_globally`), not
-    by obstacle-free tracking; its start pose is clear as for the others.
+    by obstacle-free tracking, and its start pose is at least r_c (not 2 r_c: the narrow tubes)
+    from every obstacle.
 """
 
 from __future__ import annotations
@@ -317,12 +318,12 @@ def _nonempty(o: dict) -> bool:
     return o["type"] != "points" or len(o["points"]) > 0
 
 
-def start_clear(d: dict) -> bool:
-    """Whether the start pose is at least ``2 r_c`` from every obstacle at ``t = 0``."""
+def start_clear(d: dict, distance: float = 2 * R_C) -> bool:
+    """Whether the start pose is at least ``distance`` (default ``2 r_c``) from every obstacle at ``t = 0``."""
     from ..world import clearance
 
     sc = Scenario.from_dict(d)
-    return bool(clearance(sc.arm, sc.arm.start, sc.obstacles, 0.0).value >= 2 * R_C)
+    return bool(clearance(sc.arm, sc.arm.start, sc.obstacles, 0.0).value >= distance)
 
 
 def generate(family: str, seed: int) -> dict:
@@ -335,7 +336,7 @@ def generate(family: str, seed: int) -> dict:
     for _ in range(MAX_TRIES):
         d, free = _GEN[family](rng, seed)
         if family == "traps":
-            ok = bool(d["obstacles"]) and start_clear(d) and solved_globally(d).success
+            ok = bool(d["obstacles"]) and start_clear(d, R_C) and solved_globally(d).success
             if ok:
                 return d
             continue

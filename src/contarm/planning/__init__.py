@@ -1,6 +1,19 @@
 """Reactive task-priority planning: control laws, joint-limit handling, the planner."""
 
 from ._laws import LAWS, pinv_w, saturate_limits, solve_tasks
+from ._global import OmplMissing, displacement_bound, ompl_available
 from ._planner import Planner, PlanResult, default_weights, plan
 
-__all__ = ["LAWS", "PlanResult", "Planner", "default_weights", "pinv_w", "plan", "saturate_limits", "solve_tasks"]
+__all__ = [
+    "LAWS",
+    "OmplMissing",
+    "PlanResult",
+    "Planner",
+    "default_weights",
+    "displacement_bound",
+    "ompl_available",
+    "pinv_w",
+    "plan",
+    "saturate_limits",
+    "solve_tasks",
+]

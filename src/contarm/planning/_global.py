@@ -35,7 +35,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: planner name -> OMPL class name (in ompl.geometric)
+#: planner name -> OMPL class name (in ompl.geometric).  ``prm`` is refused when a scenario is
+#: loaded: OMPL's PRM checks states in a second thread, which deadlocks with Python callbacks in the
+#: ompl 2.x wheels (solve does not release Python's lock).
 PLANNERS = {
     "rrtconnect": "RRTConnect",
     "rrtstar": "RRTstar",

@@ -263,6 +263,13 @@ def _planning(given: dict, controller: dict) -> dict[str, Any]:
         raise ScenarioError(
             f"expected >= controller.collision_distance ({rs}), got {planning['margin']}", "planning.margin"
         )
+    if planning["planner"] == "prm":
+        raise ScenarioError(
+            "prm is not usable from Python: OMPL's PRM checks states in a second thread, and the ompl 2.x "
+            "wheels keep Python's lock during solve, so the two threads can deadlock (seen with ompl 2.0.1); "
+            "expected rrtconnect, rrtstar, bitstar or aorrtc",
+            "planning.planner",
+        )
     if planning["planner"] != PLANNING_DEFAULTS["planner"]:
         from ..planning._global import available_planners, ompl_available
 

@@ -67,6 +67,15 @@ def html_figure(result, scenario, frames: int = 80):
             x=tg[:, 0], y=tg[:, 1], z=tg[:, 2], mode="markers", marker=dict(size=3, color="green"), name="targets"
         )
     )
+    tracked = getattr(result, "tracked", np.zeros(0, dtype=bool))
+    if tracked.any():  # where a global path was followed: the tip there, NaN-separated stretches
+        g = np.where(tracked[:, None], result.tip, np.nan)
+        static.append(
+            go.Scatter3d(
+                x=g[:, 0], y=g[:, 1], z=g[:, 2], mode="lines", line=dict(width=6, color="orange"),
+                name="global path followed", connectgaps=False,
+            )
+        )  # fmt: skip
     moving = [ob for ob in scenario.obstacles if isinstance(ob, Sphere) and ob.moving]
 
     def dynamic(i):

@@ -72,6 +72,10 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     pts += _draw_obstacles(ax, [ob for ob in scenario.obstacles if not getattr(ob, "moving", False)], 0.0)
     tg = np.asarray(scenario.targets)
     ax.plot(result.tip[:, 0], result.tip[:, 1], result.tip[:, 2], color="k", lw=1, label="tip path")
+    tracked = getattr(result, "tracked", np.zeros(0, dtype=bool))
+    if tracked.any():  # where a global path was followed
+        g = np.where(tracked[:, None], result.tip, np.nan)
+        ax.plot(g[:, 0], g[:, 1], g[:, 2], color="tab:orange", lw=3, label="global path followed")
     ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=14, depthshade=False, label="targets")
     _set_equal_3d(ax, np.concatenate(pts))
     ax.set_xlabel("x (m)")
@@ -85,6 +89,9 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     err = np.linalg.norm(result.tip - tg[np.minimum(result.target, len(tg) - 1)], axis=1)
     a1 = fig.add_subplot(gs[0, 1])
     a1.plot(t, err, color="k", lw=1)
+    if tracked.any():
+        a1.fill_between(t, 0, 1, where=tracked, color="tab:orange", alpha=0.2, transform=a1.get_xaxis_transform(),
+                        label="global path followed")  # fmt: skip
     a1.axhline(c["tolerance"], color="tab:green", ls="--", lw=0.8, label="d_T")
     a1.set_ylabel("tip error (m)")
     a1.legend(fontsize=7)

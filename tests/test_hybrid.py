@@ -1,0 +1,249 @@
+"""Hybrid planning: the OMPL global planner where the reactive law is trapped (issue 10)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import contarm
+from contarm.evaluation._families import disk_points, dome_points
+from contarm.planning._global import MotionBound, displacement_bound, ompl_available
+from contarm.scenarios import Scenario, ScenarioError, example_dict
+
+needs_ompl = pytest.mark.skipif(not ompl_available(), reason="the plan extra (ompl) is not installed")
+
+# A wall (a disk of points 7 mm apart, radius 8 cm) 5 cm beside the resting arm's tip, and a
+# target 2.5 cm behind it: the tip halts in front of the wall, restarts, and gives up.
+WALL = disk_points([0.05, 0.0, 0.42], 0.08, [1.0, 0.0, 0.0])
+WALL_TARGET = [0.075, 0.0, 0.40]
+
+
+def wall_scene(mode: str = "hybrid", **planning) -> dict:
+    d = example_dict("paper-tube")
+    d.pop("description", None)
+    d["name"] = "wall-trap"
+    d["obstacles"] = [{"type": "points", "points": np.round(WALL, 6).tolist()}]
+    d["targets"] = [WALL_TARGET]
+    d["controller"] = {**d.get("controller", {}), "clearance_samples": 16}
+    d["planning"] = {"mode": mode, "time_limit": 5.0, "seed": 0, **planning}
+    return d
+
+
+def independent_clearance(arm, Q: np.ndarray, points: np.ndarray, per_section: int = 400) -> float:
+    """The smallest distance from the backbone, sampled densely with ``arm.position``, to the
+    points, less the sampling's error bound (half the longest sample spacing)."""
+    s = np.linspace(0.0, arm.n_sections, arm.n_sections * per_section + 1)
+    tree = cKDTree(points)
+    spacing = float(np.max(arm.rest_length + arm.extension[:, 1])) / per_section
+    d = min(float(tree.query(arm.position(q, s))[0].min()) for q in Q)
+    return d - arm.body_radius - 0.5 * spacing
+
+
+@pytest.mark.parametrize("model", ["exact", "modal"])
+def test_motion_bound_holds_on_random_segments(model):
+    arm = contarm.Arm.paper(model=model)
+    B, c = MotionBound(arm), displacement_bound(arm)
+    rng = np.random.default_rng(7)
+    s = np.linspace(0.0, 3.0, 121)
+    span = arm.upper - arm.lower
+    worst = 0.0
+    for _ in range(400):
+        q = arm.lower + rng.uniform(size=arm.dof) * span
+        dq = rng.normal(size=arm.dof) * rng.uniform(0.0, 0.2) * span
+        dq[rng.uniform(size=arm.dof) < rng.uniform()] = 0.0  # some joints still
+        dq = np.clip(q + dq, arm.lower, arm.upper) - q
+        if not dq.any():
+            continue
+        # every point along the segment, against its start
+        for u in (0.25, 0.5, 1.0):
+            disp = np.linalg.norm(arm.position(q + u * dq, s) - arm.position(q, s), axis=1).max()
+            assert disp <= B(u * dq) * (1 + 1e-9) + 1e-12
+            worst = max(worst, disp / B(u * dq))
+        assert B(dq) <= float(np.sum(c * np.abs(dq))) * (1 + 1e-12)
+    assert worst > 0.3  # the bound is not vacuous
+
+
+def test_motion_bound_is_tight_for_the_base_translation():
+    arm = contarm.Arm.paper()
+    dq = np.zeros(arm.dof)
+    dq[-1] = 0.01
+    assert MotionBound(arm)(dq) == pytest.approx(0.01)
+
+
+@needs_ompl
+def test_a_trap_the_reactive_law_fails_and_hybrid_solves():
+    reactive = contarm.plan(Scenario.from_dict(wall_scene("reactive")))
+    assert not reactive.success and reactive.reached == 0 and reactive.global_plans == 0
+    sc = Scenario.from_dict(wall_scene("hybrid"))
+    res = contarm.plan(sc)
+    assert res.success, res.message
+    assert res.global_plans >= 1 and res.planning_time > 0 and res.tracked.any()
+    # the hybrid run is the reactive run until the target is given up (where the reactive
+    # run's trajectory is cut back to its closest pose)
+    n = int(np.argmax(res.tracked))
+    assert len(reactive.q) <= n and np.array_equal(res.q[: len(reactive.q)], reactive.q)
+    ev = [e for e in res.events if e["kind"] == "global-plan"]
+    assert ev and ev[0]["found"] and ev[0]["length"] > 0 and ev[0]["time"] > 0
+    summary = res.summary()
+    assert summary["global_plans"] == res.global_plans and summary["planning_time"] > 0
+    # the whole trajectory, by an independent computation: dense backbone against the wall's points
+    assert independent_clearance(sc.arm, res.q, WALL) >= sc.controller["collision_distance"]
+    assert np.linalg.norm(res.tip[-1] - WALL_TARGET) <= sc.controller["tolerance"]
+    assert np.all(res.q >= sc.arm.lower - 1e-12) and np.all(res.q <= sc.arm.upper + 1e-12)
+
+
+@needs_ompl
+def test_global_mode_is_deterministic_across_processes():
+    d = wall_scene("global")
+    a = contarm.plan(Scenario.from_dict(d))
+    b = contarm.plan(Scenario.from_dict(d))  # OMPL's seed generator already used in this process
+    assert a.success and np.array_equal(a.q, b.q)
+    code = (
+        "import json, sys, numpy as np, contarm; from contarm.scenarios import Scenario; "
+        "r = contarm.plan(Scenario.from_dict(json.loads(sys.stdin.read()))); "
+        "np.save(sys.stdout.buffer, r.q)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], input=json.dumps(d).encode(), capture_output=True, timeout=300)
+    assert out.returncode == 0, out.stderr.decode()
+    import io
+
+    assert np.array_equal(np.load(io.BytesIO(out.stdout)), a.q)
+
+
+# the trajectories of current main (reactive only), to 1e-9: steps and a checksum of q
+PAPER = {"paper-tube": 508, "paper-dynamic": 739}
+
+
+@pytest.mark.parametrize("name", sorted(PAPER))
+def test_paper_trajectories_are_unchanged_by_hybrid_planning(name):
+    sc = contarm.example(name)
+    assert sc.planning["mode"] == "hybrid"  # the default
+    hybrid = contarm.plan(sc)
+    reactive = contarm.plan(sc.with_settings(planning={"mode": "reactive"}))
+    assert hybrid.success and hybrid.global_plans == 0 and not hybrid.tracked.any()
+    assert np.array_equal(hybrid.q, reactive.q)
+    assert hybrid.steps == PAPER[name]
+
+
+def test_missing_extra_hybrid_falls_back_and_global_is_an_error(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ompl", None)  # `import ompl` now raises ImportError
+    assert not ompl_available()
+    sc = contarm.example("paper-dynamic")
+    with pytest.warns(RuntimeWarning, match="contarm\\[plan\\]"):
+        res = contarm.plan(sc)
+    assert res.success and res.summary()["planning"] == "reactive"
+    with pytest.raises(contarm.planning.OmplMissing, match="pip install"):
+        contarm.plan(sc.with_settings(planning={"mode": "global"}))
+    from contarm.cli import main
+
+    assert main(["run", "paper-dynamic", "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "warning" in err and "contarm[plan]" in err
+
+
+def test_missing_extra_global_mode_exits_2(monkeypatch, capsys, tmp_path):
+    monkeypatch.setitem(sys.modules, "ompl", None)
+    d = example_dict("paper-dynamic")
+    d["planning"] = {"mode": "global"}
+    f = tmp_path / "g.yaml"
+    f.write_text(contarm.scenarios.dump_yaml(d))
+    from contarm.cli import main
+
+    assert main(["run", str(f), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "planning.mode" in err and "pip install" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
+
+
+@needs_ompl
+def test_target_inside_an_obstacle():
+    d = wall_scene("hybrid")
+    d["obstacles"].append({"type": "sphere", "radius": 0.03, "center": [0.2, 0.0, 0.3]})
+    d["targets"] = [[0.21, 0.0, 0.3]]
+    res = contarm.plan(Scenario.from_dict(d))
+    assert not res.success and res.message.startswith("target 1 lies inside or within r_s of an obstacle")
+
+
+@needs_ompl
+def test_no_collision_free_pose_reaches_a_caged_target():
+    # the target 3 cm inside a closed shell of points: the tip could be there, the body cannot
+    d = wall_scene("global")
+    cage = dome_points([0.15, 0.0, 0.35], 0.03, [0, 0, 1.0], h=0.005)
+    cage = np.vstack([cage, 2 * np.array([0.15, 0.0, 0.35]) - cage])  # both halves
+    d["obstacles"] = [{"type": "points", "points": np.round(cage, 6).tolist()}]
+    d["targets"] = [[0.15, 0.0, 0.35]]
+    res = contarm.plan(Scenario.from_dict(d))
+    assert not res.success and res.message.startswith("no collision-free pose reaches target 1")
+
+
+@needs_ompl
+def test_no_path_found_within_the_time_limit(tmp_path):
+    d = wall_scene("global", time_limit=0.001)
+    f = tmp_path / "t.yaml"
+    f.write_text(contarm.scenarios.dump_yaml(d))
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", str(f), "--out", str(tmp_path / "o")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    assert "no path to target 1 found within 0.001 s" in r.stdout
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["global_plans"] == 1 and summary["success"] is False
+    assert "leaked" not in r.stderr and "Info:" not in r.stderr and "Error:" not in r.stderr
+
+
+@pytest.mark.parametrize(
+    "planning, field, words",
+    [
+        ({"mode": "sometimes"}, "planning.mode", "expected"),
+        ({"planner": "astar"}, "planning.planner", "expected"),
+        ({"time_limit": 0}, "planning.time_limit", "expected > 0"),
+        ({"seed": -1}, "planning.seed", "expected >= 0"),
+        ({"seed": 1.5}, "planning.seed", "expected"),
+        ({"margin": 0.001}, "planning.margin", "collision_distance"),
+        ({"simplify": "yes"}, "planning.simplify", "expected"),
+        ({"horizon": 3}, "planning", "unknown key 'horizon'"),
+    ],
+)
+def test_planning_block_schema_errors(planning, field, words):
+    d = example_dict("paper-tube")
+    d["planning"] = planning
+    with pytest.raises(ScenarioError) as e:
+        Scenario.from_dict(d)
+    assert e.value.path == field and words in str(e.value)
+
+
+def test_planning_block_round_trips_and_is_in_the_schema():
+    d = example_dict("paper-tube")
+    d["planning"] = {"mode": "global", "planner": "rrtstar", "time_limit": 2.0, "seed": 3, "margin": 0.01}
+    sc = Scenario.from_dict(d)
+    assert Scenario.from_dict(sc.to_dict()).planning == sc.planning
+    assert sc.planning["simplify"] is True and sc.planning["planner"] == "rrtstar"
+    props = contarm.scenarios.SCENARIO_SCHEMA["properties"]["planning"]["properties"]
+    assert {"mode", "planner", "time_limit", "seed", "margin", "simplify"} <= set(props)
+
+
+def test_prm_is_refused_with_the_reason():
+    d = example_dict("paper-tube")
+    d["planning"] = {"planner": "prm"}
+    with pytest.raises(ScenarioError, match="deadlock") as e:
+        Scenario.from_dict(d)
+    assert e.value.path == "planning.planner"
+
+
+@needs_ompl
+@pytest.mark.parametrize("planner", ["rrtstar", "bitstar", "aorrtc"])
+def test_every_planner_solves_the_wall_trap(planner):
+    from contarm.planning._global import available_planners
+
+    if planner not in available_planners():
+        pytest.skip(f"{planner} is not in this OMPL build")
+    d = copy.deepcopy(wall_scene("global", planner=planner))
+    res = contarm.plan(Scenario.from_dict(d))
+    assert res.success, res.message
