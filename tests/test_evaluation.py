@@ -24,14 +24,14 @@ from contarm.evaluation import (
 )
 from contarm.planning import PlanResult
 
-TIMING = {"step_time_median", "step_time_p99", "wall_time"}
+TIMING = {"step_time_median", "step_time_p99", "wall_time", "planning_time"}
 
 
 def _strip(rows):
     return [{k: v for k, v in r.items() if k not in TIMING} for r in rows]
 
 
-@pytest.mark.parametrize("family", FAMILIES)
+@pytest.mark.parametrize("family", [f for f in FAMILIES if f != "traps"])
 def test_generators_are_seeded_and_feasible(family):
     a, b = generate(family, 3), generate(family, 3)
     assert a == b
@@ -43,6 +43,21 @@ def test_generators_are_seeded_and_feasible(family):
     from contarm.world import clearance
 
     assert clearance(sc.arm, sc.arm.start, sc.obstacles, 0.0).value >= 0.05
+
+
+@pytest.mark.skipif(not contarm.planning.ompl_available(), reason="the plan extra (ompl) is not installed")
+def test_trap_scenes_are_seeded_and_solved_by_the_global_planner():
+    from contarm.evaluation._families import solved_globally
+
+    a = generate("traps", 2)
+    assert a == generate("traps", 2) and a != generate("traps", 3)
+    assert a["description"].startswith("trap: ")
+    res = solved_globally(a)
+    assert res.success and res.global_plans >= 1
+    sc = contarm.Scenario.from_dict(a)
+    from contarm.world import clearance
+
+    assert clearance(sc.arm, sc.arm.start, sc.obstacles, 0.0).value >= 0.025
 
 
 def test_feasibility_check_rejects_unreachable_targets():
@@ -119,8 +134,9 @@ def test_bench_command_smoke_suite(tmp_path):
     with open(out / "results.csv") as f:
         rows = list(csv.DictReader(f))
     assert list(rows[0]) == COLUMNS
-    assert len(rows) == len(FAMILIES) * 2 * 3
-    assert {r["variant"] for r in rows} == {"paper", "distance", "no-avoidance"}
+    assert len(rows) == len(FAMILIES) * 2 * 5
+    assert {r["variant"] for r in rows} == {"paper", "distance", "no-avoidance", "hybrid", "reactive"}
+    assert {r["family"] for r in rows} == set(FAMILIES) and "traps" in FAMILIES
     summary = json.loads((out / "summary.json").read_text())
     for fam in FAMILIES:
         for var in ("paper", "no-avoidance"):

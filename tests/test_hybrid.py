@@ -247,3 +247,21 @@ def test_every_planner_solves_the_wall_trap(planner):
     d = copy.deepcopy(wall_scene("global", planner=planner))
     res = contarm.plan(Scenario.from_dict(d))
     assert res.success, res.message
+
+
+@needs_ompl
+def test_global_paths_are_tracked_around_moving_spheres_and_replanned():
+    sc = contarm.example("paper-dynamic").with_settings(planning={"mode": "global"})
+    res = contarm.plan(sc)
+    assert res.success, res.message
+    plans = [e["target"] for e in res.events if e["kind"] == "global-plan"]
+    assert len(plans) > len(set(plans)) >= len(sc.targets) - 1  # every target planned, some replanned
+    assert res.tracked.mean() > 0.5
+    # independent clearance: dense backbone against the spheres' analytic surfaces
+    s = np.linspace(0.0, 3.0, 1201)
+    worst = np.inf
+    for q, t in zip(res.q, res.t, strict=True):
+        p = sc.arm.position(q, s)
+        for ob in sc.obstacles:
+            worst = min(worst, float(np.min(np.linalg.norm(p - ob.center(t), axis=1))) - ob.radius)
+    assert worst - 0.5 * 0.21 / 400 >= sc.controller["collision_distance"]

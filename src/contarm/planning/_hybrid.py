@@ -16,9 +16,12 @@
    ones were planned around with the margin, so their repulsion would only push the arm off a
    valid path): ideal sensing (eq. 6) gives closest points within r_0, each a distance row
    ``u_k^T J_k`` as in the ``distance`` law, solved with priority over the tracking task
-   (damped, weighted).  When moving obstacles are present, the next stretch of the path is
-   re-checked every ``RECHECK`` steps against the world at that moment; when it has become
-   invalid, the planner replans from the current pose (at most ``MAX_REPLANS`` times).
+   (damped, weighted).  When moving obstacles are present, the next ``RECHECK_AHEAD`` states of
+   the path are re-checked every ``RECHECK`` steps against the world at the time the arm will be
+   at each (:func:`ahead_clear`); when one has lost the margin, the planner replans from the
+   current pose against the world at that moment.  After ``MAX_REPLANS`` replans the segment
+   hands the target back to the reactive law (event ``global-handback``): the world keeps
+   moving across the paths, and the reactive law avoids moving obstacles by itself.
 
 At the path's end the arm is at a goal pose, with its tip within half the tolerance of the
 target, and the reactive loop takes over again.
@@ -66,6 +69,14 @@ def target_blocked(planner, target: np.ndarray, t: float) -> bool:
     x = np.asarray(target, dtype=float)[None]
     lim = planner.c["collision_distance"] + planner.arm.body_radius
     return any(float(ob.distance(x, t)[0][0]) < lim for ob in planner.obstacles)
+
+
+def ahead_clear(planner, dense: np.ndarray, i: int, t: float, margin: float) -> bool:
+    """Whether the next ``RECHECK_AHEAD`` states of a tracked path (every ``RECHECK``-th, and the
+    last) keep ``margin`` against the world at the time the arm will be there (one state per step)."""
+    dt = planner.c["dt"]
+    idx = list(range(i, min(i + RECHECK_AHEAD, len(dense)), RECHECK)) + [min(i + RECHECK_AHEAD, len(dense)) - 1]
+    return all(planner._clearance(dense[j], t + (j - i + 1) * dt) >= margin for j in idx if j >= i)
 
 
 def densify(arm, path: np.ndarray, step: float) -> np.ndarray:
@@ -179,15 +190,14 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float)
                 i += 1
             elif jp.bound(dense[i] - q) < 0.5 * jp.bound(dense[i] - dense[i - 1]):
                 i += 1
-            if tracker.moving and n_steps % RECHECK == 0:
-                ahead = dense[i : i + RECHECK_AHEAD]
-                if len(ahead) and not jp.path_valid(np.vstack([q[None], ahead[:: max(1, RECHECK)], ahead[-1:]]), t):
-                    invalid = True
-                    break
+            if tracker.moving and n_steps % RECHECK == 0 and not ahead_clear(p, dense, i, t, float(pl["margin"])):
+                invalid = True
+                break
         if not invalid:
             seg.ok = True
             return seg
-        if replans >= MAX_REPLANS:
-            seg.message = f"{label}: the planned path became invalid {replans + 1} times (moving obstacles)"
+        if replans >= MAX_REPLANS:  # the world keeps moving across the paths: the reactive law goes on
+            seg.ok = True
+            seg.events.append({"step": -1, "t": t, "kind": "global-handback", "target": k, "replans": replans})
             return seg
         replans += 1
