@@ -265,3 +265,10 @@ def test_global_paths_are_tracked_around_moving_spheres_and_replanned():
         for ob in sc.obstacles:
             worst = min(worst, float(np.min(np.linalg.norm(p - ob.center(t), axis=1))) - ob.radius)
     assert worst - 0.5 * 0.21 / 400 >= sc.controller["collision_distance"]
+
+
+@needs_ompl
+def test_no_path_found_within_the_budget_of_checks():
+    res = contarm.plan(Scenario.from_dict(wall_scene("global", max_checks=20)))
+    assert not res.success
+    assert res.message.startswith("no path to target 1 found within") and "state checks" in res.message

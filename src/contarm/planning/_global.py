@@ -22,9 +22,10 @@ Moving obstacles are planned against as they are at the planning time (frozen); 
 re-checked while it is tracked and replanned when it has become invalid.
 
 Determinism: OMPL's seed generator is reset (``ompl.util.RNG.setSeed``) before each plan is set
-up, planning is single-threaded, and every planner stops at its first exact solution (or at the
-time limit): the same seed gives the same path whatever the machine's speed, except when the time
-limit cuts a search short.
+up, planning is single-threaded, and every planner stops at its first exact solution, or after a
+budget of state validity checks (``planning.max_checks``), or at the wall-clock ``time_limit``:
+the same seed gives the same path whatever the machine's speed, unless the time limit cuts a
+search short before its budget is spent.
 """
 
 from __future__ import annotations
@@ -190,12 +191,15 @@ class GlobalPath:
         Path length in the bound metric (m: no backbone point travels farther).
     checks : int
         State validity checks (clearance evaluations) made.
+    budget_spent : bool
+        The search stopped at its budget of checks (not at the time limit) without a path.
     """
 
     q: np.ndarray | None
     time: float
     length: float
     checks: int
+    budget_spent: bool = False
 
 
 class JointSpacePlanner:
@@ -292,8 +296,11 @@ class JointSpacePlanner:
         return float(np.sum(self.bound(np.diff(path, axis=0)))) if len(path) > 1 else 0.0
 
     # ------------------------------------------------------------ planning
-    def plan(self, q0: np.ndarray, goals: list[np.ndarray], t: float, time_limit: float, seed: int) -> GlobalPath:
-        """A path from ``q0`` to one of ``goals`` (valid states) against the world at time ``t``.
+    def plan(
+        self, q0: np.ndarray, goals: list[np.ndarray], t: float, time_limit: float, seed: int, max_checks: int = 0
+    ) -> GlobalPath:
+        """A path from ``q0`` to one of ``goals`` (valid states) against the world at time ``t``,
+        within ``time_limit`` seconds and (if > 0) ``max_checks`` state validity checks.
 
         ``q0`` may be closer than the margin to an obstacle (a stalled arm): the first motion is
         then certified from its actual clearance, which must be at least r_s.
@@ -365,6 +372,9 @@ class JointSpacePlanner:
             ob.timedPlannerTerminationCondition(float(time_limit)),
             ob.exactSolnPlannerTerminationCondition(ss.getProblemDefinition()),
         )
+        if max_checks > 0:  # a budget of checks: where the search stops does not depend on the machine
+            budget = ob.PlannerTerminationCondition(lambda: self.checks - checks0 >= max_checks)
+            ptc = ob.plannerOrTerminationCondition(ptc, budget)
         ss.solve(ptc)
         path = None
         if ss.haveExactSolutionPath():
@@ -375,9 +385,8 @@ class JointSpacePlanner:
             path[0] = q0
         ss.clear()
         del mv, ss, planner, goal, goal_states
+        n = self.checks - checks0
         return GlobalPath(
-            path,
-            time.perf_counter() - t0,
-            self.length(path) if path is not None else 0.0,
-            self.checks - checks0,
-        )
+            path, time.perf_counter() - t0, self.length(path) if path is not None else 0.0, n,
+            path is None and 0 < max_checks <= n,
+        )  # fmt: skip

@@ -8,7 +8,8 @@
 2. finds goal poses (:func:`._goalpose.goal_poses`; none: "no collision-free pose reaches
    target k");
 3. plans a joint-space path to any of them (:class:`._global.JointSpacePlanner`; none within
-   the time limit: "no path to target k found within T s");
+   the time limit: "no path to target k found within T s", or within the budget of checks:
+   "no path to target k found within N state checks (T s)");
 4. tracks the path: the path's vertices are subdivided so that no backbone point moves more than
    ``max_tip_speed * dt`` between two successive states (estimated on 8 sub-steps of each
    segment), and each control step moves the arm to the next state, a joint-space tracking task,
@@ -158,7 +159,7 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float)
             p.planning_time += t_goal
             seg.message = f"no collision-free pose reaches {label}"
             return seg
-        gp = jp.plan(q, goals, t, float(pl["time_limit"]), int(rng.integers(1 << 30)))
+        gp = jp.plan(q, goals, t, float(pl["time_limit"]), int(rng.integers(1 << 30)), int(pl["max_checks"]))
         p.global_plans += 1
         p.planning_time += t_goal + gp.time
         ev = {
@@ -168,7 +169,10 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float)
         }  # fmt: skip
         seg.events.append(ev)
         if gp.q is None:
-            seg.message = f"no path to {label} found within {float(pl['time_limit']):g} s"
+            if gp.budget_spent:
+                seg.message = f"no path to {label} found within {gp.checks} state checks ({gp.time:.1f} s)"
+            else:
+                seg.message = f"no path to {label} found within {float(pl['time_limit']):g} s"
             return seg
         dense = densify(p.arm, gp.q, c["max_tip_speed"] * dt)
         ev["states"] = len(dense)

@@ -55,6 +55,7 @@ PLANNING_DEFAULTS: dict[str, Any] = {
     "seed": 0,  # same scenario + seed -> same trajectory
     "margin": 0.008,  # m: whole-body clearance of every state of a global path (>= collision_distance)
     "simplify": True,  # shorten a path found (deterministic)
+    "max_checks": 15000,  # state validity checks per global plan (0: no budget, the time limit alone)
     "trigger": "restarts",  # hybrid: plan after the restarts are used up | at the first stall
 }
 
@@ -132,6 +133,7 @@ PLANNING_SCHEMA = {
         "seed": {"type": "integer", "minimum": 0},
         "margin": NONNEG,
         "simplify": {"type": "boolean"},
+        "max_checks": {"type": "integer", "minimum": 0, "maximum": 100_000_000},
         "trigger": {"enum": ["restarts", "stall"]},
     },
 }
