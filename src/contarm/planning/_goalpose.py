@@ -7,8 +7,8 @@
 (``m' = margin + GOAL_SLACK``: goal poses keep a little more than the margin, so that they are
 valid states of the planner with room to spare) inside the joint box, from several seeds: the
 current pose first, then the arm's start pose, then uniform draws in the box from
-``numpy.random.default_rng(seed)``.  The tip rows' Jacobian is the arm's analytic one; the
-clearance row is differenced only where it acts (clearance below ``m'``).  A solution is kept when its tip is within
+``numpy.random.default_rng(seed)``.  The tip rows' Jacobian is the arm's analytic one; the clearance row is differenced only where
+it acts (clearance below ``m'``).  A solution is kept when its tip is within
 ``GOAL_TIP_FRACTION * tolerance`` of the target and its clearance is at least the margin.
 Deterministic for a given seed.
 """
