@@ -162,7 +162,11 @@ def _run(args) -> int:
         print(
             f"{sc.name}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} targets, "
             f"min clearance {mc_s}, {res.restarts} restarts, "
-            + (f"{res.global_plans} global plans ({res.planning_time:.2f} s), " if summary["planning"] != "reactive" else "")
+            + (
+                f"{res.global_plans} global plans ({res.planning_time:.2f} s), "
+                if summary["planning"] != "reactive"
+                else ""
+            )
             + f"{res.steps} steps, "
             f"{summary['sim_time']:.2f} s simulated in {res.wall_time:.2f} s"
         )

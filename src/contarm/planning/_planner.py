@@ -633,7 +633,6 @@ class Planner:
             np.array(step_times),
         )  # fmt: skip
 
-
     def _fast_global(self, k, target, q, t, K, target_rows, R, best, events):
         """:meth:`_global_segment` writing its rows into the compiled loop's arrays (grown as needed)."""
         row0 = int(R[0])
