@@ -201,6 +201,13 @@ def main(argv=None) -> int:
             return _bad(f"--seeds: expected >= 1, got {args.seeds}")
         if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
             return _bad(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+        from .planning import ompl_available
+
+        if "traps" in fams and not ompl_available():  # trap scenes are accepted by the global planner
+            if args.families:
+                return _bad("--families: traps needs OMPL (pip install 'contarm[plan]')")
+            fams = tuple(f for f in fams if f != "traps")
+            sys.stderr.write("contarm: warning: OMPL is not installed (pip install 'contarm[plan]'): no traps family\n")
         tasks = tasks_for(args.suite, fams, args.seeds)
         try:
             rows = run_tasks(tasks, args.workers, args.scheduler)
