@@ -96,6 +96,11 @@ def test_a_trap_the_reactive_law_fails_and_hybrid_solves():
     assert independent_clearance(sc.arm, res.q, WALL) >= sc.controller["collision_distance"]
     assert np.linalg.norm(res.tip[-1] - WALL_TARGET) <= sc.controller["tolerance"]
     assert np.all(res.q >= sc.arm.lower - 1e-12) and np.all(res.q <= sc.arm.upper + 1e-12)
+    # the viewer marks where the global path was followed
+    pytest.importorskip("plotly")
+    from contarm.viz._html import html_figure
+
+    assert "global path followed" in {tr.name for tr in html_figure(res, sc, frames=5).data}
 
 
 @needs_ompl
@@ -272,3 +277,32 @@ def test_no_path_found_within_the_budget_of_checks():
     res = contarm.plan(Scenario.from_dict(wall_scene("global", max_checks=20)))
     assert not res.success
     assert res.message.startswith("no path to target 1 found within") and "state checks" in res.message
+
+
+@needs_ompl
+def test_certified_motion_checks_never_pass_a_segment_through_the_wall():
+    from contarm.planning import Planner
+    from contarm.planning._goalpose import goal_poses
+
+    sc = Scenario.from_dict(wall_scene("global"))
+    P = Planner(sc)
+    jp = P.joint_space_planner()
+    goals, _ = goal_poses(
+        P.lower, P.upper, P._tip, lambda x: sc.arm.jacobian(x, 3.0), lambda x: P._clearance(x, 0.0),
+        np.array(WALL_TARGET), [sc.arm.start], 0.008, 0.01, np.random.default_rng(0),
+    )  # fmt: skip
+    assert goals
+    q0 = sc.arm.start
+
+    def dense(path, n=60):
+        return np.vstack(
+            [a + (b - a) * u for a, b in zip(path[:-1], path[1:], strict=True) for u in np.linspace(0, 1, n)]
+        )
+
+    straight = np.array([q0, goals[0]])
+    # the straight motion crosses the wall (an independent dense check says so), and is refused
+    assert independent_clearance(sc.arm, dense(straight), WALL) < sc.controller["collision_distance"]
+    assert not jp.path_valid(straight, 0.0)
+    gp = jp.plan(q0, goals, 0.0, 5.0, seed=1)
+    assert gp.q is not None and jp.path_valid(gp.q, 0.0)
+    assert independent_clearance(sc.arm, dense(gp.q), WALL) >= sc.controller["collision_distance"]

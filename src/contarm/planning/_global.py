@@ -286,7 +286,7 @@ class JointSpacePlanner:
         if ca < self.rs:
             return False
         for a, b in zip(path[:-1], path[1:], strict=True):
-            if not self.check_motion(a, b, max(ca, self.margin)):
+            if not self.check_motion(a, b, ca):
                 return False
             ca = self.clear(b)
         return True
@@ -329,8 +329,8 @@ class JointSpacePlanner:
         def to_q(st) -> np.ndarray:
             return np.array([st[i] for i in range(dof)]) / c
 
-        def is_start(q) -> bool:
-            return bool(np.array_equal(c * q, start_y))
+        def is_start(q) -> bool:  # (y / c) * c may differ from y by rounding
+            return bool(np.max(np.abs(c * q - start_y)) <= 1e-12)
 
         def valid(st) -> bool:
             q = to_q(st)
