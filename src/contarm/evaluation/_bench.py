@@ -36,7 +36,7 @@ VARIANTS: dict[str, tuple[dict, ...]] = {
     "bands-q12-s12": ({"bands": 12, "sensors_per_band": 12}, {"law": "distance"}, _REACTIVE),
     "no-recovery": ({}, {"law": "distance", "recovery": False}, _REACTIVE),
     "no-avoidance": ({}, {"avoidance": False}, _REACTIVE),
-    "hybrid": ({}, {"law": "distance"}, {"mode": "hybrid"}),
+    "hybrid": ({}, {"law": "distance"}, {"mode": "hybrid", "time_limit": 60.0}),  # the check budget decides
     "reactive": ({}, {"law": "distance"}, _REACTIVE),
 }
 

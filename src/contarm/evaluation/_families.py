@@ -301,6 +301,8 @@ def _traps(rng, seed):
     d = _base(f"traps-{seed}", targets)
     d["description"] = f"trap: {kind}"
     d["controller"] = dict(d.get("controller", {}), clearance_samples=16)
+    # the budget of state checks, not the clock, ends a search: the scene does not depend on the load
+    d["planning"] = {"time_limit": 60.0}
     if isinstance(obs[0], Tube):
         d["obstacles"] = [
             {"type": "tube", "centerline": np.round(obs[0].centerline, 9).tolist(), "radius": float(round(radius, 9)),
