@@ -70,6 +70,7 @@ def feasible(d: dict) -> tuple[bool, object]:
     free = copy.deepcopy(d)
     free["obstacles"] = []
     free["controller"] = dict(free.get("controller", {}), recovery=False)
+    free["planning"] = {"mode": "reactive"}  # the reactive law alone: the scenes do not depend on planning
     res = plan(Scenario.from_dict(free))
     return bool(res.reached == len(d["targets"])), res
 
