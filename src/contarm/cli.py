@@ -87,6 +87,7 @@ def _build() -> argparse.ArgumentParser:
     )
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
+    r.add_argument("--verbose", action="store_true", help="let the global planner's (OMPL's) log lines through")
     e = sub.add_parser(
         "example", help="write a built-in scenario as YAML", epilog=EXAMPLES["example"], formatter_class=fmt,
         parents=[common],
@@ -273,11 +274,21 @@ def _run(args) -> int:
                 backend = "numpy"
     tty = sys.stderr.isatty() and not args.quiet and not args.json
     bar = _Progress(sc.name) if tty else None
+    from .planning import OmplMissing
+
     try:
-        res = plan(sc, progress=bar, backend=backend)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = plan(sc, progress=bar, backend=backend, log_ompl=args.verbose)
+    except OmplMissing as e:
+        return _bad(f"{sc.source or sc.name}: planning.mode: global: {e}")
     finally:
         if bar is not None:
             bar.close()
+    if not args.quiet:
+        for w in caught:  # the planner's own notices (no OMPL: hybrid runs reactive); not numerics
+            if not issubclass(w.category, RuntimeWarning):
+                sys.stderr.write(f"contarm: warning: {_one_line(str(w.message))}\n")
     if res.settings.get("backend") == "numba" and backend != "numpy":
         from ._fast import warm
 
@@ -308,7 +319,13 @@ def _run(args) -> int:
         mc_s = "n/a (no obstacles)" if mc is None else f"{mc * 1000:.1f} mm"
         _print(
             f"{_one_line(sc.name)}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} "
-            f"targets, min clearance {mc_s}, {res.restarts} restarts, {res.steps} steps, "
+            f"targets, min clearance {mc_s}, {res.restarts} restarts, "
+            + (
+                f"{res.global_plans} global plans ({res.planning_time:.2f} s), "
+                if summary["planning"] != "reactive"
+                else ""
+            )
+            + f"{res.steps} steps, "
             f"{summary['sim_time']:.2f} s simulated in {res.wall_time:.2f} s"
         )
         if not res.success:
@@ -330,6 +347,13 @@ def _bench(args) -> int:
         return _bad(f"--seeds: expected 1 to {MAX_SEEDS}, got {args.seeds}")
     if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
         return _bad(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
+    from .planning import ompl_available
+
+    if "traps" in fams and not ompl_available():  # trap scenes are accepted by the global planner
+        if args.families:
+            return _bad("--families: traps needs OMPL (pip install 'contarm[plan]')")
+        fams = tuple(f for f in fams if f != "traps")
+        sys.stderr.write("contarm: warning: OMPL is not installed (pip install 'contarm[plan]'): no traps family\n")
     names = ("results.csv", "summary.json", "summary.md", "success_rate.png", "clearance.png")
     out = check_output_dir(args.out, "--out", names)
     tasks = tasks_for(args.suite, fams, args.seeds)

@@ -23,7 +23,7 @@ from .._input import MAX_SCENARIO_BYTES, InputError, load_yaml, read_input_file,
 from ..kinematics import Arm
 from ..world import Points, Sphere, Tube
 from ..world._obstacles import MAX_RING_POINTS, MAX_SPHERE_SAMPLES
-from ._schema import CONTROLLER_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
+from ._schema import CONTROLLER_DEFAULTS, PLANNING_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
 from ._semantic import check_semantics
 
 
@@ -238,6 +238,7 @@ class Scenario:
     attractors: list[Attractor] = field(default_factory=list)
     sensing: dict[str, Any] = field(default_factory=lambda: dict(SENSING_DEFAULTS))
     controller: dict[str, Any] = field(default_factory=lambda: dict(CONTROLLER_DEFAULTS))
+    planning: dict[str, Any] = field(default_factory=lambda: dict(PLANNING_DEFAULTS))
     name: str = "scenario"
     description: str = ""
     source: str | None = None
@@ -318,6 +319,8 @@ class Scenario:
                 f"expected {arm.dof} weights (the arm's dof), got {len(controller['weights'])}", "controller.weights"
             )
 
+        planning = _planning(d.get("planning") or {}, controller)
+
         obstacles = []
         budget = MAX_OBSTACLE_POINTS
         declared = [_declared_points(ob) for ob in d.get("obstacles") or []]
@@ -366,6 +369,7 @@ class Scenario:
             attractors=attractors,
             sensing=sensing,
             controller=controller,
+            planning=planning,
             name=d.get("name", "scenario"),
             description=d.get("description", ""),
             source=source,
@@ -380,17 +384,48 @@ class Scenario:
         d["arm"] = self.arm.to_dict()
         d["sensing"] = dict(self.sensing)
         d["controller"] = dict(self.controller)
+        d["planning"] = dict(self.planning)
         d["obstacles"] = [ob.to_dict() for ob in self.obstacles]
         d["attractors"] = [a.to_dict() for a in self.attractors]
         d["targets"] = np.asarray(self.targets).tolist()
         return d
 
-    def with_settings(self, sensing: dict | None = None, controller: dict | None = None) -> Scenario:
-        """A copy with some sensing or controller settings changed (validated)."""
+    def with_settings(
+        self, sensing: dict | None = None, controller: dict | None = None, planning: dict | None = None
+    ) -> Scenario:
+        """A copy with some sensing, controller or planning settings changed (validated)."""
         d = self.to_dict()
         d["sensing"].update(sensing or {})
         d["controller"].update(controller or {})
+        d["planning"].update(planning or {})
         return Scenario.from_dict(d, source=self.source)
+
+
+def _planning(given: dict, controller: dict) -> dict[str, Any]:
+    """The ``planning:`` block with its defaults; the checks the schema cannot make."""
+    planning = dict(PLANNING_DEFAULTS)
+    planning.update(given)
+    rs = controller["collision_distance"]
+    if planning["margin"] < rs:
+        raise ScenarioError(
+            f"expected >= controller.collision_distance ({rs}), got {planning['margin']}", "planning.margin"
+        )
+    if planning["planner"] == "prm":
+        raise ScenarioError(
+            "prm is not usable from Python: OMPL's PRM checks states in a second thread, and the ompl 2.x "
+            "wheels keep Python's lock during solve, so the two threads can deadlock (seen with ompl 2.0.1); "
+            "expected rrtconnect, rrtstar, bitstar or aorrtc",
+            "planning.planner",
+        )
+    if planning["planner"] != PLANNING_DEFAULTS["planner"]:
+        from ..planning._global import available_planners, ompl_available
+
+        if ompl_available() and planning["planner"] not in available_planners():
+            raise ScenarioError(
+                f"expected one of {list(available_planners())} (this OMPL build), got {planning['planner']!r}",
+                "planning.planner",
+            )
+    return planning
 
 
 def _make_obstacle(ob: dict, base_dir: Path, path: str, budget: int | None = None):

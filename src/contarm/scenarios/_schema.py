@@ -116,6 +116,17 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "qp_attractor_weight": 100.0,  # mu_a: weight of the attractor terms in the qp law
 }
 
+PLANNING_DEFAULTS: dict[str, Any] = {
+    "mode": "hybrid",  # hybrid (reactive, a global plan when a target stalls) | reactive | global
+    "planner": "rrtconnect",  # an OMPL geometric planner (contarm.planning._global.PLANNERS)
+    "time_limit": 5.0,  # s per global plan
+    "seed": 0,  # same scenario + seed -> same trajectory
+    "margin": 0.008,  # m: whole-body clearance of every state of a global path (>= collision_distance)
+    "simplify": True,  # shorten a path found (deterministic)
+    "max_checks": 15000,  # state validity checks per global plan (0: no budget, the time limit alone)
+    "trigger": "restarts",  # hybrid: plan after the restarts are used up | at the first stall
+}
+
 ARM_SCHEMA = {
     "type": "object",
     "additionalProperties": False,
@@ -188,6 +199,21 @@ CONTROLLER_SCHEMA = {
         "tip_damper_stop": {"oneOf": [{"type": "null"}, NONNEG]},
         "qp_tip_weight": _num(0, L["weight"], exclusive_lo=True),
         "qp_attractor_weight": _num(0, L["weight"]),
+    },
+}
+
+PLANNING_SCHEMA = {
+    "type": "object",
+    "additionalProperties": False,
+    "properties": {
+        "mode": {"enum": ["hybrid", "reactive", "global"]},
+        "planner": {"enum": ["rrtconnect", "rrtstar", "bitstar", "prm", "aorrtc"]},
+        "time_limit": {"type": "number", "exclusiveMinimum": 0, "maximum": 3600},
+        "seed": {"type": "integer", "minimum": 0, "maximum": 2**31 - 1},
+        "margin": NONNEG,
+        "simplify": {"type": "boolean"},
+        "max_checks": {"type": "integer", "minimum": 0, "maximum": 100_000_000},
+        "trigger": {"enum": ["restarts", "stall"]},
     },
 }
 
@@ -286,6 +312,7 @@ SCENARIO_SCHEMA: dict[str, Any] = {
         "arm": ARM_SCHEMA,
         "sensing": SENSING_SCHEMA,
         "controller": CONTROLLER_SCHEMA,
+        "planning": PLANNING_SCHEMA,
         "obstacles": _list(OBSTACLE_SCHEMA, 0, L["obstacles"]),
         "attractors": _list(ATTRACTOR_SCHEMA, 0, L["attractors"]),
         "targets": _list(VEC3, 1, L["targets"]),
