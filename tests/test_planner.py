@@ -141,6 +141,52 @@ def test_dynamic_clearance_true_against_independent_spheres(runs):
     assert res.min_clearance > sc.controller["collision_distance"]
 
 
+def _tube_minus_y(radius=0.055):
+    """A tube like the paper's, narrower (5.5 cm) and bending toward -Y (issue 11, item 5)."""
+    from contarm.world import Tube
+
+    tube = Tube.bend(
+        radius=radius, bend_radius=0.2, bend_angle=np.pi / 2, straight=0.05, entrance=(0, 0, 0.45), toward=(0, -1, 0)
+    )
+    d = example_dict("paper-tube")
+    d["name"] = "tube-minus-y"
+    d["obstacles"][0]["centerline"] = np.round(tube.centerline, 12).tolist()
+    d["obstacles"][0]["radius"] = radius
+    d["targets"] = np.round(tube.point_at(np.arange(1, 21) / 20 * tube.length), 12).tolist()
+    return d
+
+
+def _independent_minus_y_wall_distance(points, entrance=0.45, straight=0.05, bend=0.2, radius=0.055):
+    """|radius - rho|, rho the distance to the analytic centerline (a segment along +Z, then a
+    quarter circle of ``bend`` in the yz-plane toward -Y), not to the scenario's polyline."""
+    x, y, z = points.T
+    z1 = entrance + straight
+    rho1 = np.hypot(np.hypot(x, y), z - np.clip(z, entrance, z1))
+    g = np.clip(np.arctan2(z - z1, y + bend), 0.0, np.pi / 2)
+    rho2 = np.sqrt(x**2 + (y - (bend * np.cos(g) - bend)) ** 2 + (z - (z1 + bend * np.sin(g))) ** 2)
+    out = np.abs(radius - np.minimum(rho1, rho2))
+    before = z < entrance
+    out[before] = np.hypot(entrance - z[before], np.hypot(x[before], y[before]) - radius)
+    return out
+
+
+@pytest.mark.parametrize("law", ["distance", "qp"])
+def test_ideal_sensing_keeps_at_least_the_clearance_of_bands(law):
+    """More information must not do worse: in a 5.5 cm tube bending toward -Y the exact closest
+    points (with their secant rows) keep at least the clearance the 7 x 8 bands keep (before the
+    secant rows: distance 9.8 vs 29.6 mm, qp 16.9 vs 19.8 mm), judged by an independent wall."""
+    d = _tube_minus_y()
+    s = np.linspace(0, 3, 1501)
+    clear = {}
+    for mode in ("bands", "ideal"):
+        sc = contarm.Scenario.from_dict(d).with_settings(sensing={"mode": mode}, controller={"law": law})
+        res = contarm.plan(sc)
+        assert res.success, (mode, res.message)
+        clear[mode] = min(_independent_minus_y_wall_distance(sc.arm.position(q, s)).min() for q in res.q)
+        assert abs(clear[mode] - res.min_clearance) < 5e-4
+    assert clear["ideal"] >= clear["bands"], clear
+
+
 @pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
 def test_without_avoidance_the_scenarios_collide(name):
     res = contarm.plan(contarm.example(name).with_settings(controller={"avoidance": False}))

@@ -16,7 +16,10 @@ One control step at time ``t`` and pose ``q``:
    attractors add tasks that pull the arm point nearest to them;
 3. the law (:mod:`._laws`) gives joint velocities; joints that would leave
    their box over the step are saturated and the tasks re-solved with the
-   others (:func:`._laws.saturate_limits`);
+   others (:func:`._laws.saturate_limits`); with ideal sensing (the
+   ``distance`` and ``qp`` laws) the step is solved once more with a secant
+   row beside each detection's row, along the obstacle's away-direction at the
+   middle of the detection point's predicted chord (docs/sensing.md);
 4. ``q <- q + qdot dt`` (never outside the box), ``t <- t + dt``; moving
    obstacles move with ``t``; the whole-body clearance of the new pose is recorded.
 
@@ -152,6 +155,13 @@ class Planner:
         self.d_s_body = rc if c["damper_stop"] is None else float(c["damper_stop"])
         self.d_s_tip = rs if c["tip_damper_stop"] is None else float(c["tip_damper_stop"])
         self.qp_failures = 0
+        self._qp_failed = False
+        # ideal sensing's secant rows (docs/sensing.md) for the laws whose rows are distance rates
+        self.second_order = (
+            bool(s.get("second_order", False))
+            and hasattr(self.sensing, "predicted_distance")
+            and c["law"] in ("distance", "qp")
+        )
         if hasattr(self.sensing, "reset"):
             self.sensing.reset()
         self.obstacles = list(scenario.obstacles)
@@ -167,7 +177,8 @@ class Planner:
         self.backend = "numba" if self.fast is not None else "numpy"
         # the qp law's step runs in Python (the QP solver is a C library called from Python); the
         # compiled kernels still give the tip and the recorded clearance
-        self.compiled_step = self.fast is not None and c["law"] != "qp"
+        # (and ideal sensing's secant rows are not in the compiled step yet: that step runs here too)
+        self.compiled_step = self.fast is not None and c["law"] != "qp" and not self.second_order
 
     # the per-step work, on either path
     def _tip(self, q):
@@ -235,26 +246,71 @@ class Planner:
         p_e, J_e = T[0, :3, 3], J6[0, :3]
         A = J6[1:, :3]
 
-        v_e = c["tip_gain"] * (goal - p_e)
-        sp = np.linalg.norm(v_e)
+        v_e0 = c["tip_gain"] * (goal - p_e)
+        sp = np.linalg.norm(v_e0)
         if sp > c["max_tip_speed"]:
-            v_e *= c["max_tip_speed"] / sp
-        if at_tip.any():
+            v_e0 *= c["max_tip_speed"] / sp
+        k_obs = len(det)
+        A_det, A_att = A[:k_obs], A[k_obs:]
+        law, lam = c["law"], c["damping"]
+        dt = c["dt"]
+        qd_lo, qd_hi = (self.lower - q) / dt, (self.upper - q) / dt
+        has_tip = bool(at_tip.any())
+        qd, nsat = self._solve(law, lam, J_e, v_e0, det, A_det, tip_det if has_tip else None, att, A_att, qd_lo, qd_hi)
+        if self.second_order and len(det) + (len(tip_det) if has_tip else 0):
+            # secant rows (see docs/sensing.md): each row holds its distance to first order, along
+            # the gradient at the current point; over a step the gradient of a surface that curves
+            # toward the arm (a tube's wall seen from inside, the next point of a cloud) turns, and
+            # a sideways step loses distance the row does not see.  Predict the step, take the
+            # gradient at the middle of each detection point's chord, and solve again with a second
+            # row per detection along it (same distance, same desired rate).
+            src = self.sensing.last_source
+            s_all = np.concatenate([det.s, tip_det.s if has_tip else np.zeros(0)])
+            src_all = np.concatenate([src[~at_tip], src[at_tip]])
+            p0 = arm.positions_unchecked(q, s_all)
+            q1 = np.clip(q + qd * dt, self.lower, self.upper)
+            pm = 0.5 * (p0 + arm.positions_unchecked(q1, s_all))
+            um = self.sensing.predicted_distance(arm, None, t + 0.5 * dt, self.obstacles, None, src_all, pm)[1]
+            det_x = Detections.concat([det, Detections(det.s, det.distance, um[:k_obs], det.velocity, det.band)])
+            tip_x = None
+            if has_tip:
+                tip_x = Detections.concat(
+                    [tip_det, Detections(tip_det.s, tip_det.distance, um[k_obs:], tip_det.velocity, tip_det.band)]
+                )
+            # each of the pair weighs 1/sqrt(2): where the two coincide (a flat or convex surface,
+            # no sideways motion) the pair is exactly the one row it replaces
+            qd, nsat = self._solve(
+                law, lam, J_e, v_e0, det_x, np.concatenate([A_det, A_det]), tip_x, att, A_att, qd_lo, qd_hi,
+                row_scale=np.sqrt(0.5),
+            )  # fmt: skip
+        if law == "qp" and self._qp_failed:
+            self.qp_failures += 1
+        q_new = np.clip(q + qd * dt, self.lower, self.upper)
+        return q_new, det, nsat
+
+    def _solve(self, law, lam, J_e, v_e, det, A_det, tip_det, att, A_att, qd_lo, qd_hi, row_scale=1.0):
+        """Detections -> tasks -> ``(qdot, n_saturated)`` for one step (every law)."""
+        c = self.c
+        if tip_det is not None:
             # obstacles at the tip act on the tip task itself, through a velocity damper on each
             # distance: the tip may approach at most at xi (d - d_s)/(d_i - d_s) (less the
             # obstacle's own approach speed), so it comes to rest at d_s instead of stopping short
+            v_e = v_e.copy()
             for d, uu, vv in zip(tip_det.distance, tip_det.direction, tip_det.velocity, strict=True):
                 rate = float(np.dot(uu, v_e))
                 least = self._damper_rate(d, vv, uu, self.d_s_tip)
                 if d < self.d_i and rate < least:
                     v_e = v_e + (least - rate) * uu
+        A = np.concatenate([A_det, A_att]) if len(A_att) else A_det
+        if law == "qp":
+            return self._qp_step(J_e, v_e, A, det, tip_det, att, qd_lo, qd_hi)
         k_obs = len(det)
-        u = np.zeros((len(s_tasks) - 1, 3))
+        u = np.zeros((len(A), 3))
         pk = np.zeros_like(u)
-        weight = np.zeros(len(s_tasks) - 1)
+        weight = np.zeros(len(A))
         if k_obs:
             u[:k_obs] = det.direction
-            weight[:k_obs] = alpha_n(det.distance, c["critical_distance"], self.r0)
+            weight[:k_obs] = row_scale * alpha_n(det.distance, c["critical_distance"], self.r0)
             speed = alpha_o(det.distance, c["critical_distance"], c["repel_gain"]) * c["repel_speed"]
             if c["obstacle_velocity"]:
                 speed = speed + np.maximum(0.0, np.einsum("ij,ij->i", det.velocity, det.direction)) * (weight > 0)
@@ -264,20 +320,10 @@ class Planner:
             pk[k_obs + j] = -away * speed
             weight[k_obs + j] = 1.0
 
-        law, lam = c["law"], c["damping"]
-        dt = c["dt"]
-        qd_lo, qd_hi = (self.lower - q) / dt, (self.upper - q) / dt
-        if law == "qp":
-            qd, nsat = self._qp_step(J_e, v_e, A, det, tip_det if at_tip.any() else None, att, qd_lo, qd_hi)
-            q_new = np.clip(q + qd * dt, self.lower, self.upper)
-            return q_new, det, nsat
-
         def solve(v, winv, shift):
             return solve_tasks(law, J_e, v, A, u, pk - shift, weight, winv, lam)
 
-        qd, nsat = saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi)
-        q_new = np.clip(q + qd * dt, self.lower, self.upper)
-        return q_new, det, nsat
+        return saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi)
 
     def _qp_step(self, J_e, v_e, A, det, tip_det, att, qd_lo, qd_hi):
         """The qp law (:mod:`._qp`): ``(qdot, n_at_bounds)``; a failed QP stops the arm."""
@@ -301,8 +347,7 @@ class Planner:
             qd_lo, qd_hi, att_rows, att_speed, c["qp_attractor_weight"],
         )  # fmt: skip
         qd, status = solve_qp(H, f, G, g_lo, lb, ub)
-        if status != QP_OK:
-            self.qp_failures += 1
+        self._qp_failed = status != QP_OK
         tol = 1e-9 * np.maximum(1.0, np.abs(qd))
         nsat = int(np.sum((qd <= lb + tol) | (qd >= ub - tol)))
         return np.clip(qd, lb, ub), nsat

@@ -23,6 +23,7 @@ SENSING_DEFAULTS: dict[str, Any] = {
     "estimate_velocity": True,  # bands: approach speed from successive readings
     "samples_per_section": 32,
     "merge": 0.02,  # ideal: local minima closer than this (m of arc) to a smaller one are dropped
+    "second_order": True,  # ideal: raise each row's rate by the distance a step loses beyond first order
 }
 
 CONTROLLER_DEFAULTS: dict[str, Any] = {
@@ -88,6 +89,7 @@ SENSING_SCHEMA = {
         "estimate_velocity": {"type": "boolean"},
         "samples_per_section": {"type": "integer", "minimum": 2},
         "merge": NONNEG,
+        "second_order": {"type": "boolean"},
     },
 }
 

@@ -12,6 +12,11 @@ Each refined minimum is one detection: its ``s_k``, ``d_k``, the unit direction
 away from the obstacle at the closest point, and the obstacle's velocity.  An
 obstacle touching the arm at several places (a tube's wall) thus gives several
 closest points, one per local minimum.
+
+:attr:`IdealSensing.last_source` holds the obstacle index of each detection of the last call, and
+:meth:`IdealSensing.predicted_distance` evaluates those obstacles at other points: the planner uses
+them for the secant rows (docs/sensing.md), the away-direction at the middle of each detection
+point's predicted chord over the step.
 """
 
 from __future__ import annotations
@@ -47,6 +52,18 @@ class IdealSensing:
         self.range = float(range)
         self.samples_per_section = int(samples_per_section)
         self.merge = float(merge)
+        self.last_source = np.zeros(0, dtype=np.int64)
+
+    def predicted_distance(self, arm, q, t: float, obstacles, s, source, points=None):
+        """``(d (k,), n (k, 3))``: distances and away-directions of the arm points ``s`` in pose
+        ``q`` (or of ``points (k, 3)`` when given) at time ``t`` to the obstacles ``source``
+        (indices into ``obstacles``, as :attr:`last_source` gives them)."""
+        p = arm.positions_unchecked(q, np.asarray(s, dtype=float)) if points is None else np.asarray(points)
+        d, n = np.empty(len(p)), np.empty((len(p), 3))
+        for io in np.unique(source):
+            m = source == io
+            d[m], n[m] = obstacles[int(io)].distance(p[m], t)
+        return d, n
 
     def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
         n = arm.n_sections
@@ -57,8 +74,8 @@ class IdealSensing:
         ds_len = 0.5 * seg
         window = max(1, int(round(self.merge / seg)))
         p = arm.positions_unchecked(q, s)
-        out_s, out_d, out_u, out_v = [], [], [], []
-        for ob in obstacles:
+        out_s, out_d, out_u, out_v, out_o = [], [], [], [], []
+        for io, ob in enumerate(obstacles):
             f = ob.distance(p, t)[0]
             idx = local_minima(f, window)
             idx = idx[f[idx] <= self.range + ds_len]
@@ -75,9 +92,12 @@ class IdealSensing:
             out_d.append(d)
             out_u.append(u)
             out_v.append(np.tile(ob.velocity(t), (len(x), 1)))
+            out_o.append(np.full(len(x), io, dtype=np.int64))
         if not out_s:
+            self.last_source = np.zeros(0, dtype=np.int64)
             return Detections.empty()
         s_all = np.concatenate(out_s)
+        self.last_source = np.concatenate(out_o)
         return Detections(
             s_all,
             np.concatenate(out_d),
