@@ -271,6 +271,13 @@ class Planner:
             q1 = np.clip(q + qd * dt, self.lower, self.upper)
             pm = 0.5 * (p0 + arm.positions_unchecked(q1, s_all))
             um = self.sensing.predicted_distance(arm, None, t + 0.5 * dt, self.obstacles, None, src_all, pm)[1]
+            # only where the secant is the more pessimistic of the two over the predicted chord (a
+            # surface curving toward the arm); elsewhere (convex, e.g. a sphere) the pair stays the
+            # one row it was
+            u_all = np.concatenate([det.direction, tip_det.direction if has_tip else np.zeros((0, 3))])
+            chord = 2.0 * (pm - p0)
+            keep = np.einsum("ij,ij->i", um - u_all, chord) < 0.0
+            um = np.where(keep[:, None], um, u_all)
             det_x = Detections.concat([det, Detections(det.s, det.distance, um[:k_obs], det.velocity, det.band)])
             tip_x = None
             if has_tip:
