@@ -100,7 +100,9 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
         law = str(rng.choice(LAWS))
         sensing = {"mode": mode, "bands": int(rng.integers(2, 9)), "sensors_per_band": int(rng.integers(4, 12)),
                    "tip_band": bool(rng.random() < 0.7), "estimate_velocity": bool(rng.random() < 0.7),
-                   "samples_per_section": int(rng.integers(8, 40))}  # fmt: skip
+                   "samples_per_section": int(rng.integers(8, 40)),
+                   # ideal sensing's secant pass has no compiled twin yet (the step then runs in numpy)
+                   "second_order": False}  # fmt: skip
         controller = {"law": law, "obstacle_velocity": bool(rng.random() < 0.6), "clearance_samples": 32}
         feats |= {mode, law}
         d = {"name": f"twin-{seed}", "arm": arm_d, "sensing": sensing, "controller": controller,

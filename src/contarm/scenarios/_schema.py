@@ -85,6 +85,7 @@ SENSING_DEFAULTS: dict[str, Any] = {
     "estimate_velocity": True,  # bands: approach speed from successive readings
     "samples_per_section": 32,
     "merge": 0.02,  # ideal: local minima closer than this (m of arc) to a smaller one are dropped
+    "second_order": True,  # ideal sensing (distance, qp laws): a secant row beside each row (docs/sensing.md)
 }
 
 CONTROLLER_DEFAULTS: dict[str, Any] = {
@@ -161,6 +162,7 @@ SENSING_SCHEMA = {
         "estimate_velocity": {"type": "boolean"},
         "samples_per_section": _int(2, L["samples"]),
         "merge": NONNEG,
+        "second_order": {"type": "boolean"},
     },
 }
 
