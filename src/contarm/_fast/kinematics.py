@@ -98,7 +98,7 @@ def terms(u, model, coef):
     return sn / x, (1.0 - cs) / us, (x * cs - sn) / (2.0 * us * x), (0.5 * x * sn - (1.0 - cs)) / (us * us)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def terms_sf(u, model, coef):
     """S and F alone (what a point needs), as :func:`terms` computes them."""
     if model == 1 or math.sqrt(u) < SWITCH:
@@ -408,7 +408,7 @@ def base_frames(q, arm, P, La, aa, ba):
         mm4(tmp, arm.offsets[k - 1], P[k])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def point(arm, P, La, aa, ba, s):
     """The neutral-axis point at arc parameter ``s``, from :func:`base_frames`: ``(x, y, z)``."""
     n = La.shape[0]

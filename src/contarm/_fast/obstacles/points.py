@@ -123,7 +123,7 @@ def pack(obstacles, sensing_range: float) -> PointSets:
     return pack_sets([ob.points for ob in obstacles], sensing_range)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _box_d2(lo, hi, nd, x0, x1, x2):
     dd = 0.0
     if x0 < lo[nd, 0]:

@@ -157,7 +157,7 @@ def velocity(W, i, t, out):
     out[:] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _seg_dist(W, k, x0, x1, x2):
     U = W.tube
     a, seg = U.a, U.seg
