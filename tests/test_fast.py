@@ -108,7 +108,9 @@ def test_clearance_band_and_ideal_sensing_equal():
         np.testing.assert_allclose(r_nb, r_np, atol=1e-12, rtol=0)
         seen += np.isfinite(r_np).sum()
         d_np = ideal.sense(arm, q, t, obs)
-        s_nb, d_nb, u_nb, v_nb, _ = ideal_detections(q, t, fb.A, fb.W, fb.S._replace(samples_per_section=32, merge=0.02))
+        s_nb, d_nb, u_nb, v_nb, _ = ideal_detections(
+            q, t, fb.A, fb.W, fb.S._replace(samples_per_section=32, merge=0.02)
+        )
         np.testing.assert_allclose(s_nb, d_np.s, atol=1e-12)
         np.testing.assert_allclose(d_nb, d_np.distance, atol=1e-12)
         np.testing.assert_allclose(u_nb, d_np.direction, atol=1e-9)
@@ -275,10 +277,9 @@ def test_compile_notice_printed_once_on_compilation_only():
     import io
 
     from numba import njit
+    from numba.core import event
 
     from contarm._fast import warm
-
-    from numba.core import event
 
     buf = io.StringIO()
     listener = warm.notice_compiles(buf)

@@ -26,9 +26,7 @@ SQRT3 = math.sqrt(3.0)
 SWITCH = 0.5
 
 
-PackedArm = namedtuple(
-    "PackedArm", "n dof L0 r offsets base_idx model coef lower upper body_radius seg_len_max"
-)
+PackedArm = namedtuple("PackedArm", "n dof L0 r offsets base_idx model coef lower upper body_radius seg_len_max")
 PackedArm.__doc__ = """The arm as the kernels take it (a record: numba reads its fields by name).
 
 ``n`` sections, ``dof`` joints; ``L0, r (n,)``; ``offsets (max(n-1, 1), 4, 4)``; ``base_idx (3,)``;
