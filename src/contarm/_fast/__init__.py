@@ -9,6 +9,12 @@ Layout: :mod:`.kinematics` (the arm record and its kernels), :mod:`.obstacles` (
 one module per obstacle kind), :mod:`.records` (sensing, controller, attractors, run state),
 :mod:`.control` (sensing, clearance, the laws, the step and the per-target loop), :mod:`.warm`
 (the compile cache: is it warm, warming it in the background).
+
+A trap when editing the kernels: numba's disk cache keys each function on its own file only, so
+after editing a kernel in one module (say ``obstacles/tube.py``) the cached callers in another
+(``control.py``) still hold the old code inlined.  Clear the cache (the ``*.nbi``/``*.nbc`` files
+under ``_fast/__pycache__`` and ``_fast/obstacles/__pycache__``, or a new ``NUMBA_CACHE_DIR``)
+before testing or measuring an edit.
 """
 
 from __future__ import annotations
