@@ -26,9 +26,7 @@ SQRT3 = math.sqrt(3.0)
 SWITCH = 0.5
 
 
-PackedArm = namedtuple(
-    "PackedArm", "n dof L0 r offsets base_idx model coef lower upper body_radius seg_len_max"
-)
+PackedArm = namedtuple("PackedArm", "n dof L0 r offsets base_idx model coef lower upper body_radius seg_len_max")
 PackedArm.__doc__ = """The arm as the kernels take it (a record: numba reads its fields by name).
 
 ``n`` sections, ``dof`` joints; ``L0, r (n,)``; ``offsets (max(n-1, 1), 4, 4)``; ``base_idx (3,)``;
@@ -98,7 +96,7 @@ def terms(u, model, coef):
     return sn / x, (1.0 - cs) / us, (x * cs - sn) / (2.0 * us * x), (0.5 * x * sn - (1.0 - cs)) / (us * us)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def terms_sf(u, model, coef):
     """S and F alone (what a point needs), as :func:`terms` computes them."""
     if model == 1 or math.sqrt(u) < SWITCH:
@@ -408,7 +406,7 @@ def base_frames(q, arm, P, La, aa, ba):
         mm4(tmp, arm.offsets[k - 1], P[k])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def point(arm, P, La, aa, ba, s):
     """The neutral-axis point at arc parameter ``s``, from :func:`base_frames`: ``(x, y, z)``."""
     n = La.shape[0]
