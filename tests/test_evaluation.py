@@ -138,7 +138,9 @@ def test_bench_command_smoke_suite(tmp_path):
     assert list(rows[0]) == COLUMNS
     smoke = SUITES["smoke"]["variants"]
     assert len(rows) == len(FAMILIES) * len(smoke)
-    assert {r["variant"] for r in rows} == set(smoke) >= {"paper", "qp", "qp-ideal", "no-avoidance", "hybrid", "reactive"}
+    assert (
+        {r["variant"] for r in rows} == set(smoke) >= {"paper", "qp", "qp-ideal", "no-avoidance", "hybrid", "reactive"}
+    )
     assert {r["family"] for r in rows} == set(FAMILIES) and {"traps", "near"} <= set(FAMILIES)
     summary = json.loads((out / "summary.json").read_text())
     for fam in FAMILIES:

@@ -492,7 +492,9 @@ def test_varying_tube_compiled_sensing_and_clearance_equal():
     seen = 0
     for _ in range(20):
         q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
-        assert abs(fast_clearance(q, 0.0, fb.A, fb.W, 64, np.full(1, -1.0))[0] - clearance(arm, q, obs).value) <= ACCURACY
+        assert (
+            abs(fast_clearance(q, 0.0, fb.A, fb.W, 64, np.full(1, -1.0))[0] - clearance(arm, q, obs).value) <= ACCURACY
+        )
         r_np = bands.readings(arm, q, 0.0, obs)
         np.testing.assert_allclose(band_readings(arm.transform(q, bands.s), 0.0, fb.W, fb.S), r_np, atol=1e-12)
         seen += np.isfinite(r_np).sum()

@@ -329,7 +329,9 @@ def _scan_reader(suffix: str):
         except ValueError as e:
             raise InputError(" ".join(str(e).split())[:200]) from None
         except Exception as e:  # noqa: BLE001 - a reader's failure on a malformed file is bad input
-            raise InputError(f"cannot read the {suffix} scan: {' '.join(str(e).split())[:160] or type(e).__name__}") from None
+            raise InputError(
+                f"cannot read the {suffix} scan: {' '.join(str(e).split())[:160] or type(e).__name__}"
+            ) from None
         return np.asarray(pts, dtype=float).reshape(-1, 3) if np.asarray(pts).size else np.zeros((0, 3))
 
     return read

@@ -323,9 +323,6 @@ def _traps(rng, seed):
     return d, None
 
 
-_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving, "traps": _traps, "near": _near}
-
-
 def _grid(centre, e1, e2, half1, half2, h=0.005):
     a = np.arange(-half1, half1 + 1e-12, h)
     b = np.arange(-half2, half2 + 1e-12, h)
@@ -395,6 +392,7 @@ def near_accepted(d: dict) -> bool:
     return bool(res.reached == len(d["targets"]) and res.min_clearance >= R_S)
 
 
+_GEN = {"tube": _tube, "spheres": _spheres, "cloud": _cloud, "moving": _moving, "traps": _traps, "near": _near}
 _ACCEPT = {"near": near_accepted}
 
 

@@ -475,8 +475,8 @@ def _make_mesh(ob: dict, base_dir: Path, path: str):
     warning when the extent suggests the file is in millimetres with ``scale`` 1."""
     import warnings
 
-    from ..world import Mesh
     from .._input import MAX_MESH_BYTES, read_input_file
+    from ..world import Mesh
     from ..world._files import MESH_SUFFIXES, mesh_from_bytes
 
     f = Path(ob["file"])
