@@ -17,7 +17,7 @@ def main() -> None:
         variants.append(("-", sc.sensing["mode"], False))
         for law, mode, avoid in variants:
             ctrl = {"avoidance": avoid} if not avoid else {"law": law}
-            r = contarm.plan(sc.with_settings(sensing={"mode": mode}, controller=ctrl))
+            r = contarm.plan(sc.with_settings(sensing={"mode": mode}, controller=ctrl, planning={"mode": "reactive"}))
             s = r.summary()
             label = law if avoid else "no avoidance"
             print(

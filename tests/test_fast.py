@@ -172,6 +172,7 @@ def test_recovery_and_failure_paths_equal():
     np.testing.assert_allclose(a.q, b.q, atol=1e-9)
     d = contarm.scenarios.example_dict("paper-tube")
     d["obstacles"], d["targets"] = [], [[1.0, 0.0, 0.3]]
+    d["planning"] = {"mode": "reactive"}  # the reactive loop's failure path
     sc = contarm.Scenario.from_dict(d)
     a, b = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")
     # a run pressed against its limits for hundreds of steps: the two paths part by rounding

@@ -149,7 +149,9 @@ def test_without_avoidance_the_scenarios_collide(name):
 
 def _documented_variants():
     text = (Path(__file__).resolve().parents[1] / "docs" / "planner.md").read_text()
-    rows = [r for r in text.split("<!-- variants-table -->")[1].strip().splitlines() if r.startswith("|")][2:]
+    lines = text.split("<!-- variants-table -->")[1].strip().splitlines()
+    end = next((i for i, r in enumerate(lines) if not r.startswith("|")), len(lines))
+    rows = lines[2:end]  # the table right after the marker
     out = {}
     for r in rows:
         c = [x.strip() for x in r.strip("|").split("|")]
@@ -164,7 +166,8 @@ def _documented_variants():
 @pytest.mark.parametrize("law", ["paper", "chiaverini", "distance"])
 @pytest.mark.parametrize("mode", ["bands", "ideal"])
 def test_every_variant_runs_as_documented(name, law, mode):
-    res = contarm.plan(contarm.example(name).with_settings(sensing={"mode": mode}, controller={"law": law}))
+    sc = contarm.example(name).with_settings(sensing={"mode": mode}, controller={"law": law}, planning=REACTIVE)
+    res = contarm.plan(sc)
     s = res.summary()
     assert s["steps"] == len(res.t) - 1 > 0
     assert s["success"] == (s["reached"] == 20 and not s["collided"])
@@ -174,6 +177,9 @@ def test_every_variant_runs_as_documented(name, law, mode):
         assert s[key] == doc[key], key
     assert abs(s["steps"] - doc["steps"]) <= 0.02 * doc["steps"]
     assert abs(s["min_clearance"] - doc["min_clearance"]) < 1e-3
+
+
+REACTIVE = {"mode": "reactive"}  # the reactive loop alone (the default hybrid mode may plan globally)
 
 
 def _trap_dict():
@@ -192,7 +198,7 @@ def test_recovery_restart_succeeds_where_the_first_attempt_stalls():
     assert res.success
     kinds = [e["kind"] for e in res.events]
     assert kinds[0] == "restart" and kinds[-1] == "reached"
-    no_rec = contarm.plan(sc.with_settings(controller={"recovery": False}))
+    no_rec = contarm.plan(sc.with_settings(controller={"recovery": False}, planning=REACTIVE))
     assert not no_rec.success and no_rec.reached == 0 and "stalled" in no_rec.message
 
 
@@ -200,6 +206,7 @@ def test_unreachable_target_fails_clearly_with_closest_distance():
     d = example_dict("paper-tube")
     d["obstacles"] = []
     d["targets"] = [[1.0, 0.0, 0.3]]
+    d["planning"] = REACTIVE
     res = contarm.plan(contarm.Scenario.from_dict(d))
     assert not res.success and res.reached == 0
     tip_dist = np.linalg.norm(res.tip - [1.0, 0.0, 0.3], axis=1)
