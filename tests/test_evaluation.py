@@ -153,3 +153,7 @@ def test_bench_command_smoke_suite(tmp_path):
         [sys.executable, "-m", "contarm.cli", "bench", "--families", "lava"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "--families" in bad.stderr and "Traceback" not in bad.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "bench", "--variants", "paper,lava"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "--variants" in bad.stderr and "'lava'" in bad.stderr

@@ -125,6 +125,7 @@ def _build() -> argparse.ArgumentParser:
     b.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster (tcp://HOST:PORT)")
     b.add_argument("--seeds", type=int, default=None, help=f"scenes per family, 1-{MAX_SEEDS} (default: the suite's)")
     b.add_argument("--families", default=None, help="comma-separated subset of the families")
+    b.add_argument("--variants", default=None, help="comma-separated subset of the suite's planner variants")
     return p
 
 
@@ -356,7 +357,15 @@ def _bench(args) -> int:
         sys.stderr.write("contarm: warning: OMPL is not installed (pip install 'contarm[plan]'): no traps family\n")
     names = ("results.csv", "summary.json", "summary.md", "success_rate.png", "clearance.png")
     out = check_output_dir(args.out, "--out", names)
-    tasks = tasks_for(args.suite, fams, args.seeds)
+    from .evaluation import VARIANTS
+
+    variants = None
+    if args.variants:
+        variants = tuple(v.strip() for v in args.variants.split(","))
+        bad = [v for v in variants if v not in VARIANTS]
+        if bad:
+            return _bad(f"--variants: expected names among {', '.join(VARIANTS)}, got {_one_line(bad[0])!r}")
+    tasks = tasks_for(args.suite, fams, args.seeds, variants)
     try:
         rows = run_tasks(tasks, args.workers, args.scheduler)
     except OSError as e:
