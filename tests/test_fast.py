@@ -296,3 +296,22 @@ def test_compile_notice_printed_once_on_compilation_only():
     finally:
         event.unregister("numba:compile", listener)
     assert buf.getvalue() == warm.NOTICE + "\n"
+
+
+def test_chunked_compiled_loop_gives_the_same_trajectory():
+    """The compiled loop returns to Python after every step with ``timing`` (and every 250 with a
+    progress display, and when its rows run out): a chunk's last row must not enter the stall
+    buffer twice (it did: restarts came earlier with timing, so bench rows differed from runs)."""
+    from tests.test_planner import _trap_dict
+
+    d = _trap_dict()
+    d["planning"] = {"mode": "reactive"}
+    d["sensing"]["second_order"] = False  # the compiled step (the secant pass runs in numpy)
+    sc = contarm.Scenario.from_dict(d)
+    a = contarm.plan(sc, backend="numba")
+    b = contarm.plan(sc, backend="numba", timing=True)
+    c = contarm.plan(sc, backend="numba", progress=lambda *_: None)
+    assert a.restarts >= 1
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.q, c.q)
+    assert [e["step"] for e in a.events] == [e["step"] for e in b.events]

@@ -1,10 +1,26 @@
-"""contarm: kinematics and reactive path planning of multisection continuum arms."""
+"""contarm: kinematics and reactive path planning of multisection continuum arms.
 
-from .kinematics import Arm
-from .planning import PlanResult, plan
-from .scenarios import BUILTIN, Scenario, ScenarioError, example, load_scenario
+The names below are imported on first use (PEP 562), so that ``import contarm.cli`` is light:
+the command line takes over Ctrl-C before numpy and the planner are loaded.
+"""
+
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
+
+#: public name -> the subpackage that defines it
+_EXPORTS = {
+    "Arm": ".kinematics",
+    "PlanResult": ".planning",
+    "plan": ".planning",
+    "BUILTIN": ".scenarios",
+    "Scenario": ".scenarios",
+    "ScenarioError": ".scenarios",
+    "example": ".scenarios",
+    "load_scenario": ".scenarios",
+}
 
 __all__ = [
     "BUILTIN",
@@ -17,3 +33,15 @@ __all__ = [
     "load_scenario",
     "plan",
 ]
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'contarm' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

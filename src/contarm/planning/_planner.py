@@ -708,6 +708,7 @@ class Planner:
                     if R[0] + 1 >= len(K[0]):  # grow the rows
                         K = tuple(np.concatenate([a, np.empty_like(a)]) for a in K)
                         target_rows = np.concatenate([target_rows, np.zeros_like(target_rows)])
+                    resume = True  # the row's head (stall buffer, reached) ran already: not twice
                     continue
                 row = int(R[0])
                 if code == 1:
