@@ -35,7 +35,13 @@ __all__ = [
 ]
 
 
+#: subpackages reachable as attributes after a bare ``import contarm`` (imported on first use)
+_SUBPACKAGES = ("kinematics", "world", "sensing", "planning", "scenarios", "evaluation", "viz", "io", "cli")
+
+
 def __getattr__(name: str):
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f".{name}", __name__)
     if name in _EXPORTS:
         value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
         globals()[name] = value
