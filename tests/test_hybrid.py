@@ -21,7 +21,7 @@ needs_ompl = pytest.mark.skipif(not ompl_available(), reason="the plan extra (om
 # A wall (a disk of points 7 mm apart, radius 8 cm) 5 cm beside the resting arm's tip, and a
 # target 2.5 cm behind it: the tip halts in front of the wall, restarts, and gives up.
 WALL = disk_points([0.05, 0.0, 0.42], 0.08, [1.0, 0.0, 0.0])
-WALL_TARGET = [0.075, 0.0, 0.40]
+WALL_TARGET = [0.085, 0.0, 0.40]  # 3.5 cm behind the wall
 
 
 def wall_scene(mode: str = "hybrid", **planning) -> dict:
@@ -169,8 +169,14 @@ def test_missing_extra_global_mode_exits_2(monkeypatch, capsys, tmp_path):
 @needs_ompl
 def test_target_inside_an_obstacle():
     d = wall_scene("hybrid")
-    d["obstacles"].append({"type": "sphere", "radius": 0.03, "center": [0.2, 0.0, 0.3]})
     d["targets"] = [[0.21, 0.0, 0.3]]
+    # a static obstacle on the target: refused when the scenario is loaded
+    static = dict(d, obstacles=d["obstacles"] + [{"type": "sphere", "radius": 0.03, "center": [0.2, 0.0, 0.3]}])
+    with pytest.raises(contarm.ScenarioError, match="lies inside"):
+        Scenario.from_dict(static)
+    # a moving one (not checked at load) sitting on it when the target is planned: the planner says so
+    d["obstacles"].append({"type": "sphere", "radius": 0.03,
+                           "path": {"times": [0.0, 1000.0], "centers": [[0.2, 0.0, 0.3], [0.2, 0.0, 0.3001]]}})  # fmt: skip
     res = contarm.plan(Scenario.from_dict(d))
     assert not res.success and res.message.startswith("target 1 lies inside or within r_s of an obstacle")
 
@@ -274,7 +280,7 @@ def test_global_paths_are_tracked_around_moving_spheres_and_replanned():
 
 @needs_ompl
 def test_no_path_found_within_the_budget_of_checks():
-    res = contarm.plan(Scenario.from_dict(wall_scene("global", max_checks=20)))
+    res = contarm.plan(Scenario.from_dict(wall_scene("global", max_checks=2)))
     assert not res.success
     assert res.message.startswith("no path to target 1 found within") and "state checks" in res.message
 

@@ -286,10 +286,9 @@ def _run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    if not args.quiet:
-        for w in caught:  # the planner's own notices (no OMPL: hybrid runs reactive); not numerics
-            if not issubclass(w.category, RuntimeWarning):
-                sys.stderr.write(f"contarm: warning: {_one_line(str(w.message))}\n")
+    for w in caught:  # the planner's own notices (no OMPL: hybrid runs reactive), even when quiet
+        if not issubclass(w.category, RuntimeWarning):
+            sys.stderr.write(f"contarm: warning: {_one_line(str(w.message))}\n")
     if res.settings.get("backend") == "numba" and backend != "numpy":
         from ._fast import warm
 

@@ -100,13 +100,19 @@ def start_background_warmup() -> bool:
     return True
 
 
+_LISTENER = None
+
+
 def notice_compiles(stream=None):
-    """Print :data:`NOTICE` on ``stream`` (stderr) at the first numba compilation of a kernel of
-    this package in this process (loads from the disk cache print nothing).  Returns the listener
+    """Print :data:`NOTICE` on ``stream`` (default: the ``sys.stderr`` of the moment) at the first
+    numba compilation of a kernel of this package in this process (loads from the disk cache print
+    nothing).  With the default stream, registered once per process; returns the listener
     (``numba.core.event.unregister("numba:compile", listener)`` removes it)."""
+    global _LISTENER
     from numba.core import event
 
-    stream = sys.stderr if stream is None else stream
+    if stream is None and _LISTENER is not None:
+        return _LISTENER
 
     class _Notice(event.Listener):
         done = False
@@ -115,14 +121,20 @@ def notice_compiles(stream=None):
             func = getattr(ev.data.get("dispatcher"), "py_func", None)
             if not self.done and getattr(func, "__module__", "").startswith("contarm."):
                 self.done = True
-                stream.write(NOTICE + "\n")
-                stream.flush()
+                out = sys.stderr if stream is None else stream
+                try:
+                    out.write(NOTICE + "\n")
+                    out.flush()
+                except (ValueError, OSError):  # a stream closed meanwhile (a test's capture): no notice
+                    pass
 
         def on_end(self, ev):
             pass
 
     listener = _Notice()
     event.register("numba:compile", listener)
+    if stream is None:
+        _LISTENER = listener
     return listener
 
 

@@ -401,12 +401,18 @@ class Scenario:
         return Scenario.from_dict(d, source=self.source)
 
 
+#: the default planning margin over the collision distance (m)
+MARGIN_OVER_RS = 0.003
+
+
 def _planning(given: dict, controller: dict) -> dict[str, Any]:
     """The ``planning:`` block with its defaults; the checks the schema cannot make."""
     planning = dict(PLANNING_DEFAULTS)
     planning.update(given)
     rs = controller["collision_distance"]
-    if planning["margin"] < rs:
+    if planning["margin"] is None:
+        planning["margin"] = round(rs + MARGIN_OVER_RS, 12)
+    elif planning["margin"] < rs:
         raise ScenarioError(
             f"expected >= controller.collision_distance ({rs}), got {planning['margin']}", "planning.margin"
         )

@@ -122,7 +122,8 @@ PLANNING_DEFAULTS: dict[str, Any] = {
     "planner": "rrtconnect",  # an OMPL geometric planner (contarm.planning._global.PLANNERS)
     "time_limit": 5.0,  # s per global plan
     "seed": 0,  # same scenario + seed -> same trajectory
-    "margin": 0.008,  # m: whole-body clearance of every state of a global path (>= collision_distance)
+    "margin": None,  # m: whole-body clearance of every state of a global path (>= collision_distance);
+    # default collision_distance + 3 mm (0.008 for the paper's r_s)
     "simplify": True,  # shorten a path found (deterministic)
     "max_checks": 15000,  # state validity checks per global plan (0: no budget, the time limit alone)
     "trigger": "restarts",  # hybrid: plan after the restarts are used up | at the first stall
@@ -212,7 +213,7 @@ PLANNING_SCHEMA = {
         "planner": {"enum": ["rrtconnect", "rrtstar", "bitstar", "prm", "aorrtc"]},
         "time_limit": {"type": "number", "exclusiveMinimum": 0, "maximum": 3600},
         "seed": {"type": "integer", "minimum": 0, "maximum": 2**31 - 1},
-        "margin": NONNEG,
+        "margin": {"oneOf": [{"type": "null"}, NONNEG]},
         "simplify": {"type": "boolean"},
         "max_checks": {"type": "integer", "minimum": 0, "maximum": 100_000_000},
         "trigger": {"enum": ["restarts", "stall"]},
