@@ -327,7 +327,10 @@ def _scan_reader(suffix: str):
         try:
             pts = points_from_bytes(raw, suffix)
         except ValueError as e:
-            raise InputError(" ".join(str(e).split())[:200]) from None
+            msg = " ".join(str(e).split())
+            if not msg.startswith(("expected", "reading")):  # a reader's own wording (pydantic, numpy)
+                msg = f"cannot read the {suffix} scan: {msg[:160]}"
+            raise InputError(msg[:200]) from None
         except Exception as e:  # noqa: BLE001 - a reader's failure on a malformed file is bad input
             raise InputError(
                 f"cannot read the {suffix} scan: {' '.join(str(e).split())[:160] or type(e).__name__}"
