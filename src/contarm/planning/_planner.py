@@ -644,6 +644,17 @@ class Planner:
             tracked=tracked,
         )
 
+    @staticmethod
+    def _cut_at_best(K, R, best, events, k):
+        """A given-up target in the compiled loop: the run ends at the row closest to it
+        (``best = [distance, row]``); returns ``(q, t, closest)`` there."""
+        keep = int(best[1])
+        R[0] = keep
+        q, t = K[0][keep].copy(), float(K[1][keep])
+        closest = float(best[0])
+        events.append({"step": keep, "t": t, "kind": "failed", "target": k, "distance": closest})
+        return q, t, closest
+
     def _run_fast(self, progress=None, timing: bool = False) -> PlanResult:
         """:meth:`run` with the per-target loop compiled (:func:`contarm._fast.control.run_inner`);
         the same logic, Python only at events (targets reached, stalls, restarts)."""
@@ -686,11 +697,7 @@ class Planner:
                 seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
                 if not seg.ok:  # mode global: no plan, so no target
                     failed, message = True, f"{seg.message}, closest {best[0]:.4f} m"
-                    keep = int(best[1])
-                    R[0] = keep
-                    q, t = K[0][keep].copy(), float(K[1][keep])
-                    closest = float(best[0])
-                    events.append({"step": keep, "t": t, "kind": "failed", "target": k, "distance": closest})
+                    q, t, closest = self._cut_at_best(K, R, best, events, k)
                     break
             while True:
                 row0 = int(R[0])
@@ -738,11 +745,7 @@ class Planner:
                 else:
                     message = _failure_message(k, f"not reached in {steps_k} steps", best[0], int(best[1]))
                 message = global_message or message
-                keep = int(best[1])
-                R[0] = keep
-                q, t = K[0][keep].copy(), float(K[1][keep])
-                closest = float(best[0])
-                events.append({"step": keep, "t": t, "kind": "failed", "target": k, "distance": closest})
+                q, t, closest = self._cut_at_best(K, R, best, events, k)
                 break
             if failed:
                 break
