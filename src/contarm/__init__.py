@@ -13,6 +13,8 @@ __version__ = "0.1.0"
 #: public name -> the subpackage that defines it
 _EXPORTS = {
     "Arm": ".kinematics",
+    "Controller": ".planning",
+    "SimulatedSensors": ".sensing",
     "PlanResult": ".planning",
     "plan": ".planning",
     "BUILTIN": ".scenarios",
@@ -25,9 +27,11 @@ _EXPORTS = {
 __all__ = [
     "BUILTIN",
     "Arm",
+    "Controller",
     "PlanResult",
     "Scenario",
     "ScenarioError",
+    "SimulatedSensors",
     "__version__",
     "example",
     "load_scenario",

@@ -283,12 +283,20 @@ def band_readings(T, t, W, S):
 
 @njit(cache=True)
 def band_detections(T, t, W, S, ST):
-    """contarm.sensing.BandSensing.sense (objects, directions, approach speeds); updates ``ST``.
+    """contarm.sensing.BandSensing.sense: the simulated readings, grouped (:func:`group_readings`)."""
+    return group_readings(T, t, band_readings(T, t, W, S), S, ST)
+
+
+@njit(cache=True)
+def group_readings(T, t, r, S, ST):
+    """contarm.sensing.BandSensing.detect: readings ``r (nb, nsens)`` (m; a sensor detects when
+    its reading is ``<= S.rng``: ``inf``, NaN or anything beyond the range is nothing) of the bands
+    at frames ``T (nb, 4, 4)`` -> objects, directions, approach speeds; updates ``ST``.
 
     Returns (s (k,), d (k,), u (k, 3), vel (k, 3), band (k,))."""
     band_s, psi = S.band_s, S.psi
     nb, ns = T.shape[0], psi.shape[0]
-    r = band_readings(T, t, W, S)
+    rng = S.rng
     maxk = nb * ns
     s_o = np.empty(maxk)
     d_o = np.empty(maxk)
@@ -299,7 +307,7 @@ def band_detections(T, t, W, S, ST):
     for b in range(nb):
         ndet = 0
         for j in range(ns):
-            if r[b, j] < np.inf:
+            if r[b, j] <= rng:
                 ndet += 1
         if ndet == 0:
             continue
@@ -310,7 +318,7 @@ def band_detections(T, t, W, S, ST):
             starts_all = False
         gap = 0
         if not starts_all:
-            while r[b, gap] < np.inf:
+            while r[b, gap] <= rng:
                 gap += 1
         nm = 0
         kk = 1
@@ -322,7 +330,7 @@ def band_detections(T, t, W, S, ST):
             else:
                 j = (gap + kk) % ns
                 kk += 1
-                if r[b, j] < np.inf:
+                if r[b, j] <= rng:
                     members[nm] = j
                     nm += 1
                     if kk <= ns:
@@ -593,7 +601,7 @@ def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
 
 @njit(cache=True)
 def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
-    """contarm.planning.saturate_limits around solve_tasks."""
+    """contarm.planning.saturate_limits around solve_tasks; returns (qdot, n_saturated, saturated (dof,) bool)."""
     dof = winv.shape[0]
     fixed = np.zeros(dof, dtype=np.bool_)
     qd_fix = np.zeros(dof)
@@ -630,35 +638,59 @@ def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
         qd[j] = min(max(qd[j], lo[j]), hi[j])
         if fixed[j]:
             nsat += 1
-    return qd, nsat
+    return qd, nsat, fixed
+
+
+@njit(cache=True)
+def sense(q, t, A, W, S, ST):
+    """The simulated sensors of the world ``W`` read at pose ``q``, time ``t`` and turned into
+    detections ``(s, d, u, vel, band)`` (bands: :func:`band_detections`; ideal: :func:`ideal_detections`)."""
+    if S.mode == 0:
+        bs = S.band_s
+        Tb = np.empty((bs.shape[0], 4, 4))
+        Jb = np.empty((0, 6, q.shape[0]))
+        kinematics(q, bs, A, Tb, Jb, False)
+        return band_detections(Tb, t, W, S, ST)
+    return ideal_detections(q, t, A, W, S)
+
+
+@njit(cache=True)
+def no_detections():
+    return np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
 
 
 @njit(cache=True)
 def step(q, t, goal, A, W, S, C, AT, ST):
-    """One control step (contarm.planning.Planner.step); returns (q_new, n_active, n_saturated)."""
+    """One control step (contarm.planning.Planner.step): :func:`sense`, :func:`control`, then
+    ``q + qdot dt`` held in the box; returns (q_new, n_active, n_saturated)."""
+    if C.avoidance and W.kind.shape[0] > 0:
+        ds_, dd_, du_, dv_, _db = sense(q, t, A, W, S, ST)
+    else:
+        ds_, dd_, du_, dv_, _db = no_detections()
+    qd, n_active, nsat, _w, _fixed, _res = control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT)
+    dof = q.shape[0]
+    dt = C.dt
+    qn = np.empty(dof)
+    for j in range(dof):
+        qn[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])
+    return qn, n_active, nsat
+
+
+@njit(cache=True)
+def control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT):
+    """The control law alone (contarm.Controller.step): detections ``s (k,), d (k,), u (k, 3)``
+    (unit, away from the obstacle), ``vel (k, 3)`` (the obstacle's velocity, zero when unknown)
+    -> ``(qdot (dof,), n_active, n_saturated, weight (k,), saturated (dof,) bool, tip_residual)``.
+
+    ``weight`` is each detection's alpha_n (eq. 8; a detection at the tip acts through the tip's
+    velocity damper instead, and its entry is its alpha_n too); ``tip_residual`` is
+    ``|J_e qdot - v_e|`` (m/s), ``v_e`` the tip velocity asked for after the tip damper.
+    ``W`` is only passed through (attractor refinement takes its type); ``S.rng`` is r_0."""
     law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
-    eta, vmax, dt, winv, lam, avoid = C.tip_gain, C.max_tip_speed, C.dt, C.winv, C.damping, C.avoidance
+    eta, vmax, dt, winv, lam = C.tip_gain, C.max_tip_speed, C.dt, C.winv, C.damping
     n = A.n
     dof = q.shape[0]
     r0 = S.rng
-    # sensing
-    if avoid and W.kind.shape[0] > 0:
-        if S.mode == 0:
-            bs = S.band_s
-            Tb = np.empty((bs.shape[0], 4, 4))
-            Jb = np.empty((0, 6, dof))
-            kinematics(q, bs, A, Tb, Jb, False)
-            ds_, dd_, du_, dv_, _db = band_detections(Tb, t, W, S, ST)
-        else:
-            ds_, dd_, du_, dv_, _db = ideal_detections(q, t, A, W, S)
-    else:
-        ds_, dd_, du_, dv_, _db = (
-            np.zeros(0),
-            np.zeros(0),
-            np.zeros((0, 3)),
-            np.zeros((0, 3)),
-            np.zeros(0, dtype=np.int64),
-        )
     # attractor tasks
     centers, arad, again, amax = AT.centers, AT.radius, AT.gain, AT.max_speed
     na = centers.shape[0]
@@ -733,6 +765,9 @@ def step(q, t, goal, A, W, S, C, AT, ST):
         if rate < least:
             for a_ in range(3):
                 ve[a_] = ve[a_] + (least - rate) * uu[a_]
+    wdet = np.empty(ds_.shape[0])
+    for i in range(ds_.shape[0]):
+        wdet[i] = alpha_n(dd_[i], rc, r0)
     nt = ko + nat
     u = np.zeros((nt, 3))
     pk = np.zeros((nt, 3))
@@ -766,11 +801,14 @@ def step(q, t, goal, A, W, S, C, AT, ST):
     for j in range(dof):
         lo[j] = (A.lower[j] - q[j]) / dt
         hi[j] = (A.upper[j] - q[j]) / dt
-    qd, nsat = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
-    qn = np.empty(dof)
-    for j in range(dof):
-        qn[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])
-    return qn, n_active, nsat
+    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
+    res = 0.0
+    for a_ in range(3):
+        acc = -ve[a_]
+        for j in range(dof):
+            acc += Je[a_, j] * qd[j]
+        res += acc * acc
+    return qd, n_active, nsat, wdet, fixed, math.sqrt(res)
 
 
 @njit(cache=True)
@@ -872,3 +910,57 @@ def py_clearance_many(Q, t, B, hint, out):
 def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B, K, R, limit):
     return run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B.A, B.W, B.S, B.C, B.AT,
                      B.ST, K, R, limit)  # fmt: skip
+
+
+@njit(cache=True)
+def _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_):
+    k = ds_.shape[0]
+    O.qd[:] = qd
+    O.sat[:] = fixed
+    O.info[0] = k
+    O.info[1] = n_active
+    O.info[2] = nsat
+    O.info[3] = res
+    O.s[:k] = ds_
+    O.d[:k] = dd_
+    O.u[:k] = du_
+    O.weight[:k] = w
+
+
+@njit(cache=True)
+def py_control_bands(q, t, goal, r, B, O):
+    """contarm.Controller.step with band readings ``r (nb, nsens)``: the bands' frames from ``q``,
+    :func:`group_readings` (updates ``B.ST``), :func:`control`; results into ``O`` (:class:`.records.Outputs`)."""
+    A, S, C = B.A, B.S, B.C
+    bs = S.band_s
+    Tb = np.empty((bs.shape[0], 4, 4))
+    Jb = np.empty((0, 6, q.shape[0]))
+    kinematics(q, bs, A, Tb, Jb, False)
+    if C.avoidance:
+        ds_, dd_, du_, dv_, _db = group_readings(Tb, t, r, S, B.ST)
+    else:
+        ds_, dd_, du_, dv_, _db = no_detections()
+    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, A, B.W, S, C, B.AT)
+    _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
+
+
+@njit(cache=True)
+def py_control_ideal(q, t, goal, s, d, u, v, B, O):
+    """contarm.Controller.step with detections given (ideal mode): :func:`control`; results into ``O``."""
+    if B.C.avoidance:
+        ds_, dd_, du_, dv_ = s, d, u, v
+    else:
+        ds_, dd_, du_, dv_, _db = no_detections()
+    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, B.A, B.W, B.S, B.C, B.AT)
+    _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
+
+
+@njit(cache=True)
+def py_band_readings(q, t, B, out):
+    """The simulated band readings of pose ``q`` at time ``t`` into ``out (nb, nsens)``
+    (contarm.sensing.SimulatedSensors)."""
+    bs = B.S.band_s
+    Tb = np.empty((bs.shape[0], 4, 4))
+    Jb = np.empty((0, 6, q.shape[0]))
+    kinematics(q, bs, B.A, Tb, Jb, False)
+    out[:, :] = band_readings(Tb, t, B.W, B.S)

@@ -117,3 +117,33 @@ structref.define_proxy(Bundle, BundleType, ["A", "W", "S", "C", "AT", "ST"])
 @njit(cache=True)
 def make_bundle(A, W, S, C, AT, ST):
     return Bundle(A, W, S, C, AT, ST)
+
+
+# ---------------------------------------------------------------- the controller's output buffers
+@structref.register
+class OutputsType(types.StructRef):
+    def preprocess_fields(self, fields):
+        return tuple((name, types.unliteral(typ)) for name, typ in fields)
+
+
+class Outputs(structref.StructRefProxy):
+    """What :class:`contarm.Controller` reads back after a compiled step, preallocated once:
+    ``qd (dof,)`` joint velocities; ``sat (dof,)`` bool, the joints held at a limit; ``info (4,)``
+    ``[detections, active tasks, saturated joints, tip residual (m/s)]``; per detection (the first
+    ``info[0]`` rows of capacity ``cap``) ``s (cap,)``, ``d (cap,)``, ``u (cap, 3)``, ``weight (cap,)``."""
+
+
+structref.define_proxy(Outputs, OutputsType, ["qd", "sat", "info", "s", "d", "u", "weight"])
+
+
+@njit(cache=True)
+def _make_outputs(qd, sat, info, s, d, u, weight):
+    return Outputs(qd, sat, info, s, d, u, weight)
+
+
+def make_outputs(dof: int, cap: int):
+    """An :class:`Outputs` for ``dof`` joints and up to ``cap`` detections, and its arrays (the
+    structref holds references to them: Python reads the results from the arrays directly)."""
+    arrays = (np.zeros(dof), np.zeros(dof, dtype=np.bool_), np.zeros(4), np.zeros(cap), np.zeros(cap),
+              np.zeros((cap, 3)), np.zeros(cap))  # fmt: skip
+    return _make_outputs(*arrays), arrays

@@ -103,6 +103,7 @@ def saturate_limits(
     winv: np.ndarray,
     qd_lo: np.ndarray,
     qd_hi: np.ndarray,
+    fixed_out: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Hold the joint limits in the manner of SNS (saturation in the null space).
 
@@ -114,7 +115,7 @@ def saturate_limits(
     removed from the solution (its ``W^-1`` entry set to 0), its contribution
     taken off every task, and the tasks are solved again with the other joints;
     until nothing exceeds its bounds.  Returns the velocities and the number of
-    saturated joints.  A final clip (plain clipping, the last resort) only acts
+    saturated joints (and, when ``fixed_out (dof,)`` bool is given, which: written there).  A final clip (plain clipping, the last resort) only acts
     on rounding.
     """
     dof = len(winv)
@@ -136,4 +137,6 @@ def saturate_limits(
         fixed[j] = True
         qd_fix[j] = np.clip(qd[j], qd_lo[j], qd_hi[j])
         w[j] = 0.0
+    if fixed_out is not None:
+        fixed_out[:] = fixed
     return np.clip(qd, qd_lo, qd_hi), int(fixed.sum())

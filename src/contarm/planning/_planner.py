@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from ..sensing import BandSensing, Detections, IdealSensing, alpha_n, alpha_o
+from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
 from ._laws import saturate_limits, solve_tasks
@@ -191,6 +191,8 @@ class Planner:
         if hasattr(self.sensing, "reset"):
             self.sensing.reset()
         self.obstacles = list(scenario.obstacles)
+        self.source = SimulatedSensors(arm, self.sensing, self.obstacles)
+        self.last: dict[str, Any] = {}
         self.attractors = list(scenario.attractors)
         self.lower, self.upper = arm.lower, arm.upper
         if backend not in ("auto", "numba", "numpy"):
@@ -212,6 +214,9 @@ class Planner:
         # compiled kernels still give the tip and the recorded clearance
         # (and ideal sensing's secant rows are not in the compiled step yet: that step runs here too)
         self.compiled_step = self.fast is not None and c["law"] != "qp" and not self.second_order
+        from ._controller import Controller
+
+        self.controller = Controller._of_planner(self)
         self._init_planning(log_ompl)
 
     # ------------------------------------------------------- global planning
@@ -323,12 +328,22 @@ class Planner:
         return out
 
     def step(self, q: np.ndarray, t: float, goal: np.ndarray):
-        """One control step; returns ``(q_new, detections, n_saturated)``."""
+        """One control step, the loop of :func:`plan`: the simulated sensors (:attr:`source`, a
+        :class:`contarm.sensing.SimulatedSensors`) read at ``(q, t)``, :meth:`Controller.step` on
+        those readings (:attr:`controller`, the numpy twin; it calls :meth:`control`), then
+        ``q + qdot dt`` held in the box.  Returns ``(q_new, detections, n_saturated)``."""
+        readings = self.source.read(q, t) if (self.c["avoidance"] and self.obstacles) else None
+        qd = self.controller.step(q, readings, goal, t)
+        last = self.controller._last
+        q_new = np.clip(q + qd * self.c["dt"], self.lower, self.upper)
+        return q_new, last["det"], last["nsat"]
+
+    def control(self, q: np.ndarray, t: float, goal: np.ndarray, det: Detections):
+        """The control law on detections ``det`` (every law; ideal sensing's secant rows when
+        on): ``(qdot, n_saturated)``.  Leaves the step's tip Jacobian, damped tip velocity and
+        saturated joints in ``self.last`` (:class:`contarm.Controller` diagnostics)."""
         arm, c = self.arm, self.c
         n = arm.n_sections
-        det = (
-            self.sensing.sense(arm, q, t, self.obstacles) if (c["avoidance"] and self.obstacles) else Detections.empty()
-        )
         att = self._attractor_tasks(q) if self.attractors else []
         at_tip = det.s >= n - 1e-9
         tip_det = det
@@ -386,8 +401,8 @@ class Planner:
             )  # fmt: skip
         if law == "qp" and self._qp_failed:
             self.qp_failures += 1
-        q_new = np.clip(q + qd * dt, self.lower, self.upper)
-        return q_new, det, nsat
+        self.last["J_e"] = J_e
+        return qd, nsat
 
     def _solve(self, law, lam, J_e, v_e, det, A_det, tip_det, att, A_att, qd_lo, qd_hi, row_scale=1.0):
         """Detections -> tasks -> ``(qdot, n_saturated)`` for one step (every law)."""
@@ -403,8 +418,12 @@ class Planner:
                 if d < self.d_i and rate < least:
                     v_e = v_e + (least - rate) * uu
         A = np.concatenate([A_det, A_att]) if len(A_att) else A_det
+        self.last["v_e"] = v_e
         if law == "qp":
-            return self._qp_step(J_e, v_e, A, det, tip_det, att, qd_lo, qd_hi)
+            qd, nsat = self._qp_step(J_e, v_e, A, det, tip_det, att, qd_lo, qd_hi)
+            tol = 1e-9 * np.maximum(1.0, np.abs(qd))
+            self.last["saturated"] = (qd <= qd_lo + tol) | (qd >= qd_hi - tol)
+            return qd, nsat
         k_obs = len(det)
         u = np.zeros((len(A), 3))
         pk = np.zeros_like(u)
@@ -426,7 +445,10 @@ class Planner:
         def solve(v, winv, shift):
             return solve_tasks(law, J_e, v, A, u, pk - shift, weight, winv, lam)
 
-        return saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi)
+        fixed = np.zeros(len(self.winv), dtype=bool)
+        out = saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi, fixed)
+        self.last["saturated"] = fixed
+        return out
 
     def _qp_step(self, J_e, v_e, A, det, tip_det, att, qd_lo, qd_hi):
         """The qp law (:mod:`._qp`): ``(qdot, n_at_bounds)``; a failed QP stops the arm."""

@@ -137,8 +137,10 @@ class BandSensing:
         return out
 
     def group(self, readings_row: np.ndarray) -> list[tuple[np.ndarray, float]]:
-        """Objects seen by one band: a list of (sensor indices, distance)."""
-        det = np.isfinite(readings_row)
+        """Objects seen by one band: a list of (sensor indices, distance).  A sensor detects when
+        its reading is at most the range: ``inf``, NaN (a dropout) or a value beyond it is nothing."""
+        with np.errstate(invalid="ignore"):
+            det = readings_row <= self.range
         S = self.sensors
         if not det.any():
             return []
@@ -158,8 +160,14 @@ class BandSensing:
         return [(np.array(r), float(readings_row[r].min())) for r in objects]
 
     def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
+        """Simulated readings (:meth:`readings`) turned into detections (:meth:`detect`)."""
         T = arm.transform(q, self.s) if frames is None else frames
-        r = self.readings(arm, q, t, obstacles, frames=T)
+        return self.detect(self.readings(arm, q, t, obstacles, frames=T), T, t)
+
+    def detect(self, r: np.ndarray, T: np.ndarray, t: float) -> Detections:
+        """Readings ``r (bands, S)`` (m) of the bands at frames ``T (bands, 4, 4)`` at time ``t``
+        -> detections (grouped into objects, with approach speeds; updates the state kept for
+        them).  Measured readings come in here too (:class:`contarm.Controller`)."""
         s_out, d_out, u_out, b_out = [], [], [], []
         for b in range(len(self.s)):
             for idx, dist in self.group(r[b]):
