@@ -34,7 +34,51 @@ EXAMPLES["run"] += (
     "the folder is replaced as a whole. Exit status: 0 success, 1 the plan failed,\n"
     "2 bad input, 3 internal error, 130 interrupted."
 )
+EXAMPLES["replay"] = (
+    "example:\n  contarm run paper-tube --log run.csv\n  contarm replay run.csv\n"
+    "  contarm replay run.csv --set controller.repel_gain=3\n\n"
+    "Re-runs contarm.Controller on the recorded readings and reports the largest difference from the\n"
+    "recorded qdot (0 when nothing is changed; the log format is in docs/controller.md)."
+)
+SET_HELP = (
+    "change a setting, e.g. controller.repel_gain=3 (sensing.*, controller.* or planning.*; the value is "
+    "read as YAML and validated like a scenario file); repeatable"
+)
 MAX_SEEDS = 10000
+
+
+def _setting(text: str):
+    """``SECTION.KEY=VALUE`` -> ``(section, key, value)`` (the value parsed as YAML)."""
+    key, eq, value = text.partition("=")
+    section, dot, name = key.strip().partition(".")
+    if not eq or not dot or not name or section not in ("sensing", "controller", "planning") or "." in name:
+        raise argparse.ArgumentTypeError(
+            f"expected SECTION.KEY=VALUE with SECTION sensing, controller or planning, got {text!r}"
+        )
+    import yaml
+
+    try:
+        v = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError:
+        raise argparse.ArgumentTypeError(f"{key}: expected a YAML value, got {value!r}") from None
+    return section, name, v
+
+
+def _apply_sets(sets, blocks: dict) -> dict:
+    """The ``sensing``/``controller``/``planning`` blocks with the ``--set`` changes."""
+    out = {k: dict(v or {}) for k, v in blocks.items()}
+    for section, name, v in sets:
+        out.setdefault(section, {})[name] = v
+    return out
+
+
+def _set_error(sets, e) -> str:
+    """A validation error of settings changed by ``--set``, naming the option and the key."""
+    path = getattr(e, "path", "")
+    for section, name, v in sets:
+        if path in (f"{section}.{name}", f"{section}") or path.startswith(f"{section}.{name}"):
+            return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
+    return f"--set: {e}"
 MAX_WORKERS = 256
 
 
@@ -88,6 +132,26 @@ def _build() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     r.add_argument("--quiet", action="store_true", help="print nothing on success")
     r.add_argument("--verbose", action="store_true", help="let the global planner's (OMPL's) log lines through")
+    r.add_argument(
+        "--log",
+        metavar="FILE.csv",
+        help="record every control tick (t, q, target, the band readings, qdot) for `contarm replay` "
+        "(band sensing; the run then steps contarm.Controller from Python)",
+    )
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", type=_setting, help=SET_HELP)
+    rp = sub.add_parser(
+        "replay",
+        help="re-run the controller on a recorded log",
+        epilog=EXAMPLES["replay"],
+        formatter_class=fmt,
+        parents=[common],
+    )
+    rp.add_argument("log", metavar="FILE.csv", help="a log written by `contarm run --log`")
+    rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", type=_setting, help=SET_HELP)
+    rp.add_argument(
+        "--backend", choices=("auto", "numba", "numpy"), default="auto", help="compiled path or its numpy twin"
+    )
+    rp.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     e = sub.add_parser(
         "example", help="write a built-in scenario as YAML", epilog=EXAMPLES["example"], formatter_class=fmt,
         parents=[common],
@@ -246,6 +310,23 @@ def _run(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sc = load_scenario(args.scenario)
+        if args.set:
+            from .scenarios import ScenarioError
+
+            b = _apply_sets(args.set, {"sensing": {}, "controller": {}, "planning": {}})
+            try:
+                sc = sc.with_settings(b["sensing"], b["controller"], b["planning"])
+            except ScenarioError as e:
+                return _bad(_set_error(args.set, e))
+    log_file = None
+    if args.log:
+        from .io import check_output_file
+
+        if sc.sensing["mode"] != "bands":
+            return _bad(f"--log: expected a scenario with band sensing (sensing.mode: bands), got {sc.sensing['mode']}")
+        log_file = check_output_file(args.log, "--log")
+        if log_file in files.values() or (out is not None and (log_file == out or out in log_file.parents)):
+            return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
     if args.backend == "numba" and any(getattr(ob, "kind", "") == "mesh" for ob in sc.obstacles):
         return _bad("--backend numba: the compiled path does not run meshes yet (use auto or numpy)")
     if not args.quiet:
@@ -280,7 +361,15 @@ def _run(args) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            res = plan(sc, progress=bar, backend=backend, log_ompl=args.verbose)
+            log = None
+            if log_file is not None:
+                from .io import ControlLog
+                from .planning import Controller
+
+                shape = Controller.from_scenario(sc, "numpy").readings_shape
+                log = ControlLog(_controller_settings(sc), sc.arm.joint_names, shape)
+            res = plan(sc, progress=bar, backend=backend, log_ompl=args.verbose,
+                       record=None if log is None else log.add)  # fmt: skip
     except OmplMissing as e:
         return _bad(f"{sc.source or sc.name}: planning.mode: global: {e}")
     finally:
@@ -311,6 +400,8 @@ def _run(args) -> int:
             from .viz import write_html
 
             write_html(res, sc, staged.file(files["html"]))
+        if log is not None:
+            log.write(staged.file(log_file))
     summary = res.summary()
     if args.json:
         _print(dumps_json(summary), end="")
@@ -331,6 +422,91 @@ def _run(args) -> int:
         if not res.success:
             _print(f"  {res.message}")
     return 0 if res.success else 1
+
+
+def _controller_settings(sc) -> dict:
+    """What a control log keeps of a scenario: what :class:`contarm.Controller` is made from."""
+    return {
+        "scenario": sc.name,
+        "arm": sc.arm.to_dict(),
+        "sensing": dict(sc.sensing),
+        "controller": dict(sc.controller),
+        "planning": dict(sc.planning),
+        "attractors": [a.to_dict() for a in sc.attractors],
+    }
+
+
+def _replay(args) -> int:
+    import numpy as np
+
+    from ._input import InputError
+    from .io import control_log_columns, dumps_json, read_control_log
+    from .kinematics import Arm
+    from .planning import Controller
+    from .scenarios import ScenarioError
+
+    settings, cols, data = read_control_log(args.log)
+    try:
+        arm = Arm.from_dict(settings["arm"])
+        blocks = {k: settings[k] for k in ("sensing", "controller", "planning")}
+        attractors = settings.get("attractors") or None
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{args.log}: line 2: expected the settings of arm, sensing, controller, planning, got: {e}")
+    changed = _apply_sets(args.set, blocks)
+    backend = args.backend
+    if backend == "auto":
+        from . import _fast
+
+        if _fast.available():
+            from ._fast import warm
+
+            if not warm.is_warm():  # as `run` does: no minutes of compiling for a replay
+                backend = "numpy"
+    try:
+        ctl = Controller(arm, changed["sensing"], changed["controller"], changed["planning"], attractors, backend)
+    except ScenarioError as e:
+        if args.set:
+            return _bad(_set_error(args.set, e))
+        raise InputError(f"{args.log}: line 2: {e}") from None
+    if ctl.mode != "bands":
+        return _bad(f"{args.log}: expected band sensing (sensing.mode: bands), got {ctl.mode}")
+    expect = control_log_columns(arm.joint_names, ctl.readings_shape)
+    if cols != expect:
+        return _bad(
+            f"{args.log}: line 3: expected {len(expect)} columns for {ctl.readings_shape[0]} bands x "
+            f"{ctl.readings_shape[1]} sensors ({','.join(expect[:4])},...), got {len(cols)}"
+        )
+    dof, nb, ns = arm.dof, *ctl.readings_shape
+    t, q = data[:, 1], data[:, 2 : 2 + dof]
+    target = data[:, 2 + dof : 5 + dof]
+    readings = data[:, 5 + dof : 5 + dof + nb * ns].reshape(-1, nb, ns)
+    recorded = data[:, 5 + dof + nb * ns :]
+    worst, at_tick, at_joint = 0.0, 0, 0
+    qd = np.empty(dof)
+    for i in range(len(data)):
+        ctl.step(q[i], readings[i], target[i], t[i], out=qd)
+        diff = np.abs(qd - recorded[i])
+        j = int(np.argmax(diff))
+        if diff[j] > worst:
+            worst, at_tick, at_joint = float(diff[j]), i, j
+    report = {
+        "log": str(args.log),
+        "ticks": len(data),
+        "max_abs_diff": worst,
+        "tick": at_tick,
+        "joint": arm.joint_names[at_joint],
+        "backend": ctl.backend,
+        "set": [f"{a}.{b}={v!r}" for a, b, v in args.set],
+    }
+    if args.json:
+        _print(dumps_json(report), end="")
+    else:
+        sets = f" with {', '.join(report['set'])}" if args.set else ""
+        _print(
+            f"{args.log}: {len(data)} ticks replayed{sets} ({ctl.backend}); largest |qdot - recorded| "
+            f"{worst:.3g} at tick {at_tick} ({report['joint']})"
+        )
+    return 0
 
 
 def _bench(args) -> int:
@@ -398,6 +574,8 @@ def _dispatch(args, parser) -> int:
         return 0
     if args.command == "bench":
         return _bench(args)
+    if args.command == "replay":
+        return _replay(args)
     if args.command == "plot-gains":
         from .io import check_output_file
 

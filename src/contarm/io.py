@@ -354,3 +354,72 @@ def write_outputs(result, out_dir, arm=None) -> list[Path]:
         paths.append(out / "trajectory.npz")
         write_npz(result, arm, paths[2])
     return paths
+
+
+# ---------------------------------------------------------------- control logs (run --log, replay)
+LOG_MAGIC = "# contarm control log 1"
+
+
+def control_log_columns(joint_names, readings_shape) -> list[str]:
+    """The columns of a control log: ``tick,t,<joints>,target_x,target_y,target_z,
+    r<band>_<sensor>...,qdot_<joints>`` (bands in :attr:`contarm.Controller.band_s` order)."""
+    nb, ns = readings_shape
+    return (
+        ["tick", "t", *joint_names, "target_x", "target_y", "target_z"]
+        + [f"r{b}_{j}" for b in range(nb) for j in range(ns)]
+        + [f"qdot_{n}" for n in joint_names]
+    )
+
+
+class ControlLog:
+    """Collects the ticks of a control session (``add(t, q, readings, target, qdot)``) and
+    writes them with :meth:`write` (the settings the replay needs on a comment line first)."""
+
+    def __init__(self, settings: dict, joint_names, readings_shape) -> None:
+        self.settings, self.joint_names, self.readings_shape = settings, list(joint_names), tuple(readings_shape)
+        self.rows: list[np.ndarray] = []
+
+    def add(self, t, q, readings, target, qdot) -> None:
+        self.rows.append(np.concatenate([[len(self.rows), t], q, target, np.ravel(readings), qdot]))
+
+    def write(self, path) -> None:
+        cols = control_log_columns(self.joint_names, self.readings_shape)
+        with open(path, "w", newline="") as f:
+            f.write(LOG_MAGIC + "\n")
+            f.write("# settings: " + json.dumps(self.settings, allow_nan=False, separators=(",", ":")) + "\n")
+            f.write(",".join(cols) + "\n")
+            for r in self.rows:
+                f.write(",".join(["%d" % r[0]] + ["%.17g" % v for v in r[1:]]) + "\n")
+
+
+def read_control_log(path):
+    """A control log written by :class:`ControlLog`: ``(settings, columns, data (ticks, cols))``.
+    Raises :class:`contarm._input.InputError` naming the file and what is wrong."""
+    from ._input import InputError
+
+    try:
+        with open(path) as f:
+            first = f.readline().rstrip("\n")
+            second = f.readline().rstrip("\n")
+            header = f.readline().rstrip("\n")
+            body = f.read()
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
+    if first != LOG_MAGIC or not second.startswith("# settings: "):
+        raise InputError(f"{path}: expected a control log (its first line {LOG_MAGIC!r}), got {first[:60]!r}")
+    try:
+        settings = json.loads(second[len("# settings: ") :])
+    except ValueError as e:
+        raise InputError(f"{path}: line 2: expected the settings as JSON, got: {e}") from None
+    cols = header.split(",")
+    rows = [ln for ln in body.splitlines() if ln.strip()]
+    data = np.empty((len(rows), len(cols)))
+    for i, ln in enumerate(rows):
+        parts = ln.split(",")
+        if len(parts) != len(cols):
+            raise InputError(f"{path}: line {i + 4}: expected {len(cols)} values, got {len(parts)}")
+        try:
+            data[i] = [float(x) for x in parts]
+        except ValueError:
+            raise InputError(f"{path}: line {i + 4}: expected numbers, got {ln[:60]!r}") from None
+    return settings, cols, data

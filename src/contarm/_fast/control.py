@@ -20,6 +20,7 @@ from .kinematics import base_frames, kinematics, point, positions
 
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
+RANGE_SLACK = 1e-9  # contarm.sensing._bands.RANGE_SLACK
 
 
 @njit(cache=True)
@@ -290,13 +291,13 @@ def band_detections(T, t, W, S, ST):
 @njit(cache=True)
 def group_readings(T, t, r, S, ST):
     """contarm.sensing.BandSensing.detect: readings ``r (nb, nsens)`` (m; a sensor detects when
-    its reading is ``<= S.rng``: ``inf``, NaN or anything beyond the range is nothing) of the bands
+    its reading is ``<= S.rng`` (to rounding: ``RANGE_SLACK``): ``inf``, NaN or anything beyond the range is nothing) of the bands
     at frames ``T (nb, 4, 4)`` -> objects, directions, approach speeds; updates ``ST``.
 
     Returns (s (k,), d (k,), u (k, 3), vel (k, 3), band (k,))."""
     band_s, psi = S.band_s, S.psi
     nb, ns = T.shape[0], psi.shape[0]
-    rng = S.rng
+    rng = S.rng * (1.0 + RANGE_SLACK)
     maxk = nb * ns
     s_o = np.empty(maxk)
     d_o = np.empty(maxk)

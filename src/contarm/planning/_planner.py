@@ -217,6 +217,7 @@ class Planner:
         from ._controller import Controller
 
         self.controller = Controller._of_planner(self)
+        self._record = None
         self._init_planning(log_ompl)
 
     # ------------------------------------------------------- global planning
@@ -287,6 +288,16 @@ class Planner:
 
     def _advance(self, q, t, goal):
         """``(q_new, n_active, n_saturated)`` of one step."""
+        if self._record is not None:
+            # the loop as a real arm runs it: simulated readings -> Controller.step -> integration
+            readings = self.source.read(q, t) if (self.c["avoidance"] and self.obstacles) else None
+            if readings is None:
+                readings = np.full(self._log_ctl.readings_shape, np.inf)
+            qd = self._log_ctl.step(q, readings, goal, t)
+            self._record(t, q, readings, goal, qd)
+            dg = self._log_ctl.diagnostics
+            q_new = np.clip(q + qd * self.c["dt"], self.lower, self.upper)
+            return q_new, int(np.sum(dg["weight"] > 0)), dg["n_saturated"]
         if self.compiled_step:
             return self.fast.step(q, t, goal)
         q_new, det, nsat = self.step(q, t, goal)
@@ -498,10 +509,20 @@ class Planner:
         side = np.cos(ang) * side + np.sin(ang) * np.cross(g, side)
         return p_e + self.c["detour_distance"] * (1 + 0.5 * (restart - 1)) * side
 
-    def run(self, progress=None, timing: bool = False) -> PlanResult:
+    def run(self, progress=None, timing: bool = False, record=None) -> PlanResult:
         """Plan; ``progress(step, target, n_targets)`` is called after every step (numpy) or every
-        chunk of steps (numba) when given."""
-        if self.compiled_step:
+        chunk of steps (numba) when given.  ``record(t, q, readings, target, qdot)``, when given,
+        is called at every reactive step (band sensing only): the run then takes the Python loop
+        (simulated readings -> :class:`Controller` on this backend -> integration), the same
+        trajectory to rounding."""
+        self._record = record
+        if record is not None:
+            if not isinstance(self.sensing, BandSensing):
+                raise ValueError("Expected band sensing (sensing.mode: bands) to record readings, got ideal")
+            from ._controller import Controller
+
+            self._log_ctl = self.controller if not self.compiled_step else Controller.from_scenario(self.sc, "numba")
+        if self.compiled_step and record is None:
             return self._run_fast(progress, timing)
         arm, c, sc = self.arm, self.c, self.sc
         step_times: list[float] = []
@@ -801,7 +822,9 @@ class Planner:
         return seg, K, target_rows, q, t
 
 
-def plan(scenario, progress=None, backend: str = "auto", timing: bool = False, log_ompl: bool = False) -> PlanResult:
+def plan(
+    scenario, progress=None, backend: str = "auto", timing: bool = False, log_ompl: bool = False, record=None
+) -> PlanResult:
     """Plan a scenario (SPEC section 3).  Never prints.
 
     Parameters
@@ -817,5 +840,8 @@ def plan(scenario, progress=None, backend: str = "auto", timing: bool = False, l
         Python after each step, so each time includes one call from Python).
     log_ompl : bool
         Let OMPL's own log lines through (global planning; silenced by default).
+    record : callable, optional
+        ``record(t, q, readings, target, qdot)`` at every reactive step (band sensing): what
+        ``contarm run --log`` writes (:meth:`Planner.run`).
     """
-    return Planner(scenario, backend, log_ompl).run(progress, timing)
+    return Planner(scenario, backend, log_ompl).run(progress, timing, record)

@@ -43,6 +43,10 @@ import numpy as np
 
 from ._base import Detections
 
+#: a reading counts as a detection up to ``range * (1 + RANGE_SLACK)``: simulated readings are the
+#: square roots of squared distances tested against ``range**2``, and may pass ``range`` by rounding
+RANGE_SLACK = 1e-9
+
 
 def band_arc_parameters(arm, bands: int, tip: bool = True) -> np.ndarray:
     """Arc parameters ``s`` of the bands (see the module docstring), shape (Q [+1],)."""
@@ -140,7 +144,7 @@ class BandSensing:
         """Objects seen by one band: a list of (sensor indices, distance).  A sensor detects when
         its reading is at most the range: ``inf``, NaN (a dropout) or a value beyond it is nothing."""
         with np.errstate(invalid="ignore"):
-            det = readings_row <= self.range
+            det = readings_row <= self.range * (1.0 + RANGE_SLACK)
         S = self.sensors
         if not det.any():
             return []
