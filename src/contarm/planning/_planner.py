@@ -297,7 +297,7 @@ class Planner:
             self._record(t, q, readings, goal, qd)
             dg = self._log_ctl.diagnostics
             q_new = np.clip(q + qd * self.c["dt"], self.lower, self.upper)
-            return q_new, int(np.sum(dg["weight"] > 0)), dg["n_saturated"]
+            return q_new, dg["active"], dg["n_saturated"]
         if self.compiled_step:
             return self.fast.step(q, t, goal)
         q_new, det, nsat = self.step(q, t, goal)
@@ -342,12 +342,17 @@ class Planner:
         """One control step, the loop of :func:`plan`: the simulated sensors (:attr:`source`, a
         :class:`contarm.sensing.SimulatedSensors`) read at ``(q, t)``, :meth:`Controller.step` on
         those readings (:attr:`controller`, the numpy twin; it calls :meth:`control`), then
-        ``q + qdot dt`` held in the box.  Returns ``(q_new, detections, n_saturated)``."""
+        ``q + qdot dt`` held in the box.  Returns ``(q_new, detections, n_saturated)``, the
+        detections those of the body (the tip's act through the tip damper)."""
         readings = self.source.read(q, t) if (self.c["avoidance"] and self.obstacles) else None
         qd = self.controller.step(q, readings, goal, t)
         last = self.controller._last
+        det = last["det"]
+        body = det.s < self.arm.n_sections - 1e-9
+        if not body.all():
+            det = Detections(*(getattr(det, f)[body] for f in ("s", "distance", "direction", "velocity", "band")))
         q_new = np.clip(q + qd * self.c["dt"], self.lower, self.upper)
-        return q_new, last["det"], last["nsat"]
+        return q_new, det, last["nsat"]
 
     def control(self, q: np.ndarray, t: float, goal: np.ndarray, det: Detections):
         """The control law on detections ``det`` (every law; ideal sensing's secant rows when

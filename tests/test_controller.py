@@ -1,0 +1,223 @@
+"""contarm.Controller: measured readings in, joint velocities out; the same law as plan(); the
+numpy and compiled controllers held equal; robustness to dropouts, stuck sensors, noise, late
+ticks; run --log / replay."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import contarm
+from contarm import _fast
+from contarm.sensing import SimulatedSensors
+
+needs_numba = pytest.mark.skipif(not _fast.available(), reason="numba not installed")
+
+
+@pytest.fixture(scope="module")
+def tube():
+    return contarm.example("paper-tube")
+
+
+def _session(sc, steps=40, backend="numpy", start=None):
+    """Drive a Controller with simulated readings like plan() does; returns the q and qdot rows."""
+    ctl = contarm.Controller.from_scenario(sc, backend=backend)
+    src = SimulatedSensors.from_scenario(sc)
+    q = sc.arm.start.copy() if start is None else start.copy()
+    targets = list(np.asarray(sc.targets))
+    qs, qds = [], []
+    for k in range(steps):
+        t = k * ctl.dt
+        while len(targets) > 1 and np.linalg.norm(sc.arm.position(q, 3.0) - targets[0]) <= sc.controller["tolerance"]:
+            targets.pop(0)
+        target = targets[0]
+        qd = ctl.step(q, src.read(q, t), target, t)
+        qs.append(q.copy())
+        qds.append(qd)
+        q = np.clip(q + qd * ctl.dt, sc.arm.lower, sc.arm.upper)
+    return np.array(qs), np.array(qds)
+
+
+def test_layout_and_band_s(tube):
+    ctl = contarm.Controller.from_scenario(tube, backend="numpy")
+    assert ctl.readings_shape == (8, 8)  # 7 bands + the tip band, 8 sensors
+    assert ctl.band_s[-1] == 3.0 and np.all(np.diff(ctl.band_s) > 0)
+
+
+def test_the_controller_is_plans_step(tube):
+    """Simulated readings -> Controller.step -> integration is the numpy planner's trajectory."""
+    res = contarm.plan(tube, backend="numpy")
+    qs, _ = _session(tube, steps=60)
+    np.testing.assert_array_equal(qs, res.q[:60])
+
+
+def test_from_arm_and_settings_equals_from_scenario(tube):
+    a = contarm.Controller.from_scenario(tube, backend="numpy")
+    b = contarm.Controller(tube.arm, tube.sensing, tube.controller, backend="numpy")
+    q = tube.arm.start + 0.01
+    r = np.full(a.readings_shape, np.inf)
+    r[3, 2] = 0.02
+    np.testing.assert_array_equal(a.step(q, r, tube.targets[0], 0.0), b.step(q, r, tube.targets[0], 0.0))
+
+
+def test_sensor_direction_convention(tube):
+    """Sensor j of a band looks along cos(psi_j) X + sin(psi_j) Y of the band frame: a reading
+    on it makes a detection whose repelling direction is the opposite."""
+    ctl = contarm.Controller.from_scenario(tube, backend="numpy")
+    q = tube.arm.start.copy()
+    q[0] = 0.03  # bent: the band frames are not the world frame
+    for b, j in ((2, 0), (4, 3)):
+        r = np.full(ctl.readings_shape, np.inf)
+        r[b, j] = 0.02
+        ctl.reset()
+        ctl.step(q, r, tube.targets[0], 0.0)
+        dg = ctl.diagnostics
+        T = tube.arm.transform(q, ctl.band_s[b])
+        psi = 2 * np.pi * j / ctl.readings_shape[1]
+        look = T[:3, :3] @ [np.cos(psi), np.sin(psi), 0.0]
+        assert dg["detections"] == 1 and dg["s"][0] == ctl.band_s[b]
+        np.testing.assert_allclose(dg["direction"][0], -look, atol=1e-12)
+        assert dg["active"] == 1 and 0 < dg["weight"][0] <= 1
+
+
+def test_bad_shapes_are_one_clear_error(tube):
+    ctl = contarm.Controller.from_scenario(tube, backend="numpy")
+    q, g = tube.arm.start, tube.targets[0]
+    with pytest.raises(ValueError, match=r"Expected readings of shape \(8, 8\).*got \(7, 8\)"):
+        ctl.step(q, np.full((7, 8), np.inf), g, 0.0)
+    with pytest.raises(ValueError, match=r"Expected q of shape \(12,\), got \(11,\)"):
+        ctl.step(q[:11], np.full((8, 8), np.inf), g, 0.0)
+    with pytest.raises(ValueError, match="Expected finite"):
+        ctl.step(q * np.nan, np.full((8, 8), np.inf), g, 0.0)
+
+
+def test_settings_are_validated_like_a_scenario(tube):
+    with pytest.raises(contarm.ScenarioError, match="controller.repel_gain"):
+        contarm.Controller(tube.arm, controller={"repel_gain": "x"})
+
+
+def _near_wall_pose(sc):
+    """A pose along a short simulated session where several sensors read the tube wall."""
+    qs, _ = _session(sc, steps=500)
+    src = SimulatedSensors.from_scenario(sc)
+    counts = [np.isfinite(src.read(q, 0.0)).sum() for q in qs]
+    k = int(np.argmax(counts))
+    assert counts[k] >= 3
+    return qs[k], k
+
+
+def test_robustness(tube):
+    """Documented behaviour (docs/controller.md): NaN is a dropout (nothing in range), readings
+    beyond the range are nothing, a stuck sensor is an obstacle that stays, noise moves qdot
+    continuously, a late tick is bounded and keeps the joint limits."""
+    ctl = contarm.Controller.from_scenario(tube, backend="numpy")
+    src = SimulatedSensors.from_scenario(tube)
+    q, k = _near_wall_pose(tube)
+    g = np.asarray(tube.targets[min(k // 25, len(tube.targets) - 1)])
+    t = 1.0
+    r = src.read(q, t)
+
+    def step(rr, tt=t):
+        ctl.reset()
+        return ctl.step(q, rr, g, tt)
+
+    base = step(r)
+    nan = np.where(np.isfinite(r), r, np.nan)
+    np.testing.assert_array_equal(step(nan), base)  # NaN where nothing is: the same as inf
+    far = np.where(np.isfinite(r), r, 0.3)
+    np.testing.assert_array_equal(step(far), base)  # beyond the range: nothing
+    # a dropout of every sensor that sees something: the law with nothing sensed
+    none = step(np.full_like(r, np.nan))
+    np.testing.assert_array_equal(none, step(None))
+    assert np.max(np.abs(none - base)) > 1e-6  # the readings did matter
+    # noise of 0.1 mm on every reading: qdot moves by little (no velocity state after reset)
+    rng = np.random.default_rng(0)
+    noisy = r + rng.normal(0, 1e-4, r.shape)
+    assert np.max(np.abs(step(noisy) - base)) < 0.05 * max(np.max(np.abs(base)), 1e-3) + 1e-3
+    # a stuck sensor: it reads 1.5 cm for ten ticks while the arm moves: a persistent
+    # obstacle; qdot stays finite and within the limits, and the detection is there each tick
+    ctl.reset()
+    qq = q.copy()
+    for i in range(10):
+        rr = src.read(qq, t + i * ctl.dt)
+        rr[2, 5] = 0.015
+        qd = ctl.step(qq, rr, g, t + i * ctl.dt)
+        assert np.all(np.isfinite(qd))
+        assert np.any(np.isclose(ctl.diagnostics["distance"], 0.015))
+        qn = qq + qd * ctl.dt
+        assert np.all(qn >= tube.arm.lower - 1e-12) and np.all(qn <= tube.arm.upper + 1e-12)
+        qq = np.clip(qn, tube.arm.lower, tube.arm.upper)
+    # a late tick (3 dt): the approach-speed estimate uses the real interval; qdot stays bounded
+    ctl.reset()
+    ctl.step(q, r, g, t)
+    late = ctl.step(q, r, g, t + 3 * ctl.dt)
+    ontime = (ctl.reset(), ctl.step(q, r, g, t), ctl.step(q, r, g, t + ctl.dt))[-1]
+    np.testing.assert_allclose(late, ontime, atol=1e-12)  # a still arm, still readings: no approach either way
+    # a repeated or earlier time stamp: no speed estimate (the step is as after a reset)
+    ctl.reset()
+    ctl.step(q, r, g, t)
+    np.testing.assert_allclose(ctl.step(q, r, g, t), base, atol=1e-12)
+
+
+@needs_numba
+@pytest.mark.parametrize("mode", ["bands", "ideal"])
+def test_compiled_controller_equals_numpy_twin(mode, tube):
+    """The compiled Controller.step (group_readings + control kernels) held to its numpy twin one
+    step at a time, with the band state built from the same history (tests/test_twins.py style)."""
+    from tests.test_twins import random_scene
+
+    checked = 0
+    for seed in range(8):
+        sc, _ = random_scene(seed)
+        if sc.sensing["mode"] != mode or sc.controller["law"] == "qp":
+            continue
+        sc = sc.with_settings(sensing={"second_order": False}) if mode == "ideal" else sc
+        a = contarm.Controller.from_scenario(sc, backend="numba")
+        b = contarm.Controller.from_scenario(sc, backend="numpy")
+        src = SimulatedSensors.from_scenario(sc)
+        q, g = sc.arm.start.copy(), np.asarray(sc.targets[0])
+        for k in range(15):
+            t = k * a.dt
+            r = src.read(q, t)
+            qa, qb = a.step(q, r, g, t), b.step(q, r, g, t)
+            assert np.max(np.abs(qa - qb)) < 1e-9, f"seed {seed} step {k}"
+            da, db = a.diagnostics, b.diagnostics
+            assert da["detections"] == db["detections"] and da["active"] == db["active"]
+            np.testing.assert_array_equal(da["saturated"], db["saturated"])
+            assert abs(da["tip_residual"] - db["tip_residual"]) < 1e-9
+            q = np.clip(q + qa * a.dt, sc.arm.lower, sc.arm.upper)
+        checked += 1
+    assert checked >= 1
+
+
+@needs_numba
+def test_compiled_bad_shape_and_out(tube):
+    ctl = contarm.Controller.from_scenario(tube, backend="numba")
+    with pytest.raises(ValueError, match=r"Expected readings of shape \(8, 8\)"):
+        ctl.step(tube.arm.start, np.zeros((8, 7)), tube.targets[0], 0.0)
+    out = np.empty(tube.arm.dof)
+    r = np.full((8, 8), np.inf)
+    got = ctl.step(tube.arm.start, r, tube.targets[0], 0.0, out=out)
+    assert got is out and np.all(np.isfinite(out))
+
+
+def test_log_and_replay(tmp_path, tube):
+    from contarm.cli import main
+
+    log = tmp_path / "run.csv"
+    sc = tube.to_dict()
+    sc["targets"] = sc["targets"][:3]
+    import yaml
+
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(sc))
+    assert main(["run", str(f), "--backend", "numpy", "--log", str(log), "--quiet"]) == 0
+    assert main(["replay", str(log), "--backend", "numpy", "--json"]) == 0
+    from contarm.io import read_control_log
+
+    settings, cols, data = read_control_log(log)
+    assert cols[:3] == ["tick", "t", "l1_1"] and data.shape[1] == 2 + 12 + 3 + 64 + 12
+    assert main(["replay", str(log), "--set", "controller.repel_gain=x"]) == 2
+    with pytest.raises(SystemExit) as e:  # argparse's own: one line, exit 2
+        main(["replay", str(log), "--set", "nope=1"])
+    assert e.value.code == 2
