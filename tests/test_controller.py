@@ -87,7 +87,7 @@ def test_bad_shapes_are_one_clear_error(tube):
         ctl.step(q, np.full((7, 8), np.inf), g, 0.0)
     with pytest.raises(ValueError, match=r"Expected q of shape \(12,\), got \(11,\)"):
         ctl.step(q[:11], np.full((8, 8), np.inf), g, 0.0)
-    with pytest.raises(ValueError, match="Expected finite"):
+    with pytest.raises(ValueError, match="Expected finite q"):
         ctl.step(q * np.nan, np.full((8, 8), np.inf), g, 0.0)
 
 
@@ -195,6 +195,8 @@ def test_compiled_bad_shape_and_out(tube):
     ctl = contarm.Controller.from_scenario(tube, backend="numba")
     with pytest.raises(ValueError, match=r"Expected readings of shape \(8, 8\)"):
         ctl.step(tube.arm.start, np.zeros((8, 7)), tube.targets[0], 0.0)
+    with pytest.raises(ValueError, match="Expected finite q"):  # checked inside the kernel
+        ctl.step(tube.arm.start * np.nan, np.zeros((8, 8)), tube.targets[0], 0.0)
     out = np.empty(tube.arm.dof)
     r = np.full((8, 8), np.inf)
     got = ctl.step(tube.arm.start, r, tube.targets[0], 0.0, out=out)

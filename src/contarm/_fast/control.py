@@ -914,6 +914,17 @@ def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resu
 
 
 @njit(cache=True)
+def _finite(q, goal):
+    for j in range(q.shape[0]):
+        if not math.isfinite(q[j]):
+            return False
+    for j in range(goal.shape[0]):
+        if not math.isfinite(goal[j]):
+            return False
+    return True
+
+
+@njit(cache=True)
 def _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_):
     k = ds_.shape[0]
     O.qd[:] = qd
@@ -931,7 +942,10 @@ def _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_):
 @njit(cache=True)
 def py_control_bands(q, t, goal, r, B, O):
     """contarm.Controller.step with band readings ``r (nb, nsens)``: the bands' frames from ``q``,
-    :func:`group_readings` (updates ``B.ST``), :func:`control`; results into ``O`` (:class:`.records.Outputs`)."""
+    :func:`group_readings` (updates ``B.ST``), :func:`control`; results into ``O`` (:class:`.records.Outputs`).
+    Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+    if not _finite(q, goal):
+        return 1
     A, S, C = B.A, B.S, B.C
     bs = S.band_s
     Tb = np.empty((bs.shape[0], 4, 4))
@@ -943,17 +957,22 @@ def py_control_bands(q, t, goal, r, B, O):
         ds_, dd_, du_, dv_, _db = no_detections()
     qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, A, B.W, S, C, B.AT)
     _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
+    return 0
 
 
 @njit(cache=True)
 def py_control_ideal(q, t, goal, s, d, u, v, B, O):
-    """contarm.Controller.step with detections given (ideal mode): :func:`control`; results into ``O``."""
+    """contarm.Controller.step with detections given (ideal mode): :func:`control`; results into ``O``.
+    Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+    if not _finite(q, goal):
+        return 1
     if B.C.avoidance:
         ds_, dd_, du_, dv_ = s, d, u, v
     else:
         ds_, dd_, du_, dv_, _db = no_detections()
     qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, B.A, B.W, B.S, B.C, B.AT)
     _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
+    return 0
 
 
 @njit(cache=True)

@@ -153,6 +153,10 @@ def warm_up() -> float:
     q = sc.arm.start
     fb.step(q, 0.0, np.asarray(sc.targets[0], dtype=float))
     fb.clearance_many(np.atleast_2d(q), 0.0)
+    ctl = contarm.Controller.from_scenario(sc, "numba")  # the controller's entry points (a real arm's loop)
+    ctl.step(q, np.full(ctl.readings_shape, np.inf), sc.targets[0], 0.0)
+    ideal = contarm.Controller.from_scenario(sc.with_settings(sensing={"mode": "ideal"}), "numba")
+    ideal.step(q, (np.array([1.0]), np.array([0.02]), np.array([[1.0, 0.0, 0.0]])), sc.targets[0], 0.0)
     return time.perf_counter() - t0
 
 

@@ -129,16 +129,17 @@ class Controller:
             raise ValueError("Expected a law the compiled controller runs (paper, chiaverini, distance), got 'qp'")
         if backend != "numpy" and _fast.available() and c["law"] != "qp":
             from .._fast import FastBackend
-            from .._fast.records import make_outputs
 
             core = replace(sc, obstacles=[])
             w = default_weights(arm) if c["weights"] is None else np.asarray(c["weights"], dtype=float)
             self._fast = FastBackend(core, 1.0 / w)
             cap = self.readings_shape[0] * self.readings_shape[1] if self.mode == "bands" else IDEAL_CAPACITY
             self._outputs(cap)
+            from .._fast.control import py_control_bands, py_control_ideal
+
+            self._k_bands, self._k_ideal = py_control_bands, py_control_ideal
         self.backend = "numba" if self._fast is not None else "numpy"
-        self._zero3 = np.zeros((0, 3))
-        self._last: dict[str, Any] = {}
+        self._last: dict[str, Any] | None = {}  # None: the compiled step's results are in the buffers
 
     def _outputs(self, cap: int) -> None:
         from .._fast.records import make_outputs
@@ -186,33 +187,38 @@ class Controller:
         goal = np.ascontiguousarray(target, dtype=np.float64)
         if goal.shape != (3,):
             raise ValueError(f"Expected target of shape (3,), got {goal.shape}")
-        if not (math.isfinite(q.sum()) and math.isfinite(goal.sum()) and math.isfinite(t)):
-            raise ValueError(f"Expected finite q, target and t, got q={q.tolist()}, target={goal.tolist()}, t={t}")
         t = float(t)
+        if not math.isfinite(t):
+            raise ValueError(f"Expected a finite t, got {t}")
+        fast = self._fast is not None
+        if self.mode == "bands" and fast:  # the hot path: the finiteness of q and target checked in the kernel
+            r = self._none_readings() if readings is None else self._readings(readings)
+            if self._k_bands(q, t, goal, r, self._fast.B, self._O):
+                self._not_finite(q, goal)
+            self._last = None
+            if out is not None:
+                out[:] = self._qd
+                return out
+            return self._qd.copy()
+        if not (math.isfinite(q.sum()) and math.isfinite(goal.sum())):
+            self._not_finite(q, goal)
         if self.mode == "bands":
             r = self._readings(readings)
-            if self._fast is not None:
-                from .._fast.control import py_control_bands
-
-                if r is None:
-                    r = self._none_readings()
-                py_control_bands(q, t, goal, r, self._fast.B, self._O)
-                self._last = {}
-                return self._result(out)
             det = Detections.empty()
             if r is not None and self.controller["avoidance"]:
                 T = self.arm.transform(q, self.band_s)
                 det = self._bands.detect(r, T, t)
         else:
             det = self._detections(readings)
-            if self._fast is not None:
-                from .._fast.control import py_control_ideal
-
+            if fast:
                 if len(det) > self._cap:
                     self._outputs(2 * len(det))
-                py_control_ideal(q, t, goal, det.s, det.distance, det.direction, det.velocity, self._fast.B, self._O)
-                self._last = {}
-                return self._result(out)
+                self._k_ideal(q, t, goal, det.s, det.distance, det.direction, det.velocity, self._fast.B, self._O)
+                self._last = None
+                if out is not None:
+                    out[:] = self._qd
+                    return out
+                return self._qd.copy()
         qd, nsat = self._law.control(q, t, goal, det)
         last = self._law.last
         self._last = {"qd": qd, "det": det, "nsat": nsat, "saturated": last["saturated"].copy(),
@@ -222,11 +228,9 @@ class Controller:
             return out
         return qd
 
-    def _result(self, out):
-        if out is not None:
-            out[:] = self._qd
-            return out
-        return self._qd.copy()
+    @staticmethod
+    def _not_finite(q, goal):
+        raise ValueError(f"Expected finite q and target, got q={q.tolist()}, target={goal.tolist()}")
 
     def _none_readings(self):
         if not hasattr(self, "_inf"):
@@ -287,7 +291,7 @@ class Controller:
             det = self._last["det"]
             s, d, u = det.s, det.distance, det.direction
             sat, residual = self._last["saturated"], self._last["residual"]
-        elif hasattr(self, "_info"):
+        elif self._last is None:
             k = int(self._info[0])
             s, d, u = self._s[:k].copy(), self._d[:k].copy(), self._u[:k].copy()
             sat, residual = self._sat.copy(), float(self._info[3])
