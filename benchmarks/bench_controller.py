@@ -52,6 +52,21 @@ def main() -> None:
         load = os.getloadavg()
         print(f"  {label:15s} median us min/median/max {min(meds):.1f}/{np.median(meds):.1f}/{max(meds):.1f}; "
               f"p99 us {min(p99s):.1f}/{np.median(p99s):.1f}/{max(p99s):.1f}  (load {load[0]:.2f} {load[1]:.2f})")
+    # the heaviest tick of the run: the most readings in range (more tasks, more saturated joints)
+    k = int(np.argmax(np.isfinite(R).sum(axis=(1, 2))))
+    meds = []
+    for _ in range(args.runs):
+        dts = np.empty(args.calls)
+        for i in range(args.calls):
+            t0 = time.perf_counter()
+            ctl.step(Q[k], R[k], G[k], T[k], out=out)
+            dts[i] = time.perf_counter() - t0
+        meds.append(np.median(dts) * 1e6)
+    dg = ctl.diagnostics
+    load = os.getloadavg()
+    print(f"  heaviest tick {k} ({int(np.isfinite(R[k]).sum())} readings, {dg['detections']} detections, "
+          f"{dg['n_saturated']} saturated joints): median us min/median/max {min(meds):.1f}/{np.median(meds):.1f}/"
+          f"{max(meds):.1f}  (load {load[0]:.2f} {load[1]:.2f})")
 
 
 if __name__ == "__main__":
