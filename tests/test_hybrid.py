@@ -103,6 +103,36 @@ def test_a_trap_the_reactive_law_fails_and_hybrid_solves():
     assert "global path followed" in {tr.name for tr in html_figure(res, sc, frames=5).data}
 
 
+# A plate 6 cm over the resting tip, as wide as that, the target 2 cm above its middle: the
+# reactive law, after a restart, slides the body into the plate's rim on its way round.
+PLATE = disk_points([0.0, 0.0, 0.51], 0.06, [0.0, 0.0, 1.0])
+PLATE_TARGET = [0.0, 0.0, 0.53]
+
+
+@needs_ompl
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_the_pose_before(backend):
+    d = wall_scene("hybrid")
+    d["obstacles"] = [{"type": "points", "points": np.round(PLATE, 6).tolist()}]
+    d["targets"] = [PLATE_TARGET]
+    rs = d["controller"].get("collision_distance", contarm.scenarios.CONTROLLER_DEFAULTS["collision_distance"])
+    unguarded = copy.deepcopy(d)
+    unguarded["planning"]["guard"] = False
+    if backend == "numba":  # the premise: without the guard the body comes within r_s
+        bare = contarm.plan(Scenario.from_dict(unguarded), backend=backend)
+        assert bare.collided and bare.min_clearance < rs
+    sc = Scenario.from_dict(d)
+    res = contarm.plan(sc, backend=backend)
+    assert res.success and not res.collided, res.message
+    kinds = [e["kind"] for e in res.events]
+    assert "guard" in kinds and kinds.index("guard") < kinds.index("global-plan")
+    guard = next(e for e in res.events if e["kind"] == "guard")
+    assert guard["clearance"] < rs  # the refused step's pose, which is not in the trajectory
+    assert res.clearance[guard["step"]] >= rs and res.q.shape[0] > guard["step"] + 1
+    assert independent_clearance(sc.arm, res.q, PLATE) >= rs
+    assert np.linalg.norm(res.tip[-1] - PLATE_TARGET) <= sc.controller["tolerance"]
+
+
 @needs_ompl
 def test_global_mode_is_deterministic_across_processes():
     d = wall_scene("global")
@@ -219,6 +249,7 @@ def test_no_path_found_within_the_time_limit(tmp_path):
         ({"seed": 1.5}, "planning.seed", "expected"),
         ({"margin": 0.001}, "planning.margin", "collision_distance"),
         ({"simplify": "yes"}, "planning.simplify", "expected"),
+        ({"guard": 1}, "planning.guard", "expected"),
         ({"horizon": 3}, "planning", "unknown key 'horizon'"),
     ],
 )

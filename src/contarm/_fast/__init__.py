@@ -103,13 +103,13 @@ class FastBackend:
         py_clearance_many(Q, float(t), self.B, self._hint, out)
         return out
 
-    def run_inner(self, q, t, target, detour, hist, hs, steps_k, best, resume, K, R, limit):
+    def run_inner(self, q, t, target, detour, hist, hs, steps_k, best, resume, K, R, limit, guard=-np.inf):
         from .control import py_run_inner
 
         has = detour is not None
         d = np.zeros(3) if detour is None else np.ascontiguousarray(detour, dtype=np.float64)
         code, q, t, has, steps_k = py_run_inner(
             q, float(t), np.ascontiguousarray(target, dtype=np.float64), d, has, hist, hs, int(steps_k), best,
-            bool(resume), self.B, K, R, int(limit),
+            bool(resume), self.B, K, R, int(limit), float(guard),
         )  # fmt: skip
         return int(code), q, float(t), (d if has else None), int(steps_k)

@@ -774,15 +774,19 @@ def step(q, t, goal, A, W, S, C, AT, ST):
 
 
 @njit(cache=True)
-def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit):
+def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit,
+              guard):
     """The planner's per-target loop (contarm.planning.Planner.run), compiled, until Python is needed.
 
     State: ``hist (window,)`` ring buffer of goal distances with ``hs = [length, head]``;
     ``best = [distance, row]``; rows from ``R[0]`` (the current last row) are written into
     ``K = (q (cap, dof), t, tip (cap, 3), clear, active, sat)``; ``limit`` rows at most.
     ``resume`` skips the head of the first iteration (after Python handled a stall).
+    ``guard``: a step whose new pose has a clearance below it, and below that of the old pose at
+    the new time (standing still would be safer), is not taken (code 5; its row is written at
+    ``R[0] + 1`` but ``R[0]``, ``q``, ``t`` and ``steps_k`` stay those before it); ``-inf`` for none.
     Returns ``(code, q, t, has_detour, steps_k)``: 1 reached, 2 stalled (no detour: Python
-    decides restart or failure), 3 step limit, 4 out of rows / chunk done.
+    decides restart or failure), 3 step limit, 4 out of rows / chunk done, 5 guard.
     """
     tol, window, progress, max_steps = C.tolerance, hist.shape[0], C.stall_progress, C.max_steps
     Kq, Kt, Ktip, Kc, Ka, Ks = K
@@ -833,17 +837,22 @@ def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume,
             return 4, q, t, has_detour, steps_k
         goal = detour if has_detour else target
         qn, nact, nsat = step(q, t, goal, A, W, S, C, AT, ST)
+        tn = t + C.dt
+        r1 = row + 1
+        Kq[r1] = qn
+        Kt[r1] = tn
+        tp = _positions(qn, np.array([float(A.n)]), A)
+        Ktip[r1] = tp[0]
+        Kc[r1] = clearance(qn, tn, A, W, C.clearance_samples, ST.clear_s)[0]
+        Ka[r1] = nact
+        Ks[r1] = nsat
+        if Kc[r1] < guard and clearance(q, tn, A, W, C.clearance_samples, ST.clear_s)[0] > Kc[r1]:
+            R[0] = row  # (standing still would keep more clearance than the step)
+            return 5, q, t, has_detour, steps_k
         q = qn
-        t = t + C.dt
+        t = tn
         steps_k += 1
-        row += 1
-        Kq[row] = q
-        Kt[row] = t
-        tp = _positions(q, np.array([float(A.n)]), A)
-        Ktip[row] = tp[0]
-        Kc[row] = clearance(q, t, A, W, C.clearance_samples, ST.clear_s)[0]
-        Ka[row] = nact
-        Ks[row] = nsat
+        row = r1
 
 
 # ------------------------------------------------------------------ entry points from Python
@@ -869,6 +878,6 @@ def py_clearance_many(Q, t, B, hint, out):
 
 
 @njit(cache=True)
-def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B, K, R, limit):
+def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B, K, R, limit, guard):
     return run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B.A, B.W, B.S, B.C, B.AT,
-                     B.ST, K, R, limit)  # fmt: skip
+                     B.ST, K, R, limit, guard)  # fmt: skip

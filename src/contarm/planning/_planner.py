@@ -38,8 +38,13 @@ Hybrid planning (``planning.mode``, :mod:`._hybrid`): in mode ``hybrid`` (the de
 target is given up (restarts used up, or the step limit), or at its first stall with
 ``trigger: stall``, a global joint-space plan (OMPL) is made from the current pose and tracked; the
 reactive loop then resumes at the plan's goal pose.  In mode ``global`` every target is planned
-first.  At most ``MAX_GLOBAL_PER_TARGET`` global segments per target.  Scenes where nothing is
-given up run exactly as in mode ``reactive``.
+first.  With ``guard: true`` (the default) a reactive step that would bring the body within
+``collision_distance`` of an obstacle (the recorded clearance of the new pose below r_s, and below
+that of the old pose at the new time: standing still would be safer) is not taken (event
+``guard``): a global plan starts from the pose before it; when no plan is found (or the target's
+plans are spent) the refused step counts as a stall (a restart, or the target is given up).
+At most ``MAX_GLOBAL_PER_TARGET`` global segments per target.  Scenes
+where nothing is given up and nothing comes within r_s run exactly as in mode ``reactive``.
 """
 
 from __future__ import annotations
@@ -262,6 +267,17 @@ class Planner:
         if self.mode == "reactive" or self._globals_k >= MAX_GLOBAL_PER_TARGET:
             return False
         return failed or (self.mode == "global" and self._globals_k == 0)
+
+    def _guard_level(self) -> float:
+        """The clearance below which a reactive step is not taken (``planning.guard``), or -inf."""
+        if self.mode == "reactive" or not self.planning["guard"]:
+            return -np.inf
+        return float(self.c["collision_distance"])
+
+    def _guarded(self, q, t, c_new) -> bool:
+        """Whether the guard refuses a step to a pose of clearance ``c_new`` at ``t + dt`` from
+        ``(q, t)``: below r_s, and below the old pose's clearance at the new time."""
+        return c_new < self._guard_level() and self._clearance(q, t + self.c["dt"]) > c_new
 
     def _global_segment(self, k, target, q, t, row0):
         """A global segment from row ``row0``; its events carry their step numbers."""
@@ -497,6 +513,24 @@ class Planner:
         message = ""
         targets = np.asarray(sc.targets, dtype=float)
         failed = False
+
+        def take_segment(k, target, q, t, best):
+            """A global segment from the last row; its rows appended; ``(segment, best)``."""
+            seg = self._global_segment(k, target, q, t, len(rows_q) - 1)
+            events.extend(seg.events)
+            for i in range(len(seg)):
+                rows_q.append(seg.q[i])
+                rows_t.append(seg.t[i])
+                rows_target.append(k)
+                rows_tip.append(seg.tip[i])
+                rows_clear.append(seg.clear[i])
+                rows_active.append(seg.active[i])
+                rows_sat.append(0)
+                d_i = float(np.linalg.norm(seg.tip[i] - target))
+                if d_i < best[0]:
+                    best = (d_i, len(rows_q) - 1)
+            return seg, best
+
         for k, target in enumerate(targets):
             steps_k = 0
             restarts_k = 0
@@ -504,23 +538,29 @@ class Planner:
             detour = None
             hist: deque[float] = deque(maxlen=c["stall_window"])
             best = (np.inf, len(rows_q) - 1)
+            refused = False
             while True:
-                p_e = rows_tip[-1]
-                dist = float(np.linalg.norm(p_e - target))
-                if dist < best[0]:
-                    best = (dist, len(rows_q) - 1)
-                if dist <= tol:
-                    reached += 1
-                    events.append({"step": len(rows_q) - 1, "t": t, "kind": "reached", "target": k})
-                    break
-                goal = target if detour is None else detour
-                gdist = float(np.linalg.norm(p_e - goal))
-                if detour is not None and gdist <= tol:
-                    detour, goal = None, target
-                    hist.clear()
-                    gdist = dist
-                hist.append(gdist)
-                stalled = len(hist) == hist.maxlen and hist[0] - gdist < c["stall_progress"]
+                if refused:  # the last step was refused by the guard: a stall, from the same row
+                    refused, stalled = False, True
+                    dist = float(np.linalg.norm(rows_tip[-1] - target))
+                    goal = target if detour is None else detour
+                else:
+                    p_e = rows_tip[-1]
+                    dist = float(np.linalg.norm(p_e - target))
+                    if dist < best[0]:
+                        best = (dist, len(rows_q) - 1)
+                    if dist <= tol:
+                        reached += 1
+                        events.append({"step": len(rows_q) - 1, "t": t, "kind": "reached", "target": k})
+                        break
+                    goal = target if detour is None else detour
+                    gdist = float(np.linalg.norm(p_e - goal))
+                    if detour is not None and gdist <= tol:
+                        detour, goal = None, target
+                        hist.clear()
+                        gdist = dist
+                    hist.append(gdist)
+                    stalled = len(hist) == hist.maxlen and hist[0] - gdist < c["stall_progress"]
                 if stalled and detour is not None:  # the detour itself is blocked: resume the target
                     detour, goal = None, target
                     hist.clear()
@@ -542,19 +582,7 @@ class Planner:
                     failed = True
                     message = _failure_message(k, f"not reached in {steps_k} steps", best[0], best[1])
                 if self._global_due(failed):
-                    seg = self._global_segment(k, target, q, t, len(rows_q) - 1)
-                    events.extend(seg.events)
-                    for i in range(len(seg)):
-                        rows_q.append(seg.q[i])
-                        rows_t.append(seg.t[i])
-                        rows_target.append(k)
-                        rows_tip.append(seg.tip[i])
-                        rows_clear.append(seg.clear[i])
-                        rows_active.append(seg.active[i])
-                        rows_sat.append(0)
-                        d_i = float(np.linalg.norm(seg.tip[i] - target))
-                        if d_i < best[0]:
-                            best = (d_i, len(rows_q) - 1)
+                    seg, best = take_segment(k, target, q, t, best)
                     if len(seg):
                         q, t = seg.q[-1], seg.t[-1]
                     if seg.ok:
@@ -573,14 +601,37 @@ class Planner:
                     events.append({"step": keep - 1, "t": t, "kind": "failed", "target": k, "distance": best[0]})
                     break
                 ts0 = time.perf_counter() if timing else 0.0
-                q, n_active, nsat = self._advance(q, t, goal)
+                q_new, n_active, nsat = self._advance(q, t, goal)
+                c_new = self._clearance(q_new, t + dt)
+                if self._guarded(q, t, c_new):
+                    # the step would come within r_s: plan from the pose before it
+                    events.append(
+                        {"step": len(rows_q) - 1, "t": t, "kind": "guard", "target": k, "clearance": c_new}
+                    )
+                    seg = None
+                    if self._globals_k < MAX_GLOBAL_PER_TARGET:
+                        seg, best = take_segment(k, target, q, t, best)
+                    if seg is None:
+                        refused = True
+                        continue
+                    if len(seg):
+                        q, t = seg.q[-1], seg.t[-1]
+                    if seg.ok:
+                        detour, steps_k = None, 0
+                        hist.clear()
+                    if seg.ok or len(seg):
+                        continue
+                    # no plan and no motion: the step is refused, and the attempt counts as stalled
+                    refused = True
+                    continue
+                q = q_new
                 t = t + dt
                 steps_k += 1
                 rows_q.append(q)
                 rows_t.append(t)
                 rows_target.append(k)
                 rows_tip.append(self._tip(q))
-                rows_clear.append(self._clearance(q, t))
+                rows_clear.append(c_new)
                 if timing:
                     step_times.append(time.perf_counter() - ts0)
                 rows_active.append(n_active)
@@ -703,8 +754,9 @@ class Planner:
                 row0 = int(R[0])
                 ts0 = time.perf_counter()
                 code, q, t, detour, steps_k = fb.run_inner(
-                    q, t, target, detour, hist, hs, steps_k, best, resume, K, R, row0 + 1 + chunk
-                )
+                    q, t, target, detour, hist, hs, steps_k, best, resume, K, R, row0 + 1 + chunk,
+                    self._guard_level(),
+                )  # fmt: skip
                 if timing and R[0] > row0:
                     step_times.append(time.perf_counter() - ts0)
                 target_rows[row0 + 1 : R[0] + 1] = k
@@ -718,6 +770,24 @@ class Planner:
                     resume = True  # the row's head (stall buffer, reached) ran already: not twice
                     continue
                 row = int(R[0])
+                if code == 5:  # the step would come within r_s: plan from the pose before it
+                    events.append({"step": row, "t": t, "kind": "guard", "target": k, "clearance": float(K[3][row + 1])})
+                    seg = None
+                    if self._globals_k < MAX_GLOBAL_PER_TARGET:
+                        seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
+                    if seg is not None and (seg.ok or len(seg)):
+                        if seg.ok:
+                            steps_k, detour = 0, None
+                            hs[:] = 0
+                        resume = False
+                        continue
+                    # no plan and no motion: the step is refused, and the attempt counts as stalled
+                    if detour is not None:  # a blocked detour: resume the target
+                        detour = None
+                        hs[:] = 0
+                        resume = True
+                        continue
+                    code = 2
                 if code == 1:
                     reached += 1
                     events.append({"step": row, "t": t, "kind": "reached", "target": k})

@@ -127,6 +127,8 @@ PLANNING_DEFAULTS: dict[str, Any] = {
     "simplify": True,  # shorten a path found (deterministic)
     "max_checks": 15000,  # state validity checks per global plan (0: no budget, the time limit alone)
     "trigger": "restarts",  # hybrid: plan after the restarts are used up | at the first stall
+    "guard": True,  # hybrid/global: a reactive step that would bring the body within collision_distance
+    # of an obstacle is not taken; a global plan starts from the pose before it
 }
 
 ARM_SCHEMA = {
@@ -217,6 +219,7 @@ PLANNING_SCHEMA = {
         "simplify": {"type": "boolean"},
         "max_checks": {"type": "integer", "minimum": 0, "maximum": 100_000_000},
         "trigger": {"enum": ["restarts", "stall"]},
+        "guard": {"type": "boolean"},
     },
 }
 
