@@ -82,6 +82,51 @@ def test_a_failing_solver_stops_the_arm_and_is_counted(monkeypatch):
     assert p.qp_failures == 1
 
 
+def test_the_compiled_call_of_daqp_matches_daqp_solve():
+    """The compiled step calls daqp's C function itself (contarm._fast.qp): the same problems,
+    feasible and infeasible, give the same flags and minimisers as daqp's own Python call."""
+    daqp = pytest.importorskip("daqp")
+    pytest.importorskip("numba")
+    from contarm._fast.qp import daqp_address, daqp_solve
+
+    fn = daqp_address()
+    rng = np.random.default_rng(3)
+    flags = set()
+    for trial in range(60):
+        n, k = int(rng.integers(1, 13)), int(rng.integers(0, 7))
+        M = rng.normal(size=(n, n))
+        H = M @ M.T + 0.1 * np.eye(n)
+        f = rng.normal(size=n)
+        G = rng.normal(size=(k, n))
+        lo = -rng.uniform(0.1, 2.0, n)
+        hi = rng.uniform(0.1, 2.0, n)
+        g_lo = rng.normal(size=k) * (3.0 if trial % 3 == 0 else 0.5)  # some infeasible
+        bu = np.concatenate([hi, np.full(k, 1e30)])
+        bl = np.concatenate([lo, g_lo])
+        x = np.zeros(n)
+        flag = daqp_solve(fn, H, f, np.ascontiguousarray(G), bu, bl, x)
+        x_ref, _, flag_ref, _ = daqp.solve(H, f, G, bu, bl, np.zeros(n + k, dtype=np.intc))
+        assert flag == flag_ref, trial
+        flags.add(flag)
+        if flag == 1:
+            np.testing.assert_allclose(x, x_ref, atol=1e-12, rtol=0)
+            assert np.all(x >= lo - 1e-9) and np.all(x <= hi + 1e-9) and np.all(G @ x >= g_lo - 1e-8)
+    assert 1 in flags and len(flags) > 1  # optima and failures were both met
+
+
+@pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
+def test_the_compiled_qp_law_gives_the_numpy_trajectory(name):
+    pytest.importorskip("numba")
+    d = example_dict(name)
+    d["controller"] = dict(d.get("controller", {}), law="qp")
+    sc = Scenario.from_dict(d)
+    fast, twin = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")
+    assert fast.settings["backend"] == "numba" and Planner(sc).compiled_step
+    assert fast.q.shape == twin.q.shape
+    np.testing.assert_allclose(fast.q, twin.q, atol=1e-9, rtol=0)
+    assert fast.success and fast.settings["qp_failures"] == twin.settings["qp_failures"] == 0
+
+
 def test_damper_rates():
     np.testing.assert_allclose(_qp.damper_rates([0.05, 0.005, 0.0275], 0.0, 0.1, 0.05, 0.005), [-0.1, 0.0, -0.05])
 

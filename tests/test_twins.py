@@ -24,7 +24,7 @@ pytestmark = pytest.mark.skipif(not _fast.available(), reason="numba not install
 
 SEEDS = range(30)
 STEPS = 30
-LAWS = ("paper", "chiaverini", "distance")
+LAWS = ("paper", "chiaverini", "distance", "qp")
 KINDS = ("points", "sphere", "moving", "tube")
 
 

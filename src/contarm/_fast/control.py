@@ -17,6 +17,7 @@ from numba import njit
 
 from . import obstacles as ob_
 from .kinematics import base_frames, kinematics, point, positions
+from .qp import qp_law
 
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
@@ -766,7 +767,21 @@ def step(q, t, goal, A, W, S, C, AT, ST):
     for j in range(dof):
         lo[j] = (A.lower[j] - q[j]) / dt
         hi[j] = (A.upper[j] - q[j]) / dt
-    qd, nsat = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
+    if law == 3:  # the qp law (.qp): dampers on the body and tip distances, daqp
+        body_u, body_d, body_v = np.empty((ko, 3)), np.empty(ko), np.empty((ko, 3))
+        tip_u, tip_d, tip_v = np.empty((kt, 3)), np.empty(kt), np.empty((kt, 3))
+        cb = ct = 0
+        for i in range(ds_.shape[0]):
+            if ds_[i] < n - 1e-9:
+                body_u[cb], body_d[cb], body_v[cb] = du_[i], dd_[i], dv_[i]
+                cb += 1
+            else:
+                tip_u[ct], tip_d[ct], tip_v[ct] = du_[i], dd_[i], dv_[i]
+                ct += 1
+        qd, nsat = qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u[:nat], att_sp[:nat], C, lo,
+                          hi, ST)  # fmt: skip
+    else:
+        qd, nsat = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
     qn = np.empty(dof)
     for j in range(dof):
         qn[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])

@@ -5,7 +5,7 @@ so one compiled specialisation serves all of them).
 * :class:`Sensing` -- ``mode`` 0 bands, 1 ideal; ``band_s (nb,)`` arc parameters of the bands;
   ``psi (nsens,)`` sensor azimuths; ``fov`` field of view (rad); ``rng`` range r_0 (m);
   ``estimate_velocity``; ``samples_per_section`` and ``merge`` (ideal sensing);
-* :class:`Controller` -- ``law`` 0 paper, 1 chiaverini, 2 distance; ``rc, k2, repel_speed,
+* :class:`Controller` -- ``law`` 0 paper, 1 chiaverini, 2 distance, 3 qp; ``rc, k2, repel_speed,
   obstacle_velocity, tip_gain, max_tip_speed, dt``; ``winv (dof,)`` the diagonal of W^-1;
   ``damping, clearance_samples, avoidance, tolerance, stall_progress, max_steps``; the tip's
   velocity damper ``damper_gain`` (xi, m/s), ``damper_start`` (d_i), ``tip_damper_stop`` (d_s);
@@ -13,7 +13,7 @@ so one compiled specialisation serves all of them).
 * :class:`State` -- what a run carries from step to step: the band sensors' previous detections
   (``meta (2,) [valid, t], prev_p (nb, 3), prev_n (nb,), prev_u (nb, nsens, 3), prev_d, prev_v
   (nb, nsens)``) and the clearance's warm start ``clear_s (1,)`` (the previous minimiser's arc
-  parameter, -1 when none).
+  parameter, -1 when none); ``counters (1,)`` the failed QPs.
 """
 
 from __future__ import annotations
@@ -26,12 +26,13 @@ Sensing = namedtuple("Sensing", "mode band_s psi fov rng estimate_velocity sampl
 Controller = namedtuple(
     "Controller",
     "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
-    "tolerance stall_progress max_steps damper_gain damper_start tip_damper_stop",
+    "tolerance stall_progress max_steps damper_gain damper_start tip_damper_stop damper_stop qp_tip_weight "
+    "qp_attractor_weight qp_fn",
 )
 Attractors = namedtuple("Attractors", "centers radius gain max_speed")
-State = namedtuple("State", "meta prev_p prev_n prev_u prev_d prev_v clear_s")
+State = namedtuple("State", "meta prev_p prev_n prev_u prev_d prev_v clear_s counters")
 
-LAWS = {"paper": 0, "chiaverini": 1, "distance": 2, "qp": 2}  # qp: the step itself runs in Python
+LAWS = {"paper": 0, "chiaverini": 1, "distance": 2, "qp": 3}
 
 
 def pack_sensing(s: dict, band_s: np.ndarray) -> Sensing:
@@ -69,7 +70,17 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float) -> Controller:
         damper_gain=float(c["damper_gain"]),
         damper_start=float(rng) if c["damper_start"] is None else float(c["damper_start"]),
         tip_damper_stop=float(c["collision_distance"]) if c["tip_damper_stop"] is None else float(c["tip_damper_stop"]),
+        damper_stop=float(c["critical_distance"]) if c["damper_stop"] is None else float(c["damper_stop"]),
+        qp_tip_weight=float(c["qp_tip_weight"]),
+        qp_attractor_weight=float(c["qp_attractor_weight"]),
+        qp_fn=_qp_address() if c["law"] == "qp" else 0,
     )
+
+
+def _qp_address() -> int:
+    from .qp import daqp_address
+
+    return daqp_address()
 
 
 def pack_attractors(att) -> Attractors:
@@ -90,6 +101,7 @@ def new_state(nb: int, nsens: int) -> State:
         prev_d=np.zeros((nb, nsens)),
         prev_v=np.zeros((nb, nsens)),
         clear_s=np.full(1, -1.0),
+        counters=np.zeros(1, dtype=np.int64),
     )
 
 

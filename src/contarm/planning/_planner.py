@@ -213,10 +213,9 @@ class Planner:
                     raise ValueError(f"Expected a scene the compiled backend can run, got: {e}") from None
                 self.backend_note = f"numpy backend: {e}"
         self.backend = "numba" if self.fast is not None else "numpy"
-        # the qp law's step runs in Python (the QP solver is a C library called from Python); the
-        # compiled kernels still give the tip and the recorded clearance
-        # (and ideal sensing's secant rows are not in the compiled step yet: that step runs here too)
-        self.compiled_step = self.fast is not None and c["law"] != "qp" and not self.second_order
+        # ideal sensing's secant rows are not in the compiled step yet: that step runs here (the
+        # compiled kernels still give the tip and the recorded clearance)
+        self.compiled_step = self.fast is not None and not self.second_order
         self._init_planning(log_ompl)
 
     # ------------------------------------------------------- global planning
@@ -686,7 +685,7 @@ class Planner:
                 "sensing": sc.sensing["mode"],
                 "avoidance": bool(c["avoidance"]),
                 "backend": self.backend,
-                **({"qp_failures": int(self.qp_failures)} if c["law"] == "qp" else {}),
+                **({"qp_failures": self._qp_failures()} if c["law"] == "qp" else {}),
                 **({"backend_note": self.backend_note} if self.backend_note else {}),
                 "planning": self.mode,
             },
@@ -694,6 +693,13 @@ class Planner:
             planning_time=self.planning_time,
             tracked=tracked,
         )
+
+    def _qp_failures(self) -> int:
+        """Failed QPs of the run (counted by the compiled step, or by :meth:`step`)."""
+        n = int(self.qp_failures)
+        if self.compiled_step:
+            n += int(self.fast.ST.counters[0])
+        return n
 
     @staticmethod
     def _cut_at_best(K, R, best, events, k):
