@@ -28,7 +28,9 @@ def main() -> None:
     from contarm.planning._planner import Planner
 
     print(f"load average {os.getloadavg()[0]:.2f}; {a.runs} runs; scenario {a.scenario}")
-    print("law       | step per call (us) min / median / max | clearance per pose (us) median | plan() per step (us) min / median / max")
+    print(
+        "law       | step per call (us) min / median / max | clearance per pose (us) median | plan() per step (us) min / median / max"
+    )
     for law in ("distance", "qp"):
         d = contarm.example(a.scenario).to_dict()
         d["controller"]["law"] = law

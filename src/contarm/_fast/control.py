@@ -789,8 +789,9 @@ def step(q, t, goal, A, W, S, C, AT, ST):
 
 
 @njit(cache=True)
-def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit,
-              guard):
+def run_inner(
+    q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit, guard
+):
     """The planner's per-target loop (contarm.planning.Planner.run), compiled, until Python is needed.
 
     State: ``hist (window,)`` ring buffer of goal distances with ``hs = [length, head]``;

@@ -26,6 +26,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+
 def daqp_address() -> int:
     """The address of daqp's ``daqp_quadprog`` (the ``qp`` extra, imported here)."""
     import ctypes

@@ -604,9 +604,7 @@ class Planner:
                 c_new = self._clearance(q_new, t + dt)
                 if self._guarded(q, t, c_new):
                     # the step would come within r_s: plan from the pose before it
-                    events.append(
-                        {"step": len(rows_q) - 1, "t": t, "kind": "guard", "target": k, "clearance": c_new}
-                    )
+                    events.append({"step": len(rows_q) - 1, "t": t, "kind": "guard", "target": k, "clearance": c_new})
                     seg = None
                     if self._globals_k < MAX_GLOBAL_PER_TARGET:
                         seg, best = take_segment(k, target, q, t, best)
@@ -777,7 +775,9 @@ class Planner:
                     continue
                 row = int(R[0])
                 if code == 5:  # the step would come within r_s: plan from the pose before it
-                    events.append({"step": row, "t": t, "kind": "guard", "target": k, "clearance": float(K[3][row + 1])})
+                    events.append(
+                        {"step": row, "t": t, "kind": "guard", "target": k, "clearance": float(K[3][row + 1])}
+                    )
                     seg = None
                     if self._globals_k < MAX_GLOBAL_PER_TARGET:
                         seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
