@@ -35,8 +35,10 @@ def main() -> None:
     ctl = contarm.Controller.from_scenario(sc, backend=args.backend)
     out = np.empty(sc.arm.dof)
     ctl.step(Q[0], R[0], G[0], 0.0, out=out)  # compile / load
-    print(f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
-          f"backend {ctl.backend}; {int(np.isfinite(R).sum(axis=(1, 2)).mean())} readings in range per tick on average")
+    print(
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
+        f"backend {ctl.backend}; {int(np.isfinite(R).sum(axis=(1, 2)).mean())} readings in range per tick on average"
+    )
     for label, kw in (("out=", {"out": out}), ("returns a copy", {})):
         meds, p99s = [], []
         for _ in range(args.runs):
@@ -50,8 +52,10 @@ def main() -> None:
             meds.append(np.median(dts) * 1e6)
             p99s.append(np.percentile(dts, 99) * 1e6)
         load = os.getloadavg()
-        print(f"  {label:15s} median us min/median/max {min(meds):.1f}/{np.median(meds):.1f}/{max(meds):.1f}; "
-              f"p99 us {min(p99s):.1f}/{np.median(p99s):.1f}/{max(p99s):.1f}  (load {load[0]:.2f} {load[1]:.2f})")
+        print(
+            f"  {label:15s} median us min/median/max {min(meds):.1f}/{np.median(meds):.1f}/{max(meds):.1f}; "
+            f"p99 us {min(p99s):.1f}/{np.median(p99s):.1f}/{max(p99s):.1f}  (load {load[0]:.2f} {load[1]:.2f})"
+        )
     # the heaviest tick of the run: the most readings in range (more tasks, more saturated joints)
     k = int(np.argmax(np.isfinite(R).sum(axis=(1, 2))))
     meds = []
@@ -64,9 +68,11 @@ def main() -> None:
         meds.append(np.median(dts) * 1e6)
     dg = ctl.diagnostics
     load = os.getloadavg()
-    print(f"  heaviest tick {k} ({int(np.isfinite(R[k]).sum())} readings, {dg['detections']} detections, "
-          f"{dg['n_saturated']} saturated joints): median us min/median/max {min(meds):.1f}/{np.median(meds):.1f}/"
-          f"{max(meds):.1f}  (load {load[0]:.2f} {load[1]:.2f})")
+    print(
+        f"  heaviest tick {k} ({int(np.isfinite(R[k]).sum())} readings, {dg['detections']} detections, "
+        f"{dg['n_saturated']} saturated joints): median us min/median/max {min(meds):.1f}/{np.median(meds):.1f}/"
+        f"{max(meds):.1f}  (load {load[0]:.2f} {load[1]:.2f})"
+    )
 
 
 if __name__ == "__main__":

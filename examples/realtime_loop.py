@@ -89,8 +89,10 @@ def main() -> None:
             late += 1
             next_tick = time.perf_counter()  # a late tick: start the next one now (no catching up)
     left = len(targets)
-    print(f"{n} ticks at {args.rate:g} Hz ({ctl.backend}); {late} late; {len(sc.targets) - left + 1} of "
-          f"{len(sc.targets)} targets begun")
+    print(
+        f"{n} ticks at {args.rate:g} Hz ({ctl.backend}); {late} late; {len(sc.targets) - left + 1} of "
+        f"{len(sc.targets)} targets begun"
+    )
     for name, a in (("Controller.step", step_us), ("whole tick", tick_us)):
         print(f"  {name:16s} median {np.median(a):7.1f} us  p99 {np.percentile(a, 99):7.1f} us  max {a.max():7.1f} us")
 

@@ -169,7 +169,7 @@ def test_compiled_controller_equals_numpy_twin(mode, tube):
     checked = 0
     for seed in range(8):
         sc, _ = random_scene(seed)
-        if sc.sensing["mode"] != mode or sc.controller["law"] == "qp":
+        if sc.sensing["mode"] != mode:
             continue
         sc = sc.with_settings(sensing={"second_order": False}) if mode == "ideal" else sc
         a = contarm.Controller.from_scenario(sc, backend="numba")

@@ -79,6 +79,8 @@ def _set_error(sets, e) -> str:
         if path in (f"{section}.{name}", f"{section}") or path.startswith(f"{section}.{name}"):
             return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
     return f"--set: {e}"
+
+
 MAX_WORKERS = 256
 
 
@@ -451,7 +453,9 @@ def _replay(args) -> int:
         blocks = {k: settings[k] for k in ("sensing", "controller", "planning")}
         attractors = settings.get("attractors") or None
     except (KeyError, TypeError, ValueError) as e:
-        raise InputError(f"{args.log}: line 2: expected the settings of arm, sensing, controller, planning, got: {e}")
+        raise InputError(
+            f"{args.log}: line 2: expected the settings of arm, sensing, controller, planning, got: {e}"
+        ) from None
     changed = _apply_sets(args.set, blocks)
     backend = args.backend
     if backend == "auto":

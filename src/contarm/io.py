@@ -389,7 +389,7 @@ class ControlLog:
             f.write("# settings: " + json.dumps(self.settings, allow_nan=False, separators=(",", ":")) + "\n")
             f.write(",".join(cols) + "\n")
             for r in self.rows:
-                f.write(",".join(["%d" % r[0]] + ["%.17g" % v for v in r[1:]]) + "\n")
+                f.write(",".join([f"{int(r[0])}"] + [f"{v:.17g}" for v in r[1:]]) + "\n")
 
 
 def read_control_log(path):

@@ -17,6 +17,7 @@ from numba import njit
 
 from . import obstacles as ob_
 from .kinematics import base_frames, kinematics, point, positions
+from .qp import qp_law
 
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
@@ -668,7 +669,7 @@ def step(q, t, goal, A, W, S, C, AT, ST):
         ds_, dd_, du_, dv_, _db = sense(q, t, A, W, S, ST)
     else:
         ds_, dd_, du_, dv_, _db = no_detections()
-    qd, n_active, nsat, _w, _fixed, _res = control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT)
+    qd, n_active, nsat, _w, _fixed, _res = control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT, ST)
     dof = q.shape[0]
     dt = C.dt
     qn = np.empty(dof)
@@ -678,7 +679,7 @@ def step(q, t, goal, A, W, S, C, AT, ST):
 
 
 @njit(cache=True)
-def control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT):
+def control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT, ST):
     """The control law alone (contarm.Controller.step): detections ``s (k,), d (k,), u (k, 3)``
     (unit, away from the obstacle), ``vel (k, 3)`` (the obstacle's velocity, zero when unknown)
     -> ``(qdot (dof,), n_active, n_saturated, weight (k,), saturated (dof,) bool, tip_residual)``.
@@ -686,7 +687,8 @@ def control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT):
     ``weight`` is each detection's alpha_n (eq. 8; a detection at the tip acts through the tip's
     velocity damper instead, and its entry is its alpha_n too); ``tip_residual`` is
     ``|J_e qdot - v_e|`` (m/s), ``v_e`` the tip velocity asked for after the tip damper.
-    ``W`` is only passed through (attractor refinement takes its type); ``S.rng`` is r_0."""
+    ``W`` is only passed through (attractor refinement takes its type); ``S.rng`` is r_0; ``ST``
+    holds the qp law's warm start (:mod:`.qp`)."""
     law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
     eta, vmax, dt, winv, lam = C.tip_gain, C.max_tip_speed, C.dt, C.winv, C.damping
     n = A.n
@@ -802,7 +804,25 @@ def control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT):
     for j in range(dof):
         lo[j] = (A.lower[j] - q[j]) / dt
         hi[j] = (A.upper[j] - q[j]) / dt
-    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
+    if law == 3:  # the qp law (.qp): dampers on the body and tip distances, daqp
+        body_u, body_d, body_v = np.empty((ko, 3)), np.empty(ko), np.empty((ko, 3))
+        tip_u, tip_d, tip_v = np.empty((kt, 3)), np.empty(kt), np.empty((kt, 3))
+        cb = ct = 0
+        for i in range(ds_.shape[0]):
+            if ds_[i] < n - 1e-9:
+                body_u[cb], body_d[cb], body_v[cb] = du_[i], dd_[i], dv_[i]
+                cb += 1
+            else:
+                tip_u[ct], tip_d[ct], tip_v[ct] = du_[i], dd_[i], dv_[i]
+                ct += 1
+        qd, nsat = qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u[:nat], att_sp[:nat], C, lo,
+                          hi, ST)  # fmt: skip
+        fixed = np.zeros(dof, dtype=np.bool_)
+        for j in range(dof):  # at a bound (contarm.planning.Planner._solve, the qp law)
+            tl = 1e-9 * max(1.0, abs(qd[j]))
+            fixed[j] = qd[j] <= lo[j] + tl or qd[j] >= hi[j] - tl
+    else:
+        qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
     res = 0.0
     for a_ in range(3):
         acc = -ve[a_]
@@ -813,15 +833,20 @@ def control(q, t, goal, ds_, dd_, du_, dv_, A, W, S, C, AT):
 
 
 @njit(cache=True)
-def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit):
+def run_inner(
+    q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, A, W, S, C, AT, ST, K, R, limit, guard
+):
     """The planner's per-target loop (contarm.planning.Planner.run), compiled, until Python is needed.
 
     State: ``hist (window,)`` ring buffer of goal distances with ``hs = [length, head]``;
     ``best = [distance, row]``; rows from ``R[0]`` (the current last row) are written into
     ``K = (q (cap, dof), t, tip (cap, 3), clear, active, sat)``; ``limit`` rows at most.
     ``resume`` skips the head of the first iteration (after Python handled a stall).
+    ``guard``: a step whose new pose has a clearance below it, and below that of the old pose at
+    the new time (standing still would be safer), is not taken (code 5; its row is written at
+    ``R[0] + 1`` but ``R[0]``, ``q``, ``t`` and ``steps_k`` stay those before it); ``-inf`` for none.
     Returns ``(code, q, t, has_detour, steps_k)``: 1 reached, 2 stalled (no detour: Python
-    decides restart or failure), 3 step limit, 4 out of rows / chunk done.
+    decides restart or failure), 3 step limit, 4 out of rows / chunk done, 5 guard.
     """
     tol, window, progress, max_steps = C.tolerance, hist.shape[0], C.stall_progress, C.max_steps
     Kq, Kt, Ktip, Kc, Ka, Ks = K
@@ -872,17 +897,22 @@ def run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume,
             return 4, q, t, has_detour, steps_k
         goal = detour if has_detour else target
         qn, nact, nsat = step(q, t, goal, A, W, S, C, AT, ST)
+        tn = t + C.dt
+        r1 = row + 1
+        Kq[r1] = qn
+        Kt[r1] = tn
+        tp = _positions(qn, np.array([float(A.n)]), A)
+        Ktip[r1] = tp[0]
+        Kc[r1] = clearance(qn, tn, A, W, C.clearance_samples, ST.clear_s)[0]
+        Ka[r1] = nact
+        Ks[r1] = nsat
+        if Kc[r1] < guard and clearance(q, tn, A, W, C.clearance_samples, ST.clear_s)[0] > Kc[r1]:
+            R[0] = row  # (standing still would keep more clearance than the step)
+            return 5, q, t, has_detour, steps_k
         q = qn
-        t = t + C.dt
+        t = tn
         steps_k += 1
-        row += 1
-        Kq[row] = q
-        Kt[row] = t
-        tp = _positions(q, np.array([float(A.n)]), A)
-        Ktip[row] = tp[0]
-        Kc[row] = clearance(q, t, A, W, C.clearance_samples, ST.clear_s)[0]
-        Ka[row] = nact
-        Ks[row] = nsat
+        row = r1
 
 
 # ------------------------------------------------------------------ entry points from Python
@@ -908,9 +938,9 @@ def py_clearance_many(Q, t, B, hint, out):
 
 
 @njit(cache=True)
-def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B, K, R, limit):
+def py_run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B, K, R, limit, guard):
     return run_inner(q, t, target, detour, has_detour, hist, hs, steps_k, best, resume, B.A, B.W, B.S, B.C, B.AT,
-                     B.ST, K, R, limit)  # fmt: skip
+                     B.ST, K, R, limit, guard)  # fmt: skip
 
 
 @njit(cache=True)
@@ -955,7 +985,7 @@ def py_control_bands(q, t, goal, r, B, O):
         ds_, dd_, du_, dv_, _db = group_readings(Tb, t, r, S, B.ST)
     else:
         ds_, dd_, du_, dv_, _db = no_detections()
-    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, A, B.W, S, C, B.AT)
+    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, A, B.W, S, C, B.AT, B.ST)
     _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
     return 0
 
@@ -970,7 +1000,7 @@ def py_control_ideal(q, t, goal, s, d, u, v, B, O):
         ds_, dd_, du_, dv_ = s, d, u, v
     else:
         ds_, dd_, du_, dv_, _db = no_detections()
-    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, B.A, B.W, B.S, B.C, B.AT)
+    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, B.A, B.W, B.S, B.C, B.AT, B.ST)
     _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
     return 0
 

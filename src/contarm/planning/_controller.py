@@ -43,8 +43,7 @@ class Controller:
         The ``attractors:`` block.
     backend : {"auto", "numba", "numpy"}
         The compiled kernels of :func:`contarm.plan` (numba, the default when it imports; its
-        first call compiles them, or loads them from the disk cache), or the numpy twin.  The
-        ``qp`` law runs on the numpy twin (its QP solver is called from Python).
+        first call compiles them, or loads them from the disk cache), or the numpy twin.
 
     Attributes
     ----------
@@ -125,9 +124,7 @@ class Controller:
 
         if backend == "numba" and not _fast.available():
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
-        if backend == "numba" and c["law"] == "qp":
-            raise ValueError("Expected a law the compiled controller runs (paper, chiaverini, distance), got 'qp'")
-        if backend != "numpy" and _fast.available() and c["law"] != "qp":
+        if backend != "numpy" and _fast.available():
             from .._fast import FastBackend
 
             core = replace(sc, obstacles=[])
@@ -244,9 +241,7 @@ class Controller:
         if r.shape != self.readings_shape:
             nb, ns = self.readings_shape
             tip = " incl. the tip band" if self.sensing["tip_band"] else ""
-            raise ValueError(
-                f"Expected readings of shape ({nb}, {ns}) ({nb} bands{tip} x {ns} sensors), got {r.shape}"
-            )
+            raise ValueError(f"Expected readings of shape ({nb}, {ns}) ({nb} bands{tip} x {ns} sensors), got {r.shape}")
         return r
 
     def _detections(self, readings) -> Detections:
@@ -257,9 +252,7 @@ class Controller:
         else:
             parts = tuple(readings)
             if len(parts) not in (3, 4):
-                raise ValueError(
-                    f"Expected detections (s, distance, direction[, velocity]), got {len(parts)} arrays"
-                )
+                raise ValueError(f"Expected detections (s, distance, direction[, velocity]), got {len(parts)} arrays")
         s = np.ascontiguousarray(parts[0], dtype=np.float64).reshape(-1)
         k = len(s)
         d = np.ascontiguousarray(parts[1], dtype=np.float64)
