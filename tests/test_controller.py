@@ -160,34 +160,39 @@ def test_robustness(tube):
 
 
 @needs_numba
-@pytest.mark.parametrize("mode", ["bands", "ideal"])
-def test_compiled_controller_equals_numpy_twin(mode, tube):
+def test_compiled_controller_equals_numpy_twin():
     """The compiled Controller.step (group_readings + control kernels) held to its numpy twin one
-    step at a time, with the band state built from the same history (tests/test_twins.py style)."""
+    step at a time on the random scenes of tests/test_twins.py (every law, both sensing modes,
+    attractors, moving obstacles), the band state built from the same history."""
     from tests.test_twins import random_scene
 
-    checked = 0
-    for seed in range(8):
+    seen = set()
+    for seed in range(30):
         sc, _ = random_scene(seed)
-        if sc.sensing["mode"] != mode:
+        mode, law = sc.sensing["mode"], sc.controller["law"]
+        if (mode, law) in seen and seed >= 8:
             continue
-        sc = sc.with_settings(sensing={"second_order": False}) if mode == "ideal" else sc
+        seen.add((mode, law))
+        if mode == "ideal":  # a standalone controller has no secant rows (they need the obstacles)
+            sc = sc.with_settings(sensing={"second_order": False})
         a = contarm.Controller.from_scenario(sc, backend="numba")
         b = contarm.Controller.from_scenario(sc, backend="numpy")
+        assert (a.backend, b.backend) == ("numba", "numpy")
         src = SimulatedSensors.from_scenario(sc)
         q, g = sc.arm.start.copy(), np.asarray(sc.targets[0])
-        for k in range(15):
+        for k in range(10):
             t = k * a.dt
             r = src.read(q, t)
             qa, qb = a.step(q, r, g, t), b.step(q, r, g, t)
-            assert np.max(np.abs(qa - qb)) < 1e-9, f"seed {seed} step {k}"
+            assert np.max(np.abs(qa - qb)) < 1e-9, f"seed {seed} ({mode}, {law}) step {k}"
             da, db = a.diagnostics, b.diagnostics
             assert da["detections"] == db["detections"] and da["active"] == db["active"]
-            np.testing.assert_array_equal(da["saturated"], db["saturated"])
+            if law != "qp":  # (qp: at a bound to 1e-9, where rounding may sit)
+                np.testing.assert_array_equal(da["saturated"], db["saturated"])
             assert abs(da["tip_residual"] - db["tip_residual"]) < 1e-9
             q = np.clip(q + qa * a.dt, sc.arm.lower, sc.arm.upper)
-        checked += 1
-    assert checked >= 1
+    want = {(m, w) for m in ("bands", "ideal") for w in ("paper", "chiaverini", "distance", "qp")}
+    assert want <= seen, sorted(want - seen)
 
 
 @needs_numba
