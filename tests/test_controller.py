@@ -228,3 +228,13 @@ def test_log_and_replay(tmp_path, tube):
     with pytest.raises(SystemExit) as e:  # argparse's own: one line, exit 2
         main(["replay", str(log), "--set", "nope=1"])
     assert e.value.code == 2
+
+
+def test_set_on_run_is_validated(tmp_path, capsys):
+    from contarm.cli import main
+
+    assert main(["run", "paper-tube", "--backend", "numpy", "--set", "controller.repel_gain=[1]"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "controller.repel_gain" in err[0] and "expected" in err[0] and "got" in err[0]
+    assert main(["run", "paper-tube", "--backend", "numpy", "--set", "sensing.bands=0", "--quiet"]) == 2
+    assert "sensing.bands" in capsys.readouterr().err
