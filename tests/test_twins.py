@@ -1,6 +1,7 @@
 """The compiled step held equal to its numpy twin, one step at a time, on random scenes that use
 every feature: point clouds, static and moving spheres, tubes, attractors, band and ideal
-sensing, every law, base subsets, section offsets, both section models, N = 1-5.
+sensing (with and without ideal sensing's secant rows), every law, base subsets, section offsets,
+both section models, N = 1-5.
 
 Along a trajectory made by the compiled step (the goal switching to the next target when one is
 reached), the numpy step is taken from the same state -- the same ``q`` and ``t``, and band
@@ -101,10 +102,11 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
         sensing = {"mode": mode, "bands": int(rng.integers(2, 9)), "sensors_per_band": int(rng.integers(4, 12)),
                    "tip_band": bool(rng.random() < 0.7), "estimate_velocity": bool(rng.random() < 0.7),
                    "samples_per_section": int(rng.integers(8, 40)),
-                   # ideal sensing's secant pass has no compiled twin yet (the step then runs in numpy)
-                   "second_order": False}  # fmt: skip
+                   "second_order": bool(rng.random() < 0.7)}  # fmt: skip
         controller = {"law": law, "obstacle_velocity": bool(rng.random() < 0.6), "clearance_samples": 32}
         feats |= {mode, law}
+        if mode == "ideal" and sensing["second_order"] and law in ("distance", "qp"):
+            feats.add("secant rows")
         d = {"name": f"twin-{seed}", "arm": arm_d, "sensing": sensing, "controller": controller,
              "obstacles": obstacles, "attractors": attractors, "targets": targets}  # fmt: skip
         try:
@@ -151,7 +153,7 @@ def test_the_random_scenes_cover_every_feature():
     seen = set()
     for seed in SEEDS:
         seen |= random_scene(seed)[1]
-    want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal"}
+    want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal", "secant rows"}
     want |= {f"N={n}" for n in range(1, 6)}
     assert want <= seen, sorted(want - seen)
 

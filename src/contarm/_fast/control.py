@@ -402,7 +402,8 @@ def band_detections(T, t, W, S, ST):
 
 @njit(cache=True)
 def ideal_detections(q, t, A, W, S):
-    """contarm.sensing.IdealSensing.sense."""
+    """contarm.sensing.IdealSensing.sense: ``(s, d, u, vel, source)``, ``source`` the obstacle of
+    each detection (IdealSensing.last_source)."""
     n = A.n
     sps = S.samples_per_section
     rng = S.rng
@@ -418,6 +419,7 @@ def ideal_detections(q, t, A, W, S):
     d_o = np.empty(cap)
     u_o = np.empty((cap, 3))
     v_o = np.empty((cap, 3))
+    o_o = np.empty(cap, dtype=np.int64)
     k = 0
     vel = np.empty(3)
     window = max(1, int(round(S.merge / (A.seg_len_max / sps))))
@@ -473,13 +475,15 @@ def ideal_detections(q, t, A, W, S):
             d_o = np.concatenate((d_o, np.empty(cap - d_o.shape[0])))
             u_o = np.concatenate((u_o, np.empty((cap - u_o.shape[0], 3))))
             v_o = np.concatenate((v_o, np.empty((cap - v_o.shape[0], 3))))
+            o_o = np.concatenate((o_o, np.empty(cap - o_o.shape[0], dtype=np.int64)))
         for r in range(nk):
             s_o[k] = xs[r]
             d_o[k] = d[r]
             u_o[k] = u[r]
             v_o[k] = vel
+            o_o[k] = ob
             k += 1
-    return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), v_o[:k].copy(), np.full(k, -1, dtype=np.int64)
+    return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), v_o[:k].copy(), o_o[:k].copy()
 
 
 # ------------------------------------------------------------------ gains and laws
@@ -649,11 +653,11 @@ def step(q, t, goal, A, W, S, C, AT, ST):
             Tb = np.empty((bs.shape[0], 4, 4))
             Jb = np.empty((0, 6, dof))
             kinematics(q, bs, A, Tb, Jb, False)
-            ds_, dd_, du_, dv_, _db = band_detections(Tb, t, W, S, ST)
+            ds_, dd_, du_, dv_, src_ = band_detections(Tb, t, W, S, ST)
         else:
-            ds_, dd_, du_, dv_, _db = ideal_detections(q, t, A, W, S)
+            ds_, dd_, du_, dv_, src_ = ideal_detections(q, t, A, W, S)
     else:
-        ds_, dd_, du_, dv_, _db = (
+        ds_, dd_, du_, dv_, src_ = (
             np.zeros(0),
             np.zeros(0),
             np.zeros((0, 3)),
@@ -696,16 +700,21 @@ def step(q, t, goal, A, W, S, C, AT, ST):
         if ds_[i] >= n - 1e-9:
             kt += 1
     ko = ds_.shape[0] - kt
-    s_tasks = np.empty(1 + ko + nat)
-    s_tasks[0] = float(n)
-    c = 1
+    body_s, body_d, body_u, body_v = np.empty(ko), np.empty(ko), np.empty((ko, 3)), np.empty((ko, 3))
+    tip_d, tip_u, tip_v = np.empty(kt), np.empty((kt, 3)), np.empty((kt, 3))
+    body_o, tip_o = np.empty(ko, dtype=np.int64), np.empty(kt, dtype=np.int64)
+    cb = ct = 0
     for i in range(ds_.shape[0]):
         if ds_[i] < n - 1e-9:
-            s_tasks[c] = ds_[i]
-            c += 1
-    for j in range(nat):
-        s_tasks[c] = att_s[j]
-        c += 1
+            body_s[cb], body_d[cb], body_u[cb], body_v[cb], body_o[cb] = ds_[i], dd_[i], du_[i], dv_[i], src_[i]
+            cb += 1
+        else:
+            tip_d[ct], tip_u[ct], tip_v[ct], tip_o[ct] = dd_[i], du_[i], dv_[i], src_[i]
+            ct += 1
+    s_tasks = np.empty(1 + ko + nat)
+    s_tasks[0] = float(n)
+    s_tasks[1 : 1 + ko] = body_s
+    s_tasks[1 + ko :] = att_s[:nat]
     T = np.empty((s_tasks.shape[0], 4, 4))
     J = np.empty((s_tasks.shape[0], 6, dof))
     kinematics(q, s_tasks, A, T, J, True)
@@ -718,74 +727,102 @@ def step(q, t, goal, A, W, S, C, AT, ST):
     if sp > vmax:
         for a_ in range(3):
             ve[a_] *= vmax / sp
-    xi, d_i, d_s = C.damper_gain, C.damper_start, C.tip_damper_stop
-    for i in range(ds_.shape[0]):
-        if ds_[i] < n - 1e-9:
-            continue
-        # the tip's velocity damper on this distance (Planner.step)
-        uu, d = du_[i], dd_[i]
-        if d >= d_i:
-            continue
-        least = -xi * (d - d_s) / (d_i - d_s)
-        if use_vel:
-            vv = dv_[i]
-            least += max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
-        rate = uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2]
-        if rate < least:
-            for a_ in range(3):
-                ve[a_] = ve[a_] + (least - rate) * uu[a_]
-    nt = ko + nat
-    u = np.zeros((nt, 3))
-    pk = np.zeros((nt, 3))
-    weight = np.zeros(nt)
-    c = 0
     n_active = 0
-    for i in range(ds_.shape[0]):
-        if ds_[i] >= n - 1e-9:
-            continue
-        d = dd_[i]
-        wgt = alpha_n(d, rc, r0)
-        speed = alpha_o(d, rc, k2) * vrep
-        if use_vel:
-            vv, uu = dv_[i], du_[i]
-            speed = speed + max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2]) * (1.0 if wgt > 0 else 0.0)
-        for a_ in range(3):
-            u[c, a_] = du_[i, a_]
-            pk[c, a_] = speed * du_[i, a_]
-        weight[c] = wgt
-        if wgt > 0:
+    for i in range(ko):
+        if alpha_n(body_d[i], rc, r0) > 0:
             n_active += 1
-        c += 1
-    for j in range(nat):
-        for a_ in range(3):
-            u[c, a_] = att_u[j, a_]
-            pk[c, a_] = att_u[j, a_] * att_sp[j]
-        weight[c] = 1.0
-        c += 1
     lo = np.empty(dof)
     hi = np.empty(dof)
     for j in range(dof):
         lo[j] = (A.lower[j] - q[j]) / dt
         hi[j] = (A.upper[j] - q[j]) / dt
-    if law == 3:  # the qp law (.qp): dampers on the body and tip distances, daqp
-        body_u, body_d, body_v = np.empty((ko, 3)), np.empty(ko), np.empty((ko, 3))
-        tip_u, tip_d, tip_v = np.empty((kt, 3)), np.empty(kt), np.empty((kt, 3))
-        cb = ct = 0
-        for i in range(ds_.shape[0]):
-            if ds_[i] < n - 1e-9:
-                body_u[cb], body_d[cb], body_v[cb] = du_[i], dd_[i], dv_[i]
-                cb += 1
-            else:
-                tip_u[ct], tip_d[ct], tip_v[ct] = du_[i], dd_[i], dv_[i]
-                ct += 1
-        qd, nsat = qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u[:nat], att_sp[:nat], C, lo,
-                          hi, ST)  # fmt: skip
-    else:
-        qd, nsat = saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi)
+    att_u_, att_sp_ = att_u[:nat], att_sp[:nat]
+    qd, nsat = _solve_from(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u_, att_sp_, C, r0, lo, hi,
+                           ST, 1.0)  # fmt: skip
+    if S.mode == 1 and S.second_order and (law == 2 or law == 3) and ko + kt > 0:
+        # ideal sensing's secant rows (Planner.step, docs/sensing.md): the away-direction at the
+        # middle of each detection point's predicted chord, a second row where it is the more
+        # pessimistic; every row of a pair weighs 1/sqrt(2)
+        kk = ko + kt
+        s_all = np.empty(kk)
+        s_all[:ko] = body_s
+        s_all[ko:] = float(n)
+        q1 = np.empty(dof)
+        for j in range(dof):
+            q1[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])
+        p0 = _positions(q, s_all, A)
+        pm = 0.5 * (p0 + _positions(q1, s_all, A))
+        um = np.empty((kk, 3))
+        fm = np.empty(1)
+        nm = np.empty((1, 3))
+        for i in range(kk):
+            ob_.distance(W, body_o[i] if i < ko else tip_o[i - ko], pm[i : i + 1], t + 0.5 * dt, fm, nm)
+            uu = body_u[i] if i < ko else tip_u[i - ko]
+            lean = 0.0
+            for a_ in range(3):
+                lean += (nm[0, a_] - uu[a_]) * 2.0 * (pm[i, a_] - p0[i, a_])
+            for a_ in range(3):
+                um[i, a_] = nm[0, a_] if lean < 0.0 else uu[a_]
+        body_u2 = np.concatenate((body_u, um[:ko]))
+        tip_u2 = np.concatenate((tip_u, um[ko:]))
+        Ak2 = np.concatenate((Ak[:ko], Ak[:ko], Ak[ko:]))
+        qd, nsat = _solve_from(Je, ve, Ak2, body_u2, np.concatenate((body_d, body_d)),
+                               np.concatenate((body_v, body_v)), tip_u2, np.concatenate((tip_d, tip_d)),
+                               np.concatenate((tip_v, tip_v)), att_u_, att_sp_, C, r0, lo, hi, ST,
+                               math.sqrt(0.5))  # fmt: skip
     qn = np.empty(dof)
     for j in range(dof):
         qn[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])
     return qn, n_active, nsat
+
+
+@njit(cache=True)
+def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, r0, lo, hi, ST,
+                row_scale):  # fmt: skip
+    """Detections -> tasks -> ``(qdot, n_saturated)`` (Planner._solve): the tip's velocity damper
+    on the tip task, then the law (``C.law``) on the body rows ``Ak[:ko]`` and the attractor rows
+    ``Ak[ko:]``; ``row_scale`` scales the body rows' weights (the secant pass)."""
+    law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
+    ko, kt, nat = body_d.shape[0], tip_d.shape[0], att_sp.shape[0]
+    ve = ve0.copy()
+    xi, d_i, d_s = C.damper_gain, C.damper_start, C.tip_damper_stop
+    for i in range(kt):
+        # the tip's velocity damper on this distance (Planner._solve)
+        uu, d = tip_u[i], tip_d[i]
+        if d >= d_i:
+            continue
+        least = -xi * (d - d_s) / (d_i - d_s)
+        if use_vel:
+            vv = tip_v[i]
+            least += max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
+        rate = uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2]
+        if rate < least:
+            for a_ in range(3):
+                ve[a_] = ve[a_] + (least - rate) * uu[a_]
+    if law == 3:  # the qp law (.qp): dampers on the body and tip distances, daqp
+        return qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST)
+    nt = ko + nat
+    u = np.zeros((nt, 3))
+    pk = np.zeros((nt, 3))
+    weight = np.zeros(nt)
+    for c in range(ko):
+        d = body_d[c]
+        wgt = row_scale * alpha_n(d, rc, r0)
+        speed = alpha_o(d, rc, k2) * vrep
+        if use_vel:
+            vv, uu = body_v[c], body_u[c]
+            speed = speed + max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2]) * (1.0 if wgt > 0 else 0.0)
+        for a_ in range(3):
+            u[c, a_] = body_u[c, a_]
+            pk[c, a_] = speed * body_u[c, a_]
+        weight[c] = wgt
+    for j in range(nat):
+        c = ko + j
+        for a_ in range(3):
+            u[c, a_] = att_u[j, a_]
+            pk[c, a_] = att_u[j, a_] * att_sp[j]
+        weight[c] = 1.0
+    return saturate_limits(law, Je, ve, Ak, u, pk, weight, C.winv, C.damping, lo, hi)
 
 
 @njit(cache=True)

@@ -4,7 +4,8 @@ so one compiled specialisation serves all of them).
 
 * :class:`Sensing` -- ``mode`` 0 bands, 1 ideal; ``band_s (nb,)`` arc parameters of the bands;
   ``psi (nsens,)`` sensor azimuths; ``fov`` field of view (rad); ``rng`` range r_0 (m);
-  ``estimate_velocity``; ``samples_per_section`` and ``merge`` (ideal sensing);
+  ``estimate_velocity``; ``samples_per_section``, ``merge`` and ``second_order`` (ideal sensing;
+  the secant rows of the distance and qp laws);
 * :class:`Controller` -- ``law`` 0 paper, 1 chiaverini, 2 distance, 3 qp; ``rc, k2, repel_speed,
   obstacle_velocity, tip_gain, max_tip_speed, dt``; ``winv (dof,)`` the diagonal of W^-1;
   ``damping, clearance_samples, avoidance, tolerance, stall_progress, max_steps``; the tip's
@@ -22,7 +23,7 @@ from collections import namedtuple
 
 import numpy as np
 
-Sensing = namedtuple("Sensing", "mode band_s psi fov rng estimate_velocity samples_per_section merge")
+Sensing = namedtuple("Sensing", "mode band_s psi fov rng estimate_velocity samples_per_section merge second_order")
 Controller = namedtuple(
     "Controller",
     "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
@@ -46,6 +47,7 @@ def pack_sensing(s: dict, band_s: np.ndarray) -> Sensing:
         estimate_velocity=bool(s["estimate_velocity"]),
         samples_per_section=int(s["samples_per_section"]),
         merge=float(s["merge"]),
+        second_order=bool(s.get("second_order", False)),
     )
 
 

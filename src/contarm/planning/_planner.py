@@ -213,9 +213,7 @@ class Planner:
                     raise ValueError(f"Expected a scene the compiled backend can run, got: {e}") from None
                 self.backend_note = f"numpy backend: {e}"
         self.backend = "numba" if self.fast is not None else "numpy"
-        # ideal sensing's secant rows are not in the compiled step yet: that step runs here (the
-        # compiled kernels still give the tip and the recorded clearance)
-        self.compiled_step = self.fast is not None and not self.second_order
+        self.compiled_step = self.fast is not None
         self._init_planning(log_ompl)
 
     # ------------------------------------------------------- global planning
