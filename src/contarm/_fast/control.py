@@ -641,8 +641,8 @@ def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
 @njit(cache=True)
 def step(q, t, goal, A, W, S, C, AT, ST):
     """One control step (contarm.planning.Planner.step); returns (q_new, n_active, n_saturated)."""
-    law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
-    eta, vmax, dt, winv, lam, avoid = C.tip_gain, C.max_tip_speed, C.dt, C.winv, C.damping, C.avoidance
+    law, rc = C.law, C.rc
+    eta, vmax, dt, avoid = C.tip_gain, C.max_tip_speed, C.dt, C.avoidance
     n = A.n
     dof = q.shape[0]
     r0 = S.rng
