@@ -189,7 +189,7 @@ def test_compiled_controller_equals_numpy_twin():
             assert da["detections"] == db["detections"] and da["active"] == db["active"]
             if law != "qp":  # (qp: at a bound to 1e-9, where rounding may sit)
                 np.testing.assert_array_equal(da["saturated"], db["saturated"])
-            assert abs(da["tip_residual"] - db["tip_residual"]) < 1e-9
+            assert np.isclose(da["tip_residual"], db["tip_residual"], rtol=1e-8, atol=1e-9)  # qdot's rounding x J_e
             q = np.clip(q + qa * a.dt, sc.arm.lower, sc.arm.upper)
     want = {(m, w) for m in ("bands", "ideal") for w in ("paper", "chiaverini", "distance", "qp")}
     assert want <= seen, sorted(want - seen)

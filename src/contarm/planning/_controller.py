@@ -127,7 +127,7 @@ class Controller:
         if backend != "numpy" and _fast.available():
             from .._fast import FastBackend
 
-            core = replace(sc, obstacles=[])
+            core = replace(sc, obstacles=[], sensing={**s, "second_order": False})  # (see above)
             w = default_weights(arm) if c["weights"] is None else np.asarray(c["weights"], dtype=float)
             self._fast = FastBackend(core, 1.0 / w)
             cap = self.readings_shape[0] * self.readings_shape[1] if self.mode == "bands" else IDEAL_CAPACITY
