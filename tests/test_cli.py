@@ -177,6 +177,7 @@ def test_json_and_quiet_and_failure_exit_code(tmp_path, small_scene):
     assert code == 0 and stdout == ""
     d = yaml.safe_load(small_scene.read_text())
     d["controller"]["avoidance"] = False
+    d.setdefault("planning", {})["mode"] = "reactive"  # (hybrid's guard would refuse the colliding steps)
     d["targets"] = example_dict("paper-tube")["targets"]
     p = tmp_path / "noavoid.yaml"
     p.write_text(yaml.safe_dump(d))

@@ -189,7 +189,9 @@ def test_ideal_sensing_keeps_at_least_the_clearance_of_bands(law):
 
 @pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
 def test_without_avoidance_the_scenarios_collide(name):
-    res = contarm.plan(contarm.example(name).with_settings(controller={"avoidance": False}))
+    # the reactive loop alone: in the default hybrid mode the guard refuses the colliding steps
+    sc = contarm.example(name).with_settings(controller={"avoidance": False}, planning={"mode": "reactive"})
+    res = contarm.plan(sc)
     assert res.collided and not res.success
 
 
