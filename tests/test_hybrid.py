@@ -133,6 +133,23 @@ def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_the_pose_before(
     assert np.linalg.norm(res.tip[-1] - PLATE_TARGET) <= sc.controller["tolerance"]
 
 
+def test_the_guard_rewinds_to_the_last_pose_that_kept_the_margin():
+    from contarm.planning._planner import REWIND_MAX, Planner
+
+    p = Planner(Scenario.from_dict(wall_scene("hybrid")), backend="numpy")
+    m = p.planning["margin"]
+    Q = np.arange(10.0)[:, None] * np.ones((1, p.arm.dof))
+    C = np.array([m, m, m + 1e-3, m - 1e-3, m - 2e-3, m - 3e-3, m - 4e-3, m - 4e-3, m - 4e-3, m - 4.5e-3])
+    back = p._rewind(Q, C, 0, 9)  # rows 8, 7, ..., 2 retraced: row 2 is the last that kept the margin
+    np.testing.assert_array_equal(back[:, 0], [8, 7, 6, 5, 4, 3, 2])
+    assert p._rewind(Q, C, 3, 9)[-1, 0] == 3  # not before the target's first row: the clearest there
+    assert p._rewind(Q, C, 0, 2) is None  # the current row keeps the margin
+    assert p._rewind(Q, np.full(10, m - 4.5e-3), 0, 9) is None  # nothing clearer behind
+    long = m - 1e-3 - 1e-6 * np.arange(400)  # clearer and clearer behind, the margin only at row 0
+    long[0] = m
+    assert len(p._rewind(np.zeros((400, p.arm.dof)), long, 0, 399)) == REWIND_MAX  # no further back
+
+
 @needs_ompl
 def test_global_mode_is_deterministic_across_processes():
     d = wall_scene("global")

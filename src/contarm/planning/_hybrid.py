@@ -130,8 +130,12 @@ class _Tracker:
         return q_new, k
 
 
-def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float) -> Segment:
-    """Plan to target ``k`` from ``(q, t)`` and track the path (see the module docstring)."""
+def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float, back=None) -> Segment:
+    """Plan to target ``k`` from ``(q, t)`` and track the path (see the module docstring).
+
+    ``back (m, dof)``: poses of the arm's own recent trajectory, newest first, retraced (tracked one
+    per step, avoidance of moving obstacles active) before planning from the last of them: the
+    guard's plans start from the last pose that kept the margin (:meth:`Planner._rewind`)."""
     p = planner
     c, pl = p.c, p.planning
     seg = Segment()
@@ -143,6 +147,16 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float)
     tracker = _Tracker(p)
     dt = c["dt"]
     q, t = np.asarray(q, dtype=float).copy(), float(t)
+    if back is not None and len(back):
+        for q_ref in back:
+            q, n_active = tracker.step(q, t, np.asarray(q_ref, dtype=float))
+            t = t + dt
+            seg.q.append(q)
+            seg.t.append(t)
+            seg.tip.append(p._tip(q))
+            seg.clear.append(p._clearance(q, t))
+            seg.active.append(n_active)
+        seg.events.append({"step": -1, "t": t, "kind": "rewind", "target": k, "steps": len(back)})
     replans = 0
     while True:
         attempt = p.global_attempts

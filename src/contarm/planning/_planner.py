@@ -65,6 +65,7 @@ from ._qp import QP_OK, build_qp, solve_qp
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
+REWIND_MAX = 150  # rows a guard's plan may retrace to start where the margin was kept
 
 
 def default_weights(arm) -> np.ndarray:
@@ -267,8 +268,8 @@ class Planner:
 
     def _guard_level(self) -> float:
         """The clearance below which a reactive step is not taken (``planning.guard``), or -inf."""
-        if self.mode == "reactive" or not self.planning["guard"]:
-            return -np.inf
+        if self.mode == "reactive" or not self.planning["guard"] or not self.c["avoidance"]:
+            return -np.inf  # (without avoidance the arm is meant to go straight: no guard either)
         return float(self.c["collision_distance"])
 
     def _guarded(self, q, t, c_new) -> bool:
@@ -276,12 +277,30 @@ class Planner:
         ``(q, t)``: below r_s, and below the old pose's clearance at the new time."""
         return c_new < self._guard_level() and self._clearance(q, t + self.c["dt"]) > c_new
 
-    def _global_segment(self, k, target, q, t, row0):
+    def _rewind(self, Q, C, first: int, last: int):
+        """The poses to retrace before a guard's plan: rows ``last - 1`` down to the latest row
+        ``j >= first`` (this target's) whose recorded clearance ``C[j]`` keeps the margin, at most
+        ``REWIND_MAX`` rows back (or, when none does, the clearest of them, if clearer than row
+        ``last``); None when row ``last`` keeps the margin itself or nothing is clearer."""
+        margin = float(self.planning["margin"])
+        if C[last] >= margin:
+            return None
+        lo = max(first, last - REWIND_MAX)
+        j = next((i for i in range(last - 1, lo - 1, -1) if C[i] >= margin), None)
+        if j is None:
+            if last == lo:
+                return None
+            j = max(range(lo, last), key=lambda i: (C[i], i))
+            if C[j] <= C[last]:
+                return None
+        return np.array([Q[i] for i in range(last - 1, j - 1, -1)])
+
+    def _global_segment(self, k, target, q, t, row0, back=None):
         """A global segment from row ``row0``; its events carry their step numbers."""
         from ._hybrid import global_segment
 
         self._globals_k += 1
-        seg = global_segment(self, k, target, q, t)
+        seg = global_segment(self, k, target, q, t, back)
         for ev in seg.events:
             ev["step"] = row0 + int(round((ev["t"] - t) / self.c["dt"]))
         self._tracked.extend(range(row0 + 1, row0 + 1 + len(seg)))
@@ -511,9 +530,9 @@ class Planner:
         targets = np.asarray(sc.targets, dtype=float)
         failed = False
 
-        def take_segment(k, target, q, t, best):
+        def take_segment(k, target, q, t, best, back=None):
             """A global segment from the last row; its rows appended; ``(segment, best)``."""
-            seg = self._global_segment(k, target, q, t, len(rows_q) - 1)
+            seg = self._global_segment(k, target, q, t, len(rows_q) - 1, back)
             events.extend(seg.events)
             for i in range(len(seg)):
                 rows_q.append(seg.q[i])
@@ -529,6 +548,7 @@ class Planner:
             return seg, best
 
         for k, target in enumerate(targets):
+            first_row = len(rows_q) - 1
             steps_k = 0
             restarts_k = 0
             self._globals_k = 0
@@ -605,7 +625,8 @@ class Planner:
                     events.append({"step": len(rows_q) - 1, "t": t, "kind": "guard", "target": k, "clearance": c_new})
                     seg = None
                     if self._globals_k < MAX_GLOBAL_PER_TARGET:
-                        seg, best = take_segment(k, target, q, t, best)
+                        back = self._rewind(rows_q, rows_clear, first_row, len(rows_q) - 1)
+                        seg, best = take_segment(k, target, q, t, best, back)
                     if seg is None:
                         refused = True
                         continue
@@ -737,6 +758,7 @@ class Planner:
         chunk = 1 if timing else (250 if progress is not None else 4096)
         step_times: list[float] = []
         for k, target in enumerate(targets):
+            first_row = int(R[0])
             steps_k = restarts_k = 0
             self._globals_k = 0
             detour = None
@@ -778,7 +800,10 @@ class Planner:
                     )
                     seg = None
                     if self._globals_k < MAX_GLOBAL_PER_TARGET:
-                        seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
+                        back = self._rewind(K[0], K[3], first_row, row)
+                        seg, K, target_rows, q, t = self._fast_global(
+                            k, target, q, t, K, target_rows, R, best, events, back
+                        )
                     if seg is not None and (seg.ok or len(seg)):
                         if seg.ok:
                             steps_k, detour = 0, None
@@ -830,10 +855,10 @@ class Planner:
             np.array(step_times),
         )  # fmt: skip
 
-    def _fast_global(self, k, target, q, t, K, target_rows, R, best, events):
+    def _fast_global(self, k, target, q, t, K, target_rows, R, best, events, back=None):
         """:meth:`_global_segment` writing its rows into the compiled loop's arrays (grown as needed)."""
         row0 = int(R[0])
-        seg = self._global_segment(k, target, q, t, row0)
+        seg = self._global_segment(k, target, q, t, row0, back)
         events.extend(seg.events)
         n = len(seg)
         while row0 + n + 2 >= len(K[0]):
