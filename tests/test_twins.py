@@ -1,6 +1,7 @@
 """The compiled step held equal to its numpy twin, one step at a time, on random scenes that use
-every feature: point clouds, static and moving spheres, tubes, attractors, band and ideal
-sensing, every law, base subsets, section offsets, both section models, N = 1-5.
+every feature: point clouds, static and moving spheres, tubes, triangle meshes (open and
+watertight), attractors, band and ideal sensing, every law, base subsets, section offsets, both
+section models, N = 1-5.  The numpy twin's meshes run the numpy kernels (``compiled=False``).
 
 Along a trajectory made by the compiled step (the goal switching to the next target when one is
 reached), the numpy step is taken from the same state -- the same ``q`` and ``t``, and band
@@ -10,6 +11,8 @@ threshold may legitimately send two equal steppers different ways (NOTES item 12
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 import pytest
@@ -114,19 +117,84 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
     raise AssertionError(f"no scene for seed {seed}")
 
 
-def _pair(sc):
-    """The compiled backend and the numpy planner of one scene, each with fresh band state.
-    (If the compiled backend's step state ever needs setting by hand, it is done here only.)"""
+def mesh_scene(seed: int) -> tuple[Scenario, Scenario, set[str]]:
+    """:func:`random_scene` with triangle meshes near the arm's body: an open lumen (a cylinder
+    without caps about the chord from the arm's base to its tip), a watertight icosphere beside the
+    body, or both, in place of the scene's obstacles or beside them; band sensing for odd seeds,
+    ideal for even ones.  Returns the scenario, its twin whose meshes run the numpy kernels, and
+    the features used."""
+    trimesh = pytest.importorskip("trimesh")
+    from contarm.world import Mesh
+
+    sc, feats = random_scene(seed)
+    sc = copy.copy(sc)
+    sc.sensing = {**sc.sensing, "mode": "bands" if seed % 2 else "ideal"}
+    feats = (feats - {"bands", "ideal"}) | {sc.sensing["mode"]}
+    rng = np.random.default_rng(1000 + seed)
+    arm, n, start = sc.arm, sc.arm.n_sections, sc.arm.start
+    made = []
+    for kind in (("open", "watertight"), ("open",), ("watertight",))[seed % 3]:
+        if kind == "open":
+            a, b = arm.position(start, 0.0), arm.position(start, float(n))
+            u = (b - a) / np.linalg.norm(b - a)
+            m = trimesh.creation.cylinder(radius=float(rng.uniform(0.04, 0.07)), segment=[a - 0.05 * u, b + 0.05 * u],
+                                          sections=int(rng.integers(16, 40)))  # fmt: skip
+            m.update_faces(np.abs(m.face_normals @ u) < 0.5)
+            m.remove_unreferenced_vertices()
+        else:
+            r = float(rng.uniform(0.01, 0.03))
+            c = arm.position(start, float(rng.uniform(0.3 * n, n))) + (float(rng.uniform(0.012, 0.04)) + r) * _unit(rng)
+            m = trimesh.creation.icosphere(subdivisions=int(rng.integers(1, 3)), radius=r)
+            m.apply_translation(c)
+        made.append((np.array(m.vertices), np.array(m.faces)))
+        feats.add(f"mesh {kind}")
+    keep = list(sc.obstacles) if seed % 4 < 2 else []
+    sc.obstacles = keep + [Mesh(v, f) for v, f in made]
+    twin = copy.copy(sc)
+    twin.obstacles = keep + [Mesh(v, f, compiled=False) for v, f in made]
+    return sc, twin, feats
+
+
+def _pair(sc, twin_sc=None):
+    """The compiled backend and the numpy planner of one scene (of ``twin_sc`` for the numpy
+    planner, when given), each with fresh band state.  (If the compiled backend's step state ever
+    needs setting by hand, it is done here only.)"""
     fast = Planner(sc, backend="numba").fast
     fast.reset()
-    twin = Planner(sc, backend="numpy")
+    twin = Planner(sc if twin_sc is None else twin_sc, backend="numpy")
     return fast, twin
 
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_one_step_at_a_time_equal(seed):
     sc, _ = random_scene(seed)
-    fast, twin = _pair(sc)
+    _steps_equal(sc, None, seed)
+
+
+MESH_SEEDS = range(8)
+
+
+@pytest.mark.parametrize("seed", MESH_SEEDS)
+def test_one_step_at_a_time_equal_with_meshes(seed):
+    sc, twin, _ = mesh_scene(seed)
+    _steps_equal(sc, twin, seed)
+
+
+def test_the_mesh_scenes_cover_open_and_watertight_bands_and_ideal():
+    seen = set()
+    for seed in MESH_SEEDS:
+        sc, twin, feats = mesh_scene(seed)
+        assert all(m.compiled is False for m in twin.obstacles if hasattr(m, "signed"))
+        meshes = [m for m in sc.obstacles if hasattr(m, "signed")]
+        seen |= feats | {"signed" if m.signed else "open" for m in meshes}
+        x = sc.arm.position(sc.arm.start, np.linspace(0, sc.arm.n_sections, 200))
+        near = min(float(np.abs(m.distance(x)[0]).min()) for m in meshes)
+        assert near <= sc.sensing["range"], f"seed {seed}: the meshes are out of the sensors' range"
+    assert {"mesh open", "mesh watertight", "signed", "open", "bands", "ideal", *LAWS} <= seen, seen
+
+
+def _steps_equal(sc, twin_sc, seed):
+    fast, twin = _pair(sc, twin_sc)
     q, t = sc.arm.start.copy(), 0.0
     dt, tol = sc.controller["dt"], sc.controller["tolerance"]
     targets = list(np.asarray(sc.targets))

@@ -246,8 +246,6 @@ def _run(args) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sc = load_scenario(args.scenario)
-    if args.backend == "numba" and any(getattr(ob, "kind", "") == "mesh" for ob in sc.obstacles):
-        return _bad("--backend numba: the compiled path does not run meshes yet (use auto or numpy)")
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):
             sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")

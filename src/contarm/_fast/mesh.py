@@ -367,3 +367,145 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
             else:
                 stack[sp], stack[sp + 1] = a, bb
             sp += 2
+
+
+# ------------------------------------------------------------------ segments (the clearance's bound)
+@njit(cache=True, inline="always")
+def _clamp01(v):
+    return min(max(v, 0.0), 1.0)
+
+
+@njit(cache=True)
+def _segment_segment(p0, p1, p2, d0, d1, d2, r0, r1, r2, e0, e1, e2):
+    """Closest points of segments ``p + s d`` and ``r + u e`` (s, u in [0, 1]): ``(s, u)``
+    (Ericson, *Real-Time Collision Detection*, 5.1.9)."""
+    a = d0 * d0 + d1 * d1 + d2 * d2
+    e = e0 * e0 + e1 * e1 + e2 * e2
+    w0, w1, w2 = p0 - r0, p1 - r1, p2 - r2
+    f = e0 * w0 + e1 * w1 + e2 * w2
+    tiny = 1e-300
+    if a <= tiny and e <= tiny:
+        return 0.0, 0.0
+    if a <= tiny:
+        return 0.0, _clamp01(f / e)
+    c = d0 * w0 + d1 * w1 + d2 * w2
+    if e <= tiny:
+        return _clamp01(-c / a), 0.0
+    b = d0 * e0 + d1 * e1 + d2 * e2
+    den = a * e - b * b
+    s = _clamp01((b * f - c * e) / den) if den > 0.0 else 0.0
+    u = (b * s + f) / e
+    if u < 0.0:
+        return _clamp01(-c / a), 0.0
+    if u > 1.0:
+        return _clamp01((b - c) / a), 1.0
+    return s, u
+
+
+@njit(cache=True)
+def segment_triangle(tri, k, a0, a1, a2, b0, b1, b2):
+    """Distance between segment ``a -> b`` and triangle ``k``, and the point of the segment where
+    it is attained: ``(d, x0, x1, x2)``.  Zero where the segment meets the triangle (Moller &
+    Trumbore); otherwise the smallest of the two ends' distances to the triangle and the
+    segment's distances to the three edges (the closest pair of a segment and a triangle that do
+    not meet has an end of the segment or a point of an edge in it)."""
+    A0, A1, A2 = tri[k, 0, 0], tri[k, 0, 1], tri[k, 0, 2]
+    u0, u1, u2 = tri[k, 1, 0] - A0, tri[k, 1, 1] - A1, tri[k, 1, 2] - A2
+    v0, v1, v2 = tri[k, 2, 0] - A0, tri[k, 2, 1] - A1, tri[k, 2, 2] - A2
+    g0, g1, g2 = b0 - a0, b1 - a1, b2 - a2
+    h0, h1, h2 = g1 * v2 - g2 * v1, g2 * v0 - g0 * v2, g0 * v1 - g1 * v0
+    det = u0 * h0 + u1 * h1 + u2 * h2
+    if det != 0.0:
+        inv = 1.0 / det
+        s0, s1, s2 = a0 - A0, a1 - A1, a2 - A2
+        bu = inv * (s0 * h0 + s1 * h1 + s2 * h2)
+        if 0.0 <= bu <= 1.0:
+            c0, c1, c2 = s1 * u2 - s2 * u1, s2 * u0 - s0 * u2, s0 * u1 - s1 * u0
+            bv = inv * (g0 * c0 + g1 * c1 + g2 * c2)
+            if bv >= 0.0 and bu + bv <= 1.0:
+                tt = inv * (v0 * c0 + v1 * c1 + v2 * c2)
+                if 0.0 <= tt <= 1.0:
+                    return 0.0, a0 + tt * g0, a1 + tt * g1, a2 + tt * g2
+    q0, q1, q2, _ = closest_on_triangle(tri, k, a0, a1, a2)
+    best = (a0 - q0) ** 2 + (a1 - q1) ** 2 + (a2 - q2) ** 2
+    x0, x1, x2 = a0, a1, a2
+    q0, q1, q2, _ = closest_on_triangle(tri, k, b0, b1, b2)
+    d = (b0 - q0) ** 2 + (b1 - q1) ** 2 + (b2 - q2) ** 2
+    if d < best:
+        best, x0, x1, x2 = d, b0, b1, b2
+    for e in range(3):
+        r0, r1, r2 = tri[k, e, 0], tri[k, e, 1], tri[k, e, 2]
+        n = (e + 1) % 3
+        e0, e1, e2 = tri[k, n, 0] - r0, tri[k, n, 1] - r1, tri[k, n, 2] - r2
+        s, w = _segment_segment(a0, a1, a2, g0, g1, g2, r0, r1, r2, e0, e1, e2)
+        c0, c1, c2 = a0 + s * g0, a1 + s * g1, a2 + s * g2
+        d = (c0 - r0 - w * e0) ** 2 + (c1 - r1 - w * e1) ** 2 + (c2 - r2 - w * e2) ** 2
+        if d < best:
+            best, x0, x1, x2 = d, c0, c1, c2
+    return math.sqrt(best), x0, x1, x2
+
+
+@njit(cache=True)
+def mesh_segment_nearest(M, a0, a1, a2, b0, b1, b2):
+    """Unsigned distance between segment ``a -> b`` and the surface: ``(d, x0, x1, x2, triangle)``
+    with ``x`` the point of the segment where it is attained.  The BVH is walked nearest box (to
+    the segment's midpoint) first; a box is skipped when its distance to the midpoint, less half
+    the segment's length, exceeds the best found (every point of the segment is within half its
+    length of the midpoint)."""
+    tri, lo, hi, nleaf = M.tri, M.lo, M.hi, M.nleaf
+    nt = tri.shape[0]
+    first_leaf = nleaf - 1
+    m0, m1, m2 = 0.5 * (a0 + b0), 0.5 * (a1 + b1), 0.5 * (a2 + b2)
+    half = 0.5 * math.sqrt((b0 - a0) ** 2 + (b1 - a1) ** 2 + (b2 - a2) ** 2)
+    stack = np.empty(128, dtype=np.int64)
+    sp = 1
+    stack[0] = 0
+    best, bk = np.inf, -1
+    x0, x1, x2 = a0, a1, a2
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        if math.sqrt(_box_d2(lo, hi, nd, m0, m1, m2)) - half > best:
+            continue
+        if nd >= first_leaf:
+            j = nd - first_leaf
+            if math.sqrt(_obb_d2(M, j, m0, m1, m2)) - half > best:
+                continue
+            for k in range(j * LEAF, min((j + 1) * LEAF, nt)):
+                d, y0, y1, y2 = segment_triangle(tri, k, a0, a1, a2, b0, b1, b2)
+                if d < best:
+                    best, bk, x0, x1, x2 = d, k, y0, y1, y2
+            if best == 0.0:
+                break
+            continue
+        a, b = 2 * nd + 1, 2 * nd + 2
+        if _box_d2(lo, hi, a, m0, m1, m2) <= _box_d2(lo, hi, b, m0, m1, m2):
+            stack[sp], stack[sp + 1] = b, a
+        else:
+            stack[sp], stack[sp + 1] = a, b
+        sp += 2
+    return best, x0, x1, x2, bk
+
+
+@njit(cache=True)
+def mesh_segment_bound(M, a0, a1, a2, b0, b1, b2):
+    """A lower bound of :func:`mesh_distance` over the segment ``a -> b``: the exact smallest
+    value for an open surface; for a watertight mesh the exact value when the segment lies
+    outside the solid without touching the surface, ``-inf`` otherwise (the sign is constant
+    along a segment that does not meet the surface, and taken at the segment's nearest point from
+    the pseudo-normal of the nearest feature, as in :func:`mesh_distance`)."""
+    d, x0, x1, x2, k = mesh_segment_nearest(M, a0, a1, a2, b0, b1, b2)
+    if not M.signed:
+        return d
+    if d <= 0.0 or k < 0:
+        return -np.inf
+    q0, q1, q2, reg = closest_on_triangle(M.tri, k, x0, x1, x2)
+    if reg == 0:
+        n0, n1, n2 = M.fn[k, 0], M.fn[k, 1], M.fn[k, 2]
+    elif reg <= 3:
+        n0, n1, n2 = M.vn[k, reg - 1, 0], M.vn[k, reg - 1, 1], M.vn[k, reg - 1, 2]
+    else:
+        n0, n1, n2 = M.en[k, reg - 4, 0], M.en[k, reg - 4, 1], M.en[k, reg - 4, 2]
+    if (x0 - q0) * n0 + (x1 - q1) * n1 + (x2 - q2) * n2 < 0.0:
+        return -np.inf
+    return d

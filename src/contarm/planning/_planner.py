@@ -201,12 +201,7 @@ class Planner:
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
         self.fast, self.backend_note = None, ""
         if backend != "numpy" and _fast.available():
-            try:
-                self.fast = _fast.FastBackend(scenario, self.winv)
-            except TypeError as e:  # an obstacle kind the compiled world does not pack (a mesh)
-                if backend == "numba":
-                    raise ValueError(f"Expected a scene the compiled backend can run, got: {e}") from None
-                self.backend_note = f"numpy backend: {e}"
+            self.fast = _fast.FastBackend(scenario, self.winv)  # every obstacle kind is packed
         self.backend = "numba" if self.fast is not None else "numpy"
         # the qp law's step runs in Python (the QP solver is a C library called from Python); the
         # compiled kernels still give the tip and the recorded clearance

@@ -4,9 +4,9 @@
 The packed world is a :class:`World` record (a namedtuple, which numba compiles as a tuple read
 by field name: no index arithmetic, one type for every scenario): ``kind (nob,)`` the kind code of
 each obstacle in scenario order, ``index (nob,)`` its position among the obstacles of its kind,
-and one field per kind holding that kind's record (``points``, ``sphere``, ``tube``).
+and one field per kind holding that kind's record (``points``, ``sphere``, ``tube``, ``mesh``).
 
-Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`) defines
+Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`, :mod:`.mesh`) defines
 
 * ``KIND`` (its code), ``NAME`` (its field in :class:`World`), its record (a namedtuple of arrays,
   the layout written down in the module docstring) and ``pack(obstacles, sensing_range)``, which
@@ -28,9 +28,9 @@ The kernels take the whole world and work on batches of points (one call per bat
 kind's record out of the world and passing it to a function costs about a microsecond in numba
 (it takes a reference to each of its arrays), reading it inside the function costs nothing.
 
-Adding a kind (a triangle mesh, say), with no index shifts anywhere:
+Adding a kind (as :mod:`.mesh` was added), with no index shifts anywhere:
 
-1. write ``_fast/obstacles/mesh.py`` with the names above (``KIND = 3``, ``NAME = "mesh"``),
+1. write ``_fast/obstacles/<kind>.py`` with the names above (the next ``KIND``, its ``NAME``),
    its kernels taking the record (or the plain arrays it holds);
 2. register it here: import it, add it to ``KINDS`` with the Python obstacle class it packs, and
    add one ``elif`` for it in :func:`distance`, :func:`velocity` and :func:`chord_bounds`, and one
@@ -46,10 +46,10 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from . import points, sphere, tube
+from . import mesh, points, sphere, tube
 
 #: (module, the contarm.world class it packs), in the order of the :class:`World` fields
-KINDS = ((points, "Points"), (sphere, "Sphere"), (tube, "Tube"))
+KINDS = ((points, "Points"), (sphere, "Sphere"), (tube, "Tube"), (mesh, "Mesh"))
 
 World = namedtuple("World", ["kind", "index"] + [m.NAME for m, _ in KINDS])
 
@@ -85,6 +85,8 @@ def distance(W, ob, x, t, d_out, n_out):
         sphere.distance(W, i, x, t, d_out, n_out)
     elif k == tube.KIND:
         tube.distance(W, i, x, t, d_out, n_out)
+    elif k == mesh.KIND:
+        mesh.distance(W, i, x, t, d_out, n_out)
 
 
 @njit(cache=True)
@@ -95,6 +97,8 @@ def velocity(W, ob, t, out):
         sphere.velocity(W, i, t, out)
     elif k == points.KIND:
         points.velocity(W, i, t, out)
+    elif k == mesh.KIND:
+        mesh.velocity(W, i, t, out)
     else:
         tube.velocity(W, i, t, out)
 
@@ -105,6 +109,7 @@ def read_bands(W, T, t, rng, psi, half, out):
     points.read_bands(W, T, t, rng, psi, half, out)
     sphere.read_bands(W, T, t, rng, psi, half, out)
     tube.read_bands(W, T, t, rng, psi, half, out)
+    mesh.read_bands(W, T, t, rng, psi, half, out)
 
 
 @njit(cache=True)
@@ -118,5 +123,7 @@ def chord_bounds(W, ob, XA, XB, t, out):
         sphere.chord_bounds(W, i, XA, XB, t, out)
     elif k == points.KIND:
         points.chord_bounds(W, i, XA, XB, t, out)
+    elif k == mesh.KIND:
+        mesh.chord_bounds(W, i, XA, XB, t, out)
     else:
         out[:] = -np.inf
