@@ -265,7 +265,7 @@ def test_world_records_have_one_field_per_kind():
     from contarm._fast import obstacles
 
     W = obstacles.pack_world(_world(), 0.05)
-    assert W._fields == ("kind", "index", "points", "sphere", "tube")
+    assert W._fields == ("kind", "index", "points", "sphere", "tube", "mesh")
     assert [m.NAME for m, _ in obstacles.KINDS] == list(W._fields[2:])
     assert len({m.KIND for m, _ in obstacles.KINDS}) == len(obstacles.KINDS)
     np.testing.assert_array_equal(W.kind, [obstacles.tube.KIND, obstacles.sphere.KIND, obstacles.sphere.KIND, 0])

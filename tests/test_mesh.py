@@ -301,12 +301,14 @@ def test_cli_bad_mesh_exits_2(tmp_path):
     )
     assert r.returncode == 2
     assert len(r.stderr.strip().splitlines()) == 1 and "mesh file not found" in r.stderr
-    r = subprocess.run(
-        [sys.executable, "-m", "contarm.cli", "run", "mesh-airway", "--backend", "numba"],
+    pytest.importorskip("numba")
+    r = subprocess.run(  # mesh scenes run on the compiled path
+        [sys.executable, "-m", "contarm.cli", "run", "mesh-airway", "--backend", "numba", "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
     )
-    assert r.returncode == 2 and "does not run meshes" in r.stderr
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["backend"] == "numba"
 
 
 def test_scans_from_ply_pcd_xyz(tmp_path):
@@ -429,19 +431,144 @@ def test_mesh_airway_listed_and_plans():
     res = plan(sc)
     assert res.success, res.message
     s = res.summary()
-    assert s["backend"] == "numpy" and "Mesh" in s["backend_note"]
+    from contarm import _fast
+
+    assert s["backend"] == ("numba" if _fast.available() else "numpy") and "backend_note" not in s
     json.dumps(s)
 
 
-def test_planner_numba_backend_refuses_meshes():
+def test_planner_numba_backend_packs_meshes():
     pytest.importorskip("numba")
+    from contarm._fast.obstacles import mesh as mesh_kind
     from contarm.planning import Planner
 
     m = _sphere_mesh(1, 0.02, (0.1, 0.0, 0.3))
     sc = Scenario.from_dict(_scene({"type": "points", "points": [[1, 1, 1]]}))
-    sc.obstacles = [Mesh(m.vertices, m.faces)]
-    with pytest.raises(ValueError, match="compiled backend"):
-        Planner(sc, backend="numba")
+    sc.obstacles = [Mesh(m.vertices, m.faces), *sc.obstacles, Mesh(*_open_mesh_arrays())]
+    P = Planner(sc, backend="numba")
+    assert P.backend == "numba" and P.compiled_step
+    np.testing.assert_array_equal(P.fast.W.kind, [mesh_kind.KIND, 0, mesh_kind.KIND])
+    np.testing.assert_array_equal(P.fast.W.index, [0, 0, 1])
+    np.testing.assert_array_equal(P.fast.W.mesh.signed, [True, False])
+
+
+def _open_mesh_arrays():
+    m = _open_mesh()
+    return np.array(m.vertices), np.array(m.faces)
+
+
+def _segments_near(m, rng, n):
+    """Segments 0-4 cm long about a mesh, some crossing its surface, some along it."""
+    lo, hi = m.bounds
+    a = rng.uniform(lo - 0.02, hi + 0.02, (n, 3))
+    b = a + rng.normal(0, 0.015, (n, 3))
+    # along the surface: from just off a vertex, tangentially
+    k = rng.integers(0, len(m.vertices), n // 2)
+    nrm = m.vertex_normals[k]
+    t = np.cross(nrm, rng.normal(size=(n // 2, 3)))
+    a[: n // 2] = m.vertices[k] + nrm * rng.uniform(0.0005, 0.01, (n // 2, 1))
+    b[: n // 2] = a[: n // 2] + 0.02 * t / np.linalg.norm(t, axis=1, keepdims=True)
+    return a, b
+
+
+@pytest.mark.parametrize("make", [_sphere_mesh, _open_mesh])
+def test_mesh_segment_bound_against_dense_sampling(make):
+    """The clearance's bound over a straight segment (compiled chord_bounds) is never above the
+    smallest distance along the segment (dense samples, each checked by brute force on a few), and
+    equals it for an open surface and for a segment outside a watertight mesh."""
+    pytest.importorskip("numba")
+    from contarm._fast.obstacles import mesh as mesh_kind
+    from contarm._fast.obstacles import pack_world
+
+    m = make()
+    M = Mesh(m.vertices, m.faces)
+    W = pack_world([M], 0.05)
+    rng = np.random.default_rng(5)
+    a, b = _segments_near(m, rng, 200)
+    out = np.empty(len(a))
+    mesh_kind.chord_bounds(W, 0, a, b, 0.0, out)
+    w = np.linspace(0.0, 1.0, 2001)
+    exact = 0
+    for j in range(len(a)):
+        x = a[j] + w[:, None] * (b[j] - a[j])
+        f = M.distance(x)[0]
+        h = np.linalg.norm(b[j] - a[j]) / (len(w) - 1)
+        assert out[j] <= f.min() + 1e-12, (j, out[j], f.min())
+        if M.signed and f.min() <= 0:
+            assert out[j] == -np.inf
+            continue
+        # the samples are within half a sample step of the segment's minimiser (1-Lipschitz)
+        assert out[j] >= f.min() - 0.5 * h - 1e-12, (j, out[j], f.min())
+        exact += 1
+    assert exact > 100
+    if j < 5:  # the distance samples themselves, against brute force
+        np.testing.assert_allclose(np.abs(f[::200]), _brute_force(m, x[::200]), atol=1e-12)
+
+
+def _lumen_scene(signed: bool):
+    """The paper's arm in an open lumen (a cylinder about its rest axis) or beside a watertight sphere."""
+    arm = Arm.paper()
+    if signed:
+        m = _sphere_mesh(3, 0.03, (0.062, 0.0, 0.3))
+    else:
+        m = trimesh.creation.cylinder(radius=0.06, segment=[[0.0, 0.0, -0.05], [0.0, 0.0, 0.6]], sections=64)
+        m.update_faces(np.abs(m.face_normals[:, 2]) < 0.5)
+        m.remove_unreferenced_vertices()
+    return arm, np.array(m.vertices), np.array(m.faces)
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_mesh_compiled_clearance_guarantee_against_dense_reference(signed):
+    pytest.importorskip("numba")
+    from contarm._fast.control import clearance as fast_clearance
+    from contarm.planning import Planner
+
+    arm, v, f = _lumen_scene(signed)
+    M = Mesh(v, f)
+    sc = Scenario.from_dict(_scene({"type": "points", "points": [[1, 1, 1]]}))
+    sc.obstacles = [M]
+    fb = Planner(sc, backend="numba").fast
+    rng = np.random.default_rng(12)
+    s = np.linspace(0, arm.n_sections, 60001)
+    h = float(np.max(arm.rest_length + arm.extension[:, 1])) / 20000
+    for i in range(10):
+        q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.15, 0.15, 0.0]
+        ref = float(M.distance(arm.position(q, s))[0].min())
+        for hint in (np.full(1, -1.0), np.full(1, 1.5)):
+            c = fast_clearance(q, 0.0, fb.A, fb.W, 64, hint)[0]
+            assert ref - 0.5 * h - 1e-12 <= c <= ref + 5e-5, (i, c, ref)
+
+
+def _twin_plans(sc, mode):
+    """Plans of one mesh scene by the compiled path and by the numpy planner whose meshes run the
+    numpy kernels."""
+    import copy
+
+    from contarm.planning import plan
+
+    a_sc = copy.copy(sc)
+    a_sc.sensing = {**sc.sensing, "mode": mode}
+    b_sc = copy.copy(a_sc)
+    b_sc.obstacles = [Mesh(o.vertices, o.faces, compiled=False) if isinstance(o, Mesh) else o for o in sc.obstacles]
+    return plan(a_sc, backend="numba"), plan(b_sc, backend="numpy")
+
+
+@pytest.mark.parametrize("mode", ["bands", "ideal"])
+@pytest.mark.parametrize("signed", [False, True])
+def test_mesh_trajectories_equal(signed, mode):
+    """Whole plans in an open lumen and beside a watertight sphere, compiled and numpy, to 1e-9."""
+    pytest.importorskip("numba")
+    arm, v, f = _lumen_scene(signed)
+    targets = [[0.02, 0.0, 0.5], [-0.03, 0.02, 0.45]] if signed else [[0.0, 0.03, 0.46], [0.02, -0.01, 0.44]]
+    sc = Scenario.from_dict({**_scene({"type": "points", "points": [[1, 1, 1]]}), "targets": targets})
+    sc.obstacles = [Mesh(v, f)]
+    a, b = _twin_plans(sc, mode)
+    assert a.summary()["backend"] == "numba" and b.summary()["backend"] == "numpy"
+    assert a.steps == b.steps > 20 and a.success == b.success and a.restarts == b.restarts
+    np.testing.assert_allclose(a.q, b.q, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(a.clearance, b.clearance, atol=5e-5, rtol=0)
+    np.testing.assert_array_equal(a.target, b.target)
+    assert np.nanmin(a.clearance) < 0.05  # the mesh was within the sensors' range
 
 
 def test_pictures_draw_meshes_and_tubes(tmp_path):

@@ -153,6 +153,13 @@ def warm_up() -> float:
     q = sc.arm.start
     fb.step(q, 0.0, np.asarray(sc.targets[0], dtype=float))
     fb.clearance_many(np.atleast_2d(q), 0.0)
+    # the mesh kernels as contarm.world.Mesh calls them from Python (the compiled world's mesh
+    # branches are compiled above: its record has the same types with or without meshes)
+    from contarm.world import Mesh
+
+    tet = Mesh([[0.1, 0, 0.3], [0, 0.1, 0.3], [0, 0, 0.4], [0, 0, 0.3]], [[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    tet.distance(np.zeros((1, 3)))
+    tet.sector_distances(np.zeros((1, 3)), np.eye(3)[None], np.zeros(1), 0.5, max_distance=0.5)
     return time.perf_counter() - t0
 
 

@@ -469,7 +469,7 @@ def _half_plane_cut(loc: FloatArray, phi: FloatArray) -> FloatArray:
         cross = (si * sj < 0) | (si == 0)
         with np.errstate(divide="ignore", invalid="ignore"):
             w = np.where(si == 0, 0.0, si / (si - sj))
-        pe = loc[:, i] + w[:, None] * (loc[:, j] - loc[:, i])
+            pe = loc[:, i] + w[:, None] * (loc[:, j] - loc[:, i])  # used only where the edge crosses
         pts[cross, e] = pe[cross]
     # the cut is the segment spanned by these (collinear) points: its extremes along the line
     line = np.cross(nrm, np.nan_to_num(np.cross(loc[:, 1] - loc[:, 0], loc[:, 2] - loc[:, 0])))
