@@ -50,19 +50,27 @@ def build_bvh(tri: FloatArray):
     nleaf = 1 << max(0, math.ceil(math.log2(max(1, -(-nt // LEAF)))))
     N = nleaf * LEAF
     # centroids in the current order, one row per axis (contiguous reductions); dummies +inf
-    # in lo_c and -inf in hi_c (float32: the split only needs a good order, not exact values)
+    # (float32: the split only needs a good order, not exact values).  The dummies sort last in
+    # every node, so the nodes holding any are the last ones of every level (node ``j`` of size
+    # ``m`` holds ``min(m, nt - j m)`` real triangles): only those need the dummies masked when
+    # their largest centroid is found.
     lo_c = np.full((3, N), np.inf, dtype=np.float32)
     lo_c[:, :nt] = tri.mean(axis=1).T
-    hi_c = np.where(np.isfinite(lo_c), lo_c, np.float32(-np.inf))
     order = np.arange(N)
     m = N
     while m > LEAF:
         nseg = N // m
-        ext = hi_c.reshape(3, nseg, m).max(axis=2) - lo_c.reshape(3, nseg, m).min(axis=2)  # (3, nseg)
+        seg = lo_c.reshape(3, nseg, m)
+        top = seg.max(axis=2)
+        j0 = nt // m  # the first node holding dummies
+        if j0 < nseg:
+            tail = seg[:, j0:]
+            top[:, j0:] = np.where(np.isfinite(tail), tail, np.float32(-np.inf)).max(axis=2)
+        ext = top - seg.min(axis=2)  # (3, nseg)
         ax = np.argmax(np.where(np.isfinite(ext), ext, -1.0), axis=0)
-        keys = lo_c.reshape(3, nseg, m)[ax, np.arange(nseg)]  # (nseg, m)
+        keys = seg[ax, np.arange(nseg)]  # (nseg, m)
         part = (np.argpartition(keys, m // 2, axis=1) + (np.arange(nseg) * m)[:, None]).ravel()
-        order, lo_c, hi_c = order[part], lo_c.take(part, axis=1), hi_c.take(part, axis=1)  # C order
+        order, lo_c = order[part], lo_c.take(part, axis=1)  # C order
         m //= 2
     order = order[:nt]
     t = tri[order]
