@@ -57,13 +57,61 @@ def airway_lumen(n_faces: int):
     return v * 1e-3, f, mod
 
 
+def mmm(fn, repeat, per=1):
+    """min / median / max (us) of ``repeat`` timed calls of ``fn`` (after one untimed), per ``per``."""
+    fn()
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        ts.append((time.perf_counter() - t0) / per * 1e6)
+    return f"{min(ts):.0f} / {statistics.median(ts):.0f} / {max(ts):.0f}"
+
+
+def compiled_loop(sc, mesh, poses, repeat):
+    """The mesh in the compiled per-step loop (contarm._fast): band readings, whole-body
+    clearance and the whole step, per pose; then the mesh-airway plan with this mesh."""
+    import copy
+
+    from contarm._fast.control import band_readings, step
+    from contarm._fast.control import clearance as fast_clearance
+    from contarm.planning import Planner
+
+    s2 = copy.copy(sc)
+    s2.obstacles = [mesh]
+    P = Planner(s2, backend="numba")
+    fb, arm = P.fast, s2.arm
+    frames = [arm.transform(q, fb.S.band_s) for q in poses]
+    goal = np.asarray(s2.targets[0], dtype=float)
+    hint = np.full(1, -1.0)
+    rep = max(7, repeat)
+    print(f"\n#### In the compiled loop ({mesh.n_triangles} triangles; min / median / max over {rep} runs, "
+          f"in-kernel calls, per pose over {len(poses)} poses)\n")  # fmt: skip
+    print("| per step | us |")
+    print("|---|---:|")
+    print(f"| band readings ({len(fb.S.band_s)} bands x {len(fb.S.psi)} sensors) | "
+          f"{mmm(lambda: [band_readings(T, 0.0, fb.W, fb.S) for T in frames], rep, len(poses))} |")  # fmt: skip
+    print(f"| whole-body clearance (compiled branch and bound, mesh segment bounds) | "
+          f"{mmm(lambda: [fast_clearance(q, 0.0, fb.A, fb.W, 64, hint) for q in poses], rep, len(poses))} |")  # fmt: skip
+    print(f"| control step (sense + law; the clearance is not part of it) | "
+          f"{mmm(lambda: [step(q, 0.0, goal, fb.A, fb.W, fb.S, fb.C, fb.AT, fb.ST) for q in poses], rep, len(poses))} |")  # fmt: skip
+    walls = []
+    for _ in range(rep):
+        t0 = time.perf_counter()
+        res = contarm.plan(s2, backend="numba")
+        walls.append((time.perf_counter() - t0) / res.steps * 1e6)
+    print(f"| mesh-airway plan with this mesh, per step ({res.steps} steps, {res.reached}/{len(s2.targets)} "
+          f"targets, recorded clearance included) | {min(walls):.0f} / {statistics.median(walls):.0f} / "
+          f"{max(walls):.0f} |")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--big", type=int, default=1_000_000)
     a = ap.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}, numpy {np.__version__}")  # fmt: skip
+          f"Python {platform.python_version()}, numpy {np.__version__}; load average {os.getloadavg()}")  # fmt: skip
 
     # ---- the mesh-airway plan: poses to measure at
     sc = contarm.example("mesh-airway")
@@ -101,6 +149,7 @@ def main() -> None:
     print(f"| band readings, 8 bands x 8 sensors (exact wedges) | {t_bc * 1e6:.0f} us | {t_bn * 1e3:.1f} ms |")
     print(f"| distance of one point | {t_dc * 1e6:.2f} us | {t_dn * 1e6:.1f} us |")
     print(f"| whole-body clearance (numpy branch and bound on compiled distances) | {t_cl * 1e3:.2f} ms | |")
+    compiled_loop(sc, big_c, poses, a.repeat)
 
     # clearance against a reference: 200 001 points along the arm
     ref_s = np.linspace(0, arm.n_sections, 200_001)
@@ -124,6 +173,14 @@ def main() -> None:
         t_read = time.perf_counter() - t0
         m = Mesh(vv * 1e-3, ff)
         t_load = time.perf_counter() - t0
+        loads = []
+        for _ in range(max(7, a.repeat)):  # min / median / max
+            t0 = time.perf_counter()
+            vv, ff = read_mesh(path)
+            Mesh(vv * 1e-3, ff)
+            loads.append(time.perf_counter() - t0)
+        print(f"load a {len(ff)}-triangle STL, {len(loads)} runs: {min(loads):.2f} / "
+              f"{statistics.median(loads):.2f} / {max(loads):.2f} s; load average {os.getloadavg()}")  # fmt: skip
         del m
         tracemalloc.start()  # a second load for the memory: tracemalloc slows numpy's allocations
         m = Mesh(read_mesh(path)[0] * 1e-3, ff)

@@ -201,9 +201,9 @@ def _half_plane_cut(L, phi):
     half-plane through the z-axis at azimuth ``phi``; ``inf`` where they do not meet."""
     nx, ny = -math.sin(phi), math.cos(phi)
     ux, uy = math.cos(phi), math.sin(phi)
-    s = np.empty(3)
-    for i in range(3):
-        s[i] = nx * L[i, 0] + ny * L[i, 1]
+    s0 = nx * L[0, 0] + ny * L[0, 1]  # signed distances of the vertices to the plane
+    s1 = nx * L[1, 0] + ny * L[1, 1]
+    s2 = nx * L[2, 0] + ny * L[2, 1]
     # triangle normal and the direction of the cut line
     t0 = (L[1, 1] - L[0, 1]) * (L[2, 2] - L[0, 2]) - (L[1, 2] - L[0, 2]) * (L[2, 1] - L[0, 1])
     t1 = (L[1, 2] - L[0, 2]) * (L[2, 0] - L[0, 0]) - (L[1, 0] - L[0, 0]) * (L[2, 2] - L[0, 2])
@@ -214,7 +214,8 @@ def _half_plane_cut(L, phi):
     found = False
     for e in range(3):
         i, j = e, (e + 1) % 3
-        si, sj = s[i], s[j]
+        si = s0 if e == 0 else (s1 if e == 1 else s2)
+        sj = s1 if e == 0 else (s2 if e == 1 else s0)
         if si * sj < 0 or si == 0:
             w = 0.0 if si == 0 else si / (si - sj)
             p0 = L[i, 0] + w * (L[j, 0] - L[i, 0])
@@ -285,54 +286,54 @@ def _triangle_sectors(L, psi, half, n_sub, max_distance, row):
 
 
 @njit(cache=True)
-def _box_may_improve(lo, hi, nd, p, R, b, psi, half, dbox, row):
-    """Whether box ``nd`` can hold a point that improves a reading of band ``b``: some sensor whose
-    wedge meets the box's azimuth span (all, when the box's projection holds the axis) reads more
-    than the box's distance ``dbox``."""
-    S = psi.shape[0]
-    n_open = 0
-    for j in range(S):
-        if row[j] > dbox:
-            n_open += 1
-    if n_open == 0:
-        return False
-    if n_open == S and 2 * half * S >= 2 * math.pi:
-        return True  # every sensor can still improve and the wedges cover every azimuth
-    az0 = 0.0
-    lo_a, hi_a = 0.0, 0.0
-    for c in range(8):
-        v0 = (lo[nd, 0] if c & 1 == 0 else hi[nd, 0]) - p[b, 0]
-        v1 = (lo[nd, 1] if c & 2 == 0 else hi[nd, 1]) - p[b, 1]
-        v2 = (lo[nd, 2] if c & 4 == 0 else hi[nd, 2]) - p[b, 2]
-        lx = v0 * R[b, 0, 0] + v1 * R[b, 1, 0] + v2 * R[b, 2, 0]
-        ly = v0 * R[b, 0, 1] + v1 * R[b, 1, 1] + v2 * R[b, 2, 1]
-        a = math.atan2(ly, lx)
-        if c == 0:
-            az0 = a
-        else:
-            r = _wrap(a - az0)
-            lo_a, hi_a = min(lo_a, r), max(hi_a, r)
-    if hi_a - lo_a >= math.pi - 1e-9:
-        return True  # the projection may hold the axis: every sensor may see it
-    mid = az0 + 0.5 * (lo_a + hi_a)
-    hw = 0.5 * (hi_a - lo_a)
-    for j in range(S):
-        if row[j] > dbox and abs(_wrap(mid - psi[j])) <= half + hw + 1e-9:
+def _disc_may_improve(X, Y, rad, dbox, row, ux, uy, ex, ey, ch):
+    """Whether a box whose bounding sphere has its centre at ``(X, Y)`` in a band's frame (``z``
+    aside) and radius ``rad`` can hold a point that improves a reading of that band: some sensor
+    reading more than the box's distance ``dbox`` whose wedge meets the sphere's projection, a
+    disc.  A disc that does not hold the axis meets a wedge when its centre is inside it or it
+    meets one of the wedge's two bounding rays.  ``ux, uy (S,)`` the sensors' centre lines,
+    ``ex, ey (S, 2)`` their bounding rays, ``ch`` the cosine of the half field (no trigonometry per
+    box: the test the kernel runs on every box it reaches)."""
+    rho = math.sqrt(X * X + Y * Y)
+    for j in range(row.shape[0]):
+        if row[j] <= dbox:
+            continue
+        if rho <= rad or X * ux[j] + Y * uy[j] >= rho * ch - 1e-12:
             return True
+        for e in range(2):
+            t = X * ex[j, e] + Y * ey[j, e]
+            d = abs(X * ey[j, e] - Y * ex[j, e]) if t >= 0.0 else rho
+            if d <= rad:
+                return True
     return False
 
 
 @njit(cache=True)
 def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
-    """Exact band readings against the mesh (see the module docstring), folded into ``out``."""
+    """Exact band readings against the mesh (see the module docstring), folded into ``out``.
+
+    Depth first, the nearer child first; a box is opened only while it is within range and some
+    sensor reading more than its distance has a wedge meeting it (:func:`_disc_may_improve` on
+    its bounding sphere; at the leaves, on the oriented box's)."""
     tri, lo, hi, nleaf = M.tri, M.lo, M.hi, M.nleaf
     nt = tri.shape[0]
     first_leaf = nleaf - 1
     n_sub = max(1, int(math.ceil(2 * half / math.pi - 1e-12)))
+    S = psi.shape[0]
+    ux, uy = np.empty(S), np.empty(S)
+    ex, ey = np.empty((S, 2)), np.empty((S, 2))
+    for j in range(S):
+        ux[j], uy[j] = math.cos(psi[j]), math.sin(psi[j])
+        for e in range(2):
+            a = psi[j] + (half if e == 1 else -half)
+            ex[j, e], ey[j, e] = math.cos(a), math.sin(a)
+    ch = math.cos(min(half, math.pi))
+    md2 = max_distance * max_distance
     stack = np.empty(128, dtype=np.int64)
     L = np.empty((3, 3))
     for b in range(p.shape[0]):
         x0, x1, x2 = p[b, 0], p[b, 1], p[b, 2]
+        r00, r10, r20, r01, r11, r21 = R[b, 0, 0], R[b, 1, 0], R[b, 2, 0], R[b, 0, 1], R[b, 1, 1], R[b, 2, 1]
         row = out[b]
         sp = 1
         stack[0] = 0
@@ -340,17 +341,25 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
             sp -= 1
             nd = stack[sp]
             dbox = _box_d2(lo, hi, nd, x0, x1, x2)
-            if dbox > max_distance * max_distance or not _box_may_improve(
-                lo, hi, nd, p, R, b, psi, half, math.sqrt(dbox), row
-            ):
+            if dbox > md2:
+                continue
+            g0, g1, g2 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - x0, 0.5 * (lo[nd, 1] + hi[nd, 1]) - x1, 0.5 * (lo[nd, 2] + hi[nd, 2]) - x2
+            rad = 0.5 * math.sqrt((hi[nd, 0] - lo[nd, 0]) ** 2 + (hi[nd, 1] - lo[nd, 1]) ** 2 + (hi[nd, 2] - lo[nd, 2]) ** 2)
+            X = g0 * r00 + g1 * r10 + g2 * r20
+            Y = g0 * r01 + g1 * r11 + g2 * r21
+            if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, math.sqrt(dbox), row, ux, uy, ex, ey, ch):
                 continue
             if nd >= first_leaf:
                 jl = nd - first_leaf
                 # the leaf's oriented box: far tighter than its axis-aligned one, so test again
                 ob = _obb_d2(M, jl, x0, x1, x2)
-                if ob > max_distance * max_distance:
+                if ob > md2:
                     continue
-                if not _box_may_improve(lo, hi, nd, p, R, b, psi, half, math.sqrt(ob), row):
+                g0, g1, g2 = M.obb_c[jl, 0] - x0, M.obb_c[jl, 1] - x1, M.obb_c[jl, 2] - x2
+                rad = math.sqrt(M.obb_ext[jl, 0] ** 2 + M.obb_ext[jl, 1] ** 2 + M.obb_ext[jl, 2] ** 2)
+                X = g0 * r00 + g1 * r10 + g2 * r20
+                Y = g0 * r01 + g1 * r11 + g2 * r21
+                if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, math.sqrt(ob), row, ux, uy, ex, ey, ch):
                     continue
                 for k in range(jl * LEAF, min((jl + 1) * LEAF, nt)):
                     for v in range(3):
