@@ -461,7 +461,7 @@ def _segments_near(m, rng, n):
     """Segments 0-4 cm long about a mesh, some crossing its surface, some along it."""
     lo, hi = m.bounds
     a = rng.uniform(lo - 0.02, hi + 0.02, (n, 3))
-    b = a + rng.normal(0, 0.015, (n, 3))
+    b = a + rng.normal(0, 0.015, (n, 3)) * rng.choice([0.1, 1.0], (n, 1))
     # along the surface: from just off a vertex, tangentially
     k = rng.integers(0, len(m.vertices), n // 2)
     nrm = m.vertex_normals[k]
@@ -477,6 +477,7 @@ def test_mesh_segment_bound_against_dense_sampling(make):
     smallest distance along the segment (dense samples, each checked by brute force on a few), and
     equals it for an open surface and for a segment outside a watertight mesh."""
     pytest.importorskip("numba")
+    from contarm._fast.mesh import mesh_segment_bound
     from contarm._fast.obstacles import mesh as mesh_kind
     from contarm._fast.obstacles import pack_world
 
@@ -485,8 +486,14 @@ def test_mesh_segment_bound_against_dense_sampling(make):
     W = pack_world([M], 0.05)
     rng = np.random.default_rng(5)
     a, b = _segments_near(m, rng, 200)
-    out = np.empty(len(a))
-    mesh_kind.chord_bounds(W, 0, a, b, 0.0, out)
+    out = np.array([mesh_segment_bound(M.packed, *a[j], *b[j]) for j in range(len(a))])
+    # the kind's chord bounds: that bound up to CHORD_MAX long, none (-inf) beyond
+    cb = np.empty(len(a))
+    mesh_kind.chord_bounds(W, 0, a, b, 0.0, cb)
+    short = np.linalg.norm(b - a, axis=1) <= mesh_kind.CHORD_MAX
+    assert 0 < short.sum() < len(a)
+    np.testing.assert_array_equal(cb[short], out[short])
+    assert np.all(cb[~short] == -np.inf)
     w = np.linspace(0.0, 1.0, 2001)
     exact = 0
     for j in range(len(a)):

@@ -98,12 +98,28 @@ def velocity(W, i, t, out):
     out[:] = 0.0
 
 
+#: segments longer than this (m) get no bound (-inf): see :func:`chord_bounds`
+CHORD_MAX = 0.003
+
+
 @njit(cache=True)
 def chord_bounds(W, i, XA, XB, t, out):
     """``out[j]``: a lower bound of mesh ``i``'s distance over the straight segment from ``XA[j]``
-    to ``XB[j]``: the exact smallest distance between the segment and the triangles for an open
-    surface, or for a watertight mesh when the segment is outside it and does not touch it
-    (``-inf`` otherwise): :func:`contarm._fast.mesh.mesh_segment_bound`."""
+    to ``XB[j]``: for segments up to :data:`CHORD_MAX` long, the exact smallest distance between
+    the segment and the triangles for an open surface, or for a watertight mesh when the segment
+    is outside it and does not touch it (``-inf`` otherwise):
+    :func:`contarm._fast.mesh.mesh_segment_bound`; ``-inf`` (no bound, always safe) for longer ones.
+
+    Why the cut: a segment's exact distance costs about ``1 + length / leaf size`` point queries
+    (in a lumen about the arm every leaf of the wall's ring along the segment is nearly as near),
+    so on long segments it costs more than the halvings it saves.  Measured on the mesh-airway
+    poses (BENCHMARKS.md): whole-body clearance 2.2 ms per pose with the cut, 2.2 ms exact
+    everywhere, 6.0 ms with no bound (7 104 triangles); 10 ms, 16 ms, 7 ms (10^5 triangles)."""
     M = view(W, i)
+    c2 = CHORD_MAX * CHORD_MAX
     for j in range(XA.shape[0]):
-        out[j] = mesh_segment_bound(M, XA[j, 0], XA[j, 1], XA[j, 2], XB[j, 0], XB[j, 1], XB[j, 2])
+        l2 = (XB[j, 0] - XA[j, 0]) ** 2 + (XB[j, 1] - XA[j, 1]) ** 2 + (XB[j, 2] - XA[j, 2]) ** 2
+        if l2 > c2:
+            out[j] = -np.inf
+        else:
+            out[j] = mesh_segment_bound(M, XA[j, 0], XA[j, 1], XA[j, 2], XB[j, 0], XB[j, 1], XB[j, 2])
