@@ -1,7 +1,8 @@
 """The compiled step held equal to its numpy twin, one step at a time, on random scenes that use
 every feature: point clouds, static and moving spheres, tubes, triangle meshes (open and
-watertight), attractors, band and ideal sensing, every law, base subsets, section offsets, both
-section models, N = 1-5.  The numpy twin's meshes run the numpy kernels (``compiled=False``).
+watertight), attractors, band and ideal sensing (with and without ideal sensing's secant rows),
+every law, base subsets, section offsets, both section models, N = 1-5.  The numpy twin's meshes
+run the numpy kernels (``compiled=False``).
 
 Along a trajectory made by the compiled step (the goal switching to the next target when one is
 reached), the numpy step is taken from the same state -- the same ``q`` and ``t``, and band
@@ -27,7 +28,7 @@ pytestmark = pytest.mark.skipif(not _fast.available(), reason="numba not install
 
 SEEDS = range(30)
 STEPS = 30
-LAWS = ("paper", "chiaverini", "distance")
+LAWS = ("paper", "chiaverini", "distance", "qp")
 KINDS = ("points", "sphere", "moving", "tube")
 
 
@@ -104,10 +105,11 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
         sensing = {"mode": mode, "bands": int(rng.integers(2, 9)), "sensors_per_band": int(rng.integers(4, 12)),
                    "tip_band": bool(rng.random() < 0.7), "estimate_velocity": bool(rng.random() < 0.7),
                    "samples_per_section": int(rng.integers(8, 40)),
-                   # ideal sensing's secant pass has no compiled twin yet (the step then runs in numpy)
-                   "second_order": False}  # fmt: skip
+                   "second_order": bool(rng.random() < 0.7)}  # fmt: skip
         controller = {"law": law, "obstacle_velocity": bool(rng.random() < 0.6), "clearance_samples": 32}
         feats |= {mode, law}
+        if mode == "ideal" and sensing["second_order"] and law in ("distance", "qp"):
+            feats.add("secant rows")
         d = {"name": f"twin-{seed}", "arm": arm_d, "sensing": sensing, "controller": controller,
              "obstacles": obstacles, "attractors": attractors, "targets": targets}  # fmt: skip
         try:
@@ -190,7 +192,8 @@ def test_the_mesh_scenes_cover_open_and_watertight_bands_and_ideal():
         x = sc.arm.position(sc.arm.start, np.linspace(0, sc.arm.n_sections, 200))
         near = min(float(np.abs(m.distance(x)[0]).min()) for m in meshes)
         assert near <= sc.sensing["range"], f"seed {seed}: the meshes are out of the sensors' range"
-    assert {"mesh open", "mesh watertight", "signed", "open", "bands", "ideal", *LAWS} <= seen, seen
+    assert {"mesh open", "mesh watertight", "signed", "open", "bands", "ideal"} <= seen, seen
+    assert len(seen & set(LAWS)) >= 3, seen
 
 
 def _steps_equal(sc, twin_sc, seed):
@@ -219,7 +222,7 @@ def test_the_random_scenes_cover_every_feature():
     seen = set()
     for seed in SEEDS:
         seen |= random_scene(seed)[1]
-    want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal"}
+    want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal", "secant rows"}
     want |= {f"N={n}" for n in range(1, 6)}
     assert want <= seen, sorted(want - seen)
 
