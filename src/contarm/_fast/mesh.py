@@ -343,8 +343,14 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
             dbox = _box_d2(lo, hi, nd, x0, x1, x2)
             if dbox > md2:
                 continue
-            g0, g1, g2 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - x0, 0.5 * (lo[nd, 1] + hi[nd, 1]) - x1, 0.5 * (lo[nd, 2] + hi[nd, 2]) - x2
-            rad = 0.5 * math.sqrt((hi[nd, 0] - lo[nd, 0]) ** 2 + (hi[nd, 1] - lo[nd, 1]) ** 2 + (hi[nd, 2] - lo[nd, 2]) ** 2)
+            g0, g1, g2 = (
+                0.5 * (lo[nd, 0] + hi[nd, 0]) - x0,
+                0.5 * (lo[nd, 1] + hi[nd, 1]) - x1,
+                0.5 * (lo[nd, 2] + hi[nd, 2]) - x2,
+            )
+            rad = 0.5 * math.sqrt(
+                (hi[nd, 0] - lo[nd, 0]) ** 2 + (hi[nd, 1] - lo[nd, 1]) ** 2 + (hi[nd, 2] - lo[nd, 2]) ** 2
+            )
             X = g0 * r00 + g1 * r10 + g2 * r20
             Y = g0 * r01 + g1 * r11 + g2 * r21
             if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, math.sqrt(dbox), row, ux, uy, ex, ey, ch):
