@@ -329,8 +329,6 @@ def _run(args) -> int:
         log_file = check_output_file(args.log, "--log")
         if log_file in files.values() or (out is not None and (log_file == out or out in log_file.parents)):
             return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
-    if args.backend == "numba" and any(getattr(ob, "kind", "") == "mesh" for ob in sc.obstacles):
-        return _bad("--backend numba: the compiled path does not run meshes yet (use auto or numpy)")
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):
             sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")
