@@ -87,8 +87,10 @@ class PlanResult:
     tracked : (K,) bool
         Steps made while following a global path (hybrid / global planning).
     events : list of dict
-        ``{"step", "t", "kind": "reached" | "restart" | "global-plan" | "failed", "target", ...}``
-        (``global-plan``: ``found``, ``time``, ``length`` (m, bound metric), ``goals``, ``checks``).
+        ``{"step", "t", "kind": "reached" | "restart" | "guard" | "rewind" | "global-plan" |
+        "global-handback" | "failed", "target", ...}`` (``global-plan``: ``found``, ``time``,
+        ``length`` (m, bound metric), ``goals``, ``checks``; ``guard``: the refused step's
+        ``clearance``; ``rewind``: the ``steps`` retraced before a guard's plan).
     global_plans, planning_time
         Global plans made, and their wall time (s, goal poses and motion checks included).
     """
