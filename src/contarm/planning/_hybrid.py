@@ -64,6 +64,14 @@ class Segment:
     def __len__(self) -> int:
         return len(self.q)
 
+    def add(self, planner, q: np.ndarray, t: float, active: int) -> None:
+        """One row: the pose, its time, tip and recorded clearance, the active avoidance rows."""
+        self.q.append(q)
+        self.t.append(t)
+        self.tip.append(planner._tip(q))
+        self.clear.append(planner._clearance(q, t))
+        self.active.append(active)
+
 
 def target_blocked(planner, target: np.ndarray, t: float) -> bool:
     """Whether ``target`` lies inside, or within r_s + body radius of, an obstacle at time ``t``."""
@@ -151,11 +159,7 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
         for q_ref in back:
             q, n_active = tracker.step(q, t, np.asarray(q_ref, dtype=float))
             t = t + dt
-            seg.q.append(q)
-            seg.t.append(t)
-            seg.tip.append(p._tip(q))
-            seg.clear.append(p._clearance(q, t))
-            seg.active.append(n_active)
+            seg.add(p, q, t, n_active)
         seg.events.append({"step": -1, "t": t, "kind": "rewind", "target": k, "steps": len(back)})
     replans = 0
     while True:
@@ -199,11 +203,7 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
             t = t + dt
             n_steps += 1
             q = q_new
-            seg.q.append(q)
-            seg.t.append(t)
-            seg.tip.append(p._tip(q))
-            seg.clear.append(p._clearance(q, t))
-            seg.active.append(n_active)
+            seg.add(p, q, t, n_active)
             if n_active == 0 or np.max(np.abs(q - q_ref)) < 1e-12:
                 i += 1
             elif jp.bound(dense[i] - q) < 0.5 * jp.bound(dense[i] - dense[i - 1]):

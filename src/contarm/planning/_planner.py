@@ -41,7 +41,8 @@ reactive loop then resumes at the plan's goal pose.  In mode ``global`` every ta
 first.  With ``guard: true`` (the default) a reactive step that would bring the body within
 ``collision_distance`` of an obstacle (the recorded clearance of the new pose below r_s, and below
 that of the old pose at the new time: standing still would be safer) is not taken (event
-``guard``): a global plan starts from the pose before it; when no plan is found (or the target's
+``guard``): a global plan is made, from the last pose of the target that kept the margin (the
+arm retraces its own trajectory to it, event ``rewind``); when no plan is found (or the target's
 plans are spent) the refused step counts as a stall (a restart, or the target is given up).
 At most ``MAX_GLOBAL_PER_TARGET`` global segments per target.  Scenes
 where nothing is given up and nothing comes within r_s run exactly as in mode ``reactive``.
@@ -209,7 +210,7 @@ class Planner:
 
         if backend == "numba" and not _fast.available():
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
-        self.fast, self.backend_note = None, ""
+        self.fast = None
         if backend != "numpy" and _fast.available():
             self.fast = _fast.FastBackend(scenario, self.winv)  # every obstacle kind is packed
         self.backend = "numba" if self.fast is not None else "numpy"
@@ -668,22 +669,18 @@ class Planner:
                 if self._guarded(q, t, c_new):
                     # the step would come within r_s: plan from the pose before it
                     events.append({"step": len(rows_q) - 1, "t": t, "kind": "guard", "target": k, "clearance": c_new})
-                    seg = None
+                    moved = ok = False
                     if self._globals_k < MAX_GLOBAL_PER_TARGET:
                         back = self._rewind(rows_q, rows_clear, first_row, len(rows_q) - 1)
                         seg, best = take_segment(k, target, q, t, best, back)
-                    if seg is None:
-                        refused = True
-                        continue
-                    if len(seg):
-                        q, t = seg.q[-1], seg.t[-1]
-                    if seg.ok:
-                        detour, steps_k = None, 0
-                        hist.clear()
-                    if seg.ok or len(seg):
-                        continue
+                        moved, ok = len(seg) > 0, seg.ok
+                        if moved:
+                            q, t = seg.q[-1], seg.t[-1]
+                        if ok:
+                            detour, steps_k = None, 0
+                            hist.clear()
                     # no plan and no motion: the step is refused, and the attempt counts as stalled
-                    refused = True
+                    refused = not (ok or moved)
                     continue
                 q = q_new
                 t = t + dt
@@ -748,7 +745,6 @@ class Planner:
                 "avoidance": bool(c["avoidance"]),
                 "backend": self.backend,
                 **({"qp_failures": self._qp_failures()} if c["law"] == "qp" else {}),
-                **({"backend_note": self.backend_note} if self.backend_note else {}),
                 "planning": self.mode,
             },
             global_plans=self.global_plans,
