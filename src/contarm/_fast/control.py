@@ -17,7 +17,7 @@ from numba import njit
 
 from . import obstacles as ob_
 from .kinematics import base_frames, kinematics, point, positions
-from .qp import qp_law
+from .qp import damper_least, qp_law
 
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
@@ -829,16 +829,13 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
     law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
     ko, kt, nat = body_d.shape[0], tip_d.shape[0], att_sp.shape[0]
     ve = ve0.copy()
-    xi, d_i, d_s = C.damper_gain, C.damper_start, C.tip_damper_stop
+    d_i, d_s = C.damper_start, C.tip_damper_stop
     for i in range(kt):
         # the tip's velocity damper on this distance (Planner._solve)
         uu, d = tip_u[i], tip_d[i]
         if d >= d_i:
             continue
-        least = -xi * (d - d_s) / (d_i - d_s)
-        if use_vel:
-            vv = tip_v[i]
-            least += max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
+        least = damper_least(d, d_s, uu, tip_v[i], C)
         rate = uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2]
         if rate < least:
             for a_ in range(3):

@@ -82,6 +82,16 @@ def daqp_solve(fn, H, f, A, bupper, blower, x):
 
 
 @njit(cache=True)
+def damper_least(d, d_s, uu, vv, C):
+    """The least allowed rate of a sensed distance ``d`` (Planner._damper_rate): ``-xi (d - d_s) /
+    (d_i - d_s)``, plus the obstacle's approach speed along ``uu`` when that is fed forward."""
+    least = -C.damper_gain * (d - d_s) / (C.damper_start - d_s)
+    if C.obstacle_velocity:
+        least += max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
+    return least
+
+
+@njit(cache=True)
 def qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST):
     """``(qdot, n_at_bounds)`` of the qp law (``contarm.planning.Planner._qp_step``).
 
@@ -92,7 +102,7 @@ def qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_s
     """
     dof = lo.shape[0]
     ko, kt, nat = body_d.shape[0], tip_d.shape[0], att_sp.shape[0]
-    xi, d_i, use_vel = C.damper_gain, C.damper_start, C.obstacle_velocity
+    d_i = C.damper_start
     mu, mu_a = C.qp_tip_weight, C.qp_attractor_weight
     G = np.zeros((ko + kt, dof))
     g_lo = np.zeros(ko + kt)
@@ -111,10 +121,7 @@ def qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_s
                 G[k, j] = uu[0] * Ak[i, 0, j] + uu[1] * Ak[i, 1, j] + uu[2] * Ak[i, 2, j]
             else:
                 G[k, j] = uu[0] * Je[0, j] + uu[1] * Je[1, j] + uu[2] * Je[2, j]
-        least = -xi * (d - d_s) / (d_i - d_s)
-        if use_vel:
-            least += max(0.0, vv[0] * uu[0] + vv[1] * uu[1] + vv[2] * uu[2])
-        g_lo[k] = least
+        g_lo[k] = damper_least(d, d_s, uu, vv, C)
         k += 1
     # the Hessian W + mu Je^T Je + mu_a sum a a^T and f = -mu Je^T ve - mu_a sum a c
     H = np.zeros((dof, dof))
