@@ -238,3 +238,51 @@ def test_set_on_run_is_validated(tmp_path, capsys):
     assert len(err) == 1 and "controller.repel_gain" in err[0] and "expected" in err[0] and "got" in err[0]
     assert main(["run", "paper-tube", "--backend", "numpy", "--set", "sensing.bands=0", "--quiet"]) == 2
     assert "sensing.bands" in capsys.readouterr().err
+
+
+def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, capsys):
+    """A replayed log's rows are checked (ticks in order, finite q/t/target/qdot, t increasing,
+    readings >= 0 or inf/nan): one line naming the line and the column, exit 2; and --log may not
+    replace the scenario file being run."""
+    import yaml
+
+    from contarm.cli import main
+
+    sc = tube.to_dict()
+    sc["targets"] = sc["targets"][:2]
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(sc))
+    before = f.read_text()
+    assert main(["run", str(f), "--backend", "numpy", "--log", str(f), "--quiet"]) == 2
+    assert f.read_text() == before and "scenario file itself" in capsys.readouterr().err
+    log = tmp_path / "run.csv"
+    assert main(["run", str(f), "--backend", "numpy", "--log", str(log), "--quiet"]) == 0
+    lines = log.read_text().splitlines()
+    head, rows = lines[:3], lines[3:]
+    cols = head[2].split(",")
+
+    def corrupt(name, col, value, row=5):
+        cells = rows[row].split(",")
+        cells[cols.index(col)] = value
+        p = tmp_path / name
+        p.write_text("\n".join(head + rows[:row] + [",".join(cells)] + rows[row + 1 :]) + "\n")
+        return p
+
+    cases = [
+        (corrupt("q.csv", "l1_3", "nan"), "l1_3: expected a finite number"),
+        (corrupt("t.csv", "t", "1e400"), "t: expected a finite number"),
+        (corrupt("back.csv", "t", "0"), "t: expected more than"),
+        (corrupt("tick.csv", "tick", "4"), "tick: expected 5"),
+        (corrupt("neg.csv", "r0_2", "-1"), "r0_2: expected a distance >= 0"),
+        (corrupt("qd.csv", cols[-1], "inf"), f"{cols[-1]}: expected a finite number"),
+    ]
+    empty = tmp_path / "empty.csv"
+    empty.write_text("\n".join(head) + "\n")
+    cases.append((empty, "expected at least one tick"))
+    for p, words in cases:
+        capsys.readouterr()
+        assert main(["replay", str(p), "--backend", "numpy"]) == 2, p.name
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and p.name in err[0] and words in err[0], (p.name, err)
+    # a NaN reading is "nothing in range" (SPEC section 3): accepted
+    assert main(["replay", str(corrupt("nan.csv", "r0_2", "nan")), "--backend", "numpy", "--json"]) == 0

@@ -329,6 +329,8 @@ def _run(args) -> int:
         log_file = check_output_file(args.log, "--log")
         if log_file in files.values() or (out is not None and (log_file == out or out in log_file.parents)):
             return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
+        if sc.source and log_file == Path(sc.source).resolve():  # (--out refuses a folder holding it)
+            return _bad(f"--log: {args.log} is the scenario file itself")
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):
             sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")
@@ -436,6 +438,35 @@ def _controller_settings(sc) -> dict:
     }
 
 
+def _bad_log_rows(data, cols, r0: int, r1: int) -> str:
+    """What is wrong with a control log's rows (``readings`` in columns ``r0:r1``), or ""."""
+    import numpy as np
+
+    if len(data) == 0:
+        return "expected at least one tick, got none"
+    line = lambda i: f"line {i + 4}"  # noqa: E731 (two comment lines and the header first)
+    ticks = data[:, 0]
+    wrong = np.flatnonzero(ticks != np.arange(len(data)))
+    if len(wrong):
+        i = int(wrong[0])
+        return f"{line(i)}: tick: expected {i} (ticks numbered from 0 in order), got {ticks[i]:g}"
+    finite = np.ones(data.shape[1], dtype=bool)
+    finite[r0:r1] = False  # readings: inf or NaN is "nothing in range"
+    rows, cs = np.nonzero(~np.isfinite(data[:, finite]))
+    if len(rows):
+        c = int(np.flatnonzero(finite)[cs[0]])
+        return f"{line(int(rows[0]))}: {cols[c]}: expected a finite number, got {data[rows[0], c]}"
+    back = np.flatnonzero(np.diff(data[:, 1]) <= 0)
+    if len(back):
+        i = int(back[0]) + 1
+        return f"{line(i)}: t: expected more than {data[i - 1, 1]:g} (increasing), got {data[i, 1]:g}"
+    rows, cs = np.nonzero(data[:, r0:r1] < 0)
+    if len(rows):
+        c = r0 + int(cs[0])
+        return f"{line(int(rows[0]))}: {cols[c]}: expected a distance >= 0 (or inf/nan), got {data[rows[0], c]:g}"
+    return ""
+
+
 def _replay(args) -> int:
     import numpy as np
 
@@ -479,6 +510,9 @@ def _replay(args) -> int:
             f"{ctl.readings_shape[1]} sensors ({','.join(expect[:4])},...), got {len(cols)}"
         )
     dof, nb, ns = arm.dof, *ctl.readings_shape
+    bad = _bad_log_rows(data, cols, 5 + dof, 5 + dof + nb * ns)
+    if bad:
+        return _bad(f"{args.log}: {bad}")
     t, q = data[:, 1], data[:, 2 : 2 + dof]
     target = data[:, 2 + dof : 5 + dof]
     readings = data[:, 5 + dof : 5 + dof + nb * ns].reshape(-1, nb, ns)
