@@ -286,3 +286,18 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
         assert len(err) == 1 and p.name in err[0] and words in err[0], (p.name, err)
     # a NaN reading is "nothing in range" (SPEC section 3): accepted
     assert main(["replay", str(corrupt("nan.csv", "r0_2", "nan")), "--backend", "numpy", "--json"]) == 0
+
+
+def test_numbers_in_exponent_notation_are_numbers(tmp_path):
+    """YAML 1.1 reads ``1e1`` as a string; scenario files and --set values read it as 10.0."""
+    import yaml
+
+    from contarm.cli import _setting
+
+    d = contarm.example("paper-tube").to_dict()
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(d).replace("repel_gain: 2.0", "repel_gain: 1e1"))
+    assert "repel_gain: 1e1" in f.read_text()
+    assert contarm.load_scenario(str(f)).controller["repel_gain"] == 10.0
+    assert _setting("controller.repel_gain=2E-1") == ("controller", "repel_gain", 0.2)
+    assert _setting("controller.repel_gain=e5") == ("controller", "repel_gain", "e5")  # not a number

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import stat
 from pathlib import Path
 from typing import Any
@@ -170,6 +171,18 @@ if getattr(yaml, "__with_libyaml__", False):
     _LOADER = _CLimited
 else:  # pragma: no cover - PyYAML built without LibYAML
     _LOADER = _Limited
+
+
+# YAML 1.1 (PyYAML) reads ``1e1`` or ``2E-3`` as strings (its floats need a dot); YAML 1.2 and
+# every user read them as numbers: so do these loaders (``1e400`` is then inf, refused as such).
+_SCIENTIFIC = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+for _cls in {_Limited, _LOADER}:
+    _cls.add_implicit_resolver("tag:yaml.org,2002:float", _SCIENTIFIC, list("-+0123456789."))
+
+
+def yaml_value(text: str):
+    """One YAML value (a ``--set`` value) read as a scenario file's values are."""
+    return yaml.load(text, Loader=_LOADER)  # noqa: S506 - the safe constructor, limited composer
 
 
 _STR = "tag:yaml.org,2002:str"

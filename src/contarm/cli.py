@@ -57,8 +57,10 @@ def _setting(text: str):
         )
     import yaml
 
+    from ._input import yaml_value
+
     try:
-        v = yaml.safe_load(value) if value.strip() else None
+        v = yaml_value(value) if value.strip() else None
     except yaml.YAMLError:
         raise argparse.ArgumentTypeError(f"{key}: expected a YAML value, got {value!r}") from None
     return section, name, v
