@@ -408,7 +408,10 @@ for f in sys.argv[1:]:
     except SystemExit as e:
         code = e.code
     times[f] = (code, time.perf_counter() - t0)
-print(json.dumps({"maxrss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, "times": times}))
+# VmHWM is this process's own peak: ru_maxrss keeps the parent's peak across a (v)fork + exec on Linux
+hwm = [int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM:")]
+rss = hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"maxrss_kb": rss, "times": times}))
 """
 
 
