@@ -315,3 +315,33 @@ def test_chunked_compiled_loop_gives_the_same_trajectory():
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.q, c.q)
     assert [e["step"] for e in a.events] == [e["step"] for e in b.events]
+
+
+def test_critical_row_promotion_equal():
+    """The compiled solve_promoting (and its three-level solve) against contarm.planning's, on
+    random rows where promotion happens and where it does not."""
+    from contarm._fast import control as fc
+    from contarm.planning._laws import PROMOTE_TOL, solve_promoting
+
+    assert fc.PROMOTE_TOL == PROMOTE_TOL
+    rng = np.random.default_rng(11)
+    arm = contarm.Arm.paper()
+    promoted = 0
+    for _ in range(40):
+        q = rng.uniform(arm.lower, arm.upper)
+        k = int(rng.integers(1, 5))
+        J6 = arm.jacobian6(q, np.concatenate([[3.0], rng.uniform(0, 3, k)]))
+        J_e, A = np.ascontiguousarray(J6[0, :3]), np.ascontiguousarray(J6[1:, :3])
+        u = rng.normal(size=(k, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        pk = rng.uniform(0, 0.05, (k, 1)) * u
+        weight = rng.choice([0.0, 0.4, 1.0], k)
+        crit = rng.random(k) < 0.7
+        winv = np.where(rng.random(12) < 0.5, 0.0, 1.0 / rng.uniform(1, 70, 12))
+        v_e = rng.normal(scale=0.05, size=3)
+        want = solve_promoting("distance", J_e, v_e, A, u, pk, weight, crit, winv, 0.01)
+        got = fc.solve_promoting(2, J_e, v_e, A, u, pk, weight, crit, winv, 0.01)
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
+        plain = fc.solve_tasks(2, J_e, v_e, A, u, pk, weight, winv, 0.01)
+        promoted += not np.allclose(got, plain, rtol=0, atol=1e-15)
+    assert 5 <= promoted <= 35, promoted  # both branches were exercised

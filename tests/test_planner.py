@@ -288,3 +288,57 @@ def test_deterministic():
     a, b = contarm.plan(sc), contarm.plan(contarm.example("paper-dynamic"))
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.clearance, b.clearance)
+
+
+# ------------------------------------------------------------------ critical rows above the tip
+def _lexicographic(J_e, v_e, D, b):
+    """Independent exact (undamped, unweighted) two-level solution: ``D x = b`` first, then the
+    tip in its null space (orthonormal null-space basis from an SVD), the minimum-norm one."""
+    x0 = np.linalg.pinv(D) @ b
+    _, sv, Vt = np.linalg.svd(D)
+    Z = Vt[int(np.sum(sv > 1e-12)) :].T
+    y = np.linalg.pinv(J_e @ Z) @ (v_e - J_e @ x0)
+    return x0 + Z @ y
+
+
+def test_solve_levels_matches_an_independent_lexicographic_solution():
+    from contarm.planning._laws import solve_levels
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        dof = int(rng.integers(4, 8))
+        J_e, D = rng.normal(size=(3, dof)), rng.normal(size=(int(rng.integers(1, dof - 3 + 1)), dof))
+        v_e, b = rng.normal(size=3), rng.normal(size=len(D))
+        got = solve_levels([(D, b), (J_e, v_e)], np.ones(dof), 1e-9, dof)
+        np.testing.assert_allclose(got, _lexicographic(J_e, v_e, D, b), atol=1e-6)
+        np.testing.assert_allclose(D @ got, b, atol=1e-7)  # the top level is met exactly
+
+
+def test_a_critical_row_is_promoted_only_when_the_tip_task_leaves_it_no_room():
+    from contarm.planning._laws import solve_promoting
+
+    arm = contarm.Arm.paper()
+    q = np.zeros(12)  # straight: every actuator at its zero-length limit
+    J6 = arm.jacobian6(q, np.array([3.0, 2.3]))
+    J_e, A = J6[0, :3], J6[1:, :3]
+    # three free joints (the rest held, as the saturation leaves them): the tip task takes them all
+    winv = np.zeros(12)
+    winv[[0, 9, 10]] = 1.0
+    v_e = np.array([0.05, 0.0, 0.02])
+    u = np.array([[-1.0, 0.0, 0.0]])  # the obstacle is on +x: away is -x
+    pk = 0.03 * u
+    crit = np.array([True])
+    plain = solve_tasks("distance", J_e, v_e, A, u, pk, np.ones(1), winv, 1e-3)
+    assert u[0] @ A[0] @ plain < 0.0  # under the tip task alone the point approaches
+    qd = solve_promoting("distance", J_e, v_e, A, u, pk, np.ones(1), crit, winv, 1e-3)
+    assert u[0] @ A[0] @ qd == pytest.approx(0.03, abs=1e-4)  # promoted: its rate is met
+    assert np.linalg.norm(J_e @ qd - v_e) > 1e-3  # at the tip's expense
+    assert np.all(qd[winv == 0] == 0.0)  # held joints stay held
+    # not critical, or already receding fast enough: the plain solution, bit for bit
+    np.testing.assert_array_equal(solve_promoting("distance", J_e, v_e, A, u, pk, np.ones(1), ~crit, winv, 1e-3), plain)
+    np.testing.assert_array_equal(solve_promoting("distance", J_e, v_e, A, -u, -pk * 0, np.ones(1), crit, winv, 1e-3),
+                                  solve_tasks("distance", J_e, v_e, A, -u, -pk * 0, np.ones(1), winv, 1e-3))  # fmt: skip
+    # other laws are never promoted
+    for law in ("paper", "chiaverini"):
+        np.testing.assert_array_equal(solve_promoting(law, J_e, v_e, A, u, pk, np.ones(1), crit, winv, 1e-3),
+                                      solve_tasks(law, J_e, v_e, A, u, pk, np.ones(1), winv, 1e-3))  # fmt: skip

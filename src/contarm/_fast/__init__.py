@@ -42,7 +42,7 @@ class FastBackend:
 
     name = "numba"
 
-    def __init__(self, scenario, winv: np.ndarray) -> None:
+    def __init__(self, scenario, winv: np.ndarray, vmax: np.ndarray | None = None) -> None:
         from .kinematics import pack_arm
         from .obstacles import pack_world
         from .records import pack_attractors, pack_controller, pack_sensing
@@ -57,7 +57,8 @@ class FastBackend:
         else:
             band_s = np.zeros(1)
         self.S = pack_sensing(s, band_s)
-        self.C = pack_controller(c, winv, float(s["range"]))
+        vmax = np.full(arm.dof, np.inf) if vmax is None else vmax
+        self.C = pack_controller(c, winv, float(s["range"]), vmax)
         self.AT = pack_attractors(scenario.attractors)
         self._nb, self._ns = len(band_s), int(s["sensors_per_band"])
         from .records import make_bundle, new_state

@@ -19,6 +19,9 @@ from . import obstacles as ob_
 from .kinematics import base_frames, kinematics, point, positions
 from .qp import damper_least, qp_law
 
+#: contarm.planning._laws.PROMOTE_TOL (a test holds them equal)
+PROMOTE_TOL = 1e-9
+
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
 RANGE_SLACK = 1e-9  # contarm.sensing._bands.RANGE_SLACK
@@ -562,6 +565,80 @@ def _solve(M, B):
 
 
 @njit(cache=True)
+def _level(qd, N, M, b, winv, lam):
+    """One level of contarm.planning.solve_levels: ``(qdot, N)`` after the rows ``M qdot = b``."""
+    MN = M @ N
+    P = pinv_w(MN, winv, lam)
+    qd2 = qd + N @ (P @ (b - M @ qd))
+    N2 = N - N @ (P @ MN)
+    return qd2, N2
+
+
+@njit(cache=True)
+def _solve_first(Je, ve, Ak, u, pk, weight, first, winv, lam):
+    """The distance law with the rows ``first`` above the tip task (contarm.planning.solve_tasks)."""
+    dof = Je.shape[1]
+    k = weight.shape[0]
+    ntop, nrest = 0, 0
+    for i in range(k):
+        if weight[i] > 0:
+            if first[i]:
+                ntop += 1
+            else:
+                nrest += 1
+    Dt, bt = np.empty((ntop, dof)), np.empty(ntop)
+    Dr, br = np.empty((nrest, dof)), np.empty(nrest)
+    it, ir = 0, 0
+    for i in range(k):
+        if weight[i] <= 0:
+            continue
+        bi = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
+        if first[i]:
+            for j in range(dof):
+                Dt[it, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
+            bt[it] = bi
+            it += 1
+        else:
+            for j in range(dof):
+                Dr[ir, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
+            br[ir] = bi
+            ir += 1
+    qd, N = _level(np.zeros(dof), np.eye(dof), Dt, bt, winv, lam)
+    qd, N = _level(qd, N, np.ascontiguousarray(Je), ve, winv, lam)
+    if nrest > 0:
+        qd, N = _level(qd, N, Dr, br, winv, lam)
+    return qd
+
+
+@njit(cache=True)
+def solve_promoting(law, Je, ve, Ak, u, pk, weight, critical, winv, lam):
+    """contarm.planning.solve_promoting: the law, then (distance law) again with the critical
+    rows the first solution leaves approaching faster than they ask above the tip task."""
+    qd = solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam)
+    if law != 2:
+        return qd
+    k = weight.shape[0]
+    late = np.zeros(k, dtype=np.bool_)
+    nl = 0
+    for i in range(k):
+        if not critical[i] or weight[i] <= 0:
+            continue
+        rate, want = 0.0, 0.0
+        for a_ in range(3):
+            acc = 0.0
+            for j in range(qd.shape[0]):
+                acc += Ak[i, a_, j] * qd[j]
+            rate += u[i, a_] * acc
+            want += u[i, a_] * pk[i, a_]
+        if rate < want - PROMOTE_TOL:
+            late[i] = True
+            nl += 1
+    if nl == 0:
+        return qd
+    return _solve_first(Je, ve, Ak, u, pk, weight, late, winv, lam)
+
+
+@njit(cache=True)
 def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
     dof = Je.shape[1]
     Jp = pinv_w(Je, winv, lam)
@@ -606,7 +683,7 @@ def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
 
 
 @njit(cache=True)
-def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
+def saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, winv, lam, lo, hi):
     """contarm.planning.saturate_limits around solve_tasks; returns (qdot, n_saturated, saturated (dof,) bool)."""
     dof = winv.shape[0]
     fixed = np.zeros(dof, dtype=np.bool_)
@@ -623,7 +700,7 @@ def saturate_limits(law, Je, ve, Ak, u, pk, weight, winv, lam, lo, hi):
                 for j in range(dof):
                     acc += Ak[i, a_, j] * qd_fix[j]
                 shift[i, a_] = acc
-        qd = solve_tasks(law, Je, ve - shift_e, Ak, u, pk - shift, weight, w, lam) + qd_fix
+        qd = solve_promoting(law, Je, ve - shift_e, Ak, u, pk - shift, weight, critical, w, lam) + qd_fix
         over = np.zeros(dof)
         omax = 0.0
         for j in range(dof):
@@ -771,8 +848,8 @@ def control(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST):
     lo = np.empty(dof)
     hi = np.empty(dof)
     for j in range(dof):
-        lo[j] = (A.lower[j] - q[j]) / dt
-        hi[j] = (A.upper[j] - q[j]) / dt
+        lo[j] = max((A.lower[j] - q[j]) / dt, -C.vmax[j])
+        hi[j] = min((A.upper[j] - q[j]) / dt, C.vmax[j])
     att_u_, att_sp_ = att_u[:nat], att_sp[:nat]
     wdet = np.empty(ds_.shape[0])
     for i in range(ds_.shape[0]):
@@ -868,7 +945,11 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
             u[c, a_] = att_u[j, a_]
             pk[c, a_] = att_u[j, a_] * att_sp[j]
         weight[c] = 1.0
-    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, C.winv, C.damping, lo, hi)
+    critical = np.zeros(nt, dtype=np.bool_)
+    if C.promote:
+        for c in range(ko):
+            critical[c] = body_d[c] < rc
+    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, C.winv, C.damping, lo, hi)
     return qd, nsat, fixed, ve
 
 

@@ -28,7 +28,7 @@ Controller = namedtuple(
     "Controller",
     "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
     "tolerance stall_progress max_steps damper_gain damper_start tip_damper_stop damper_stop qp_tip_weight "
-    "qp_attractor_weight qp_fn",
+    "qp_attractor_weight qp_fn vmax promote",
 )
 Attractors = namedtuple("Attractors", "centers radius gain max_speed")
 State = namedtuple("State", "meta prev_p prev_n prev_u prev_d prev_v clear_s counters")
@@ -51,7 +51,7 @@ def pack_sensing(s: dict, band_s: np.ndarray) -> Sensing:
     )
 
 
-def pack_controller(c: dict, winv: np.ndarray, rng: float) -> Controller:
+def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> Controller:
     """The controller record; ``rng`` the sensing range r_0 (the dampers' default start)."""
     return Controller(
         law=LAWS[c["law"]],
@@ -76,6 +76,8 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float) -> Controller:
         qp_tip_weight=float(c["qp_tip_weight"]),
         qp_attractor_weight=float(c["qp_attractor_weight"]),
         qp_fn=_qp_address() if c["law"] == "qp" else 0,
+        vmax=np.ascontiguousarray(vmax, dtype=np.float64),
+        promote=c["law"] == "distance" and c.get("critical_rows", "promote") == "promote",
     )
 
 

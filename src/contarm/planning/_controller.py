@@ -90,7 +90,7 @@ class Controller:
     # ------------------------------------------------------------------ set-up
     def _setup(self, sc, backend: str, law=None) -> None:
         from ..scenarios import PLANNING_DEFAULTS, Scenario
-        from ._planner import Planner, default_weights
+        from ._planner import Planner, default_weights, joint_speed_limits
 
         if backend not in ("auto", "numba", "numpy"):
             raise ValueError(f"Expected backend in ('auto', 'numba', 'numpy'), got {backend!r}")
@@ -129,7 +129,7 @@ class Controller:
 
             core = replace(sc, obstacles=[], sensing={**s, "second_order": False})  # (see above)
             w = default_weights(arm) if c["weights"] is None else np.asarray(c["weights"], dtype=float)
-            self._fast = FastBackend(core, 1.0 / w)
+            self._fast = FastBackend(core, 1.0 / w, joint_speed_limits(arm, c["max_joint_speed"]))
             cap = self.readings_shape[0] * self.readings_shape[1] if self.mode == "bands" else IDEAL_CAPACITY
             self._outputs(cap)
             from .._fast.control import py_control_bands, py_control_ideal

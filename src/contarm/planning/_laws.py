@@ -27,6 +27,17 @@ the unit ``u_k`` at ``speed_k`` (m/s), with priority weight ``weight_k`` in [0, 
   weighted by its ``alpha_n``:
   ``N [D N]+ (b - D J_eW+ v_e)`` with ``D = diag(alpha_n) [u_k^T A_k]`` and
   ``b = diag(alpha_n) speed``.
+
+  **Critical rows above the tip.**  With the rows in the tip task's null space an obstacle row
+  gets nothing once the tip task uses every free joint (a pose at its joint limits, most of the
+  actuators of an extension-only arm held at zero length: the tip task alone then fixes the
+  three free joints), and the body walks into the obstacle while the tip tracks.  So after the
+  solve above, every row of an obstacle closer than r_c (``critical``) whose point still
+  approaches faster than its row asks (``u_k^T A_k qdot < speed_k``) is *promoted*: solved first,
+  the tip task in its null space, the other rows in the null space of both (the recursive
+  task-priority formula, :func:`solve_levels`).  A row that holds on its own stays where it was,
+  so nothing changes where the tip task leaves the obstacles room.  ``distance`` law only
+  (``paper`` is eq. 7 as written).
 """
 
 from __future__ import annotations
@@ -35,6 +46,10 @@ import numpy as np
 
 LAWS = ("paper", "chiaverini", "distance")
 
+#: how much slower than its row asks (m/s) a critical row's point may approach before it is
+#: promoted above the tip task (:func:`solve_promoting`)
+PROMOTE_TOL = 1e-9
+
 
 def pinv_w(A: np.ndarray, winv: np.ndarray, lam: float) -> np.ndarray:
     """Weighted damped pseudo-inverse ``W^-1 A^T (A W^-1 A^T + lam^2 I)^-1``, shape (dof, rows)."""
@@ -42,6 +57,20 @@ def pinv_w(A: np.ndarray, winv: np.ndarray, lam: float) -> np.ndarray:
     M = AW @ A.T
     M[np.diag_indices_from(M)] += lam * lam
     return np.linalg.solve(M, AW).T
+
+
+def solve_levels(levels, winv: np.ndarray, lam: float, dof: int) -> np.ndarray:
+    """The recursive task-priority solution of ``levels``, a list of ``(M (m, dof), b (m,))``,
+    highest first: ``qdot_i = qdot_{i-1} + N_{i-1} [M_i N_{i-1}]_W+ (b_i - M_i qdot_{i-1})``,
+    ``N_i = N_{i-1} - N_{i-1} [M_i N_{i-1}]_W+ M_i N_{i-1}`` from ``qdot_0 = 0``, ``N_0 = I``."""
+    qd = np.zeros(dof)
+    N = np.eye(dof)
+    for M, b in levels:
+        MN = M @ N
+        P = pinv_w(MN, winv, lam)
+        qd = qd + N @ (P @ (b - M @ qd))
+        N = N - N @ (P @ MN)
+    return qd
 
 
 def solve_tasks(
@@ -54,6 +83,7 @@ def solve_tasks(
     weight: np.ndarray,
     winv: np.ndarray,
     lam: float,
+    first: np.ndarray | None = None,
 ) -> np.ndarray:
     """Joint velocities ``(dof,)`` of one law (see the module docstring).
 
@@ -67,8 +97,16 @@ def solve_tasks(
         Desired velocities of the task points (``speed_k u_k``, less the
         contribution of joints already fixed at a limit).
     weight : ndarray, shape (k,)
+    first : ndarray of bool, shape (k,), optional
+        ``distance`` law: rows solved before the tip task (see the module docstring).
     """
     dof = J_e.shape[1]
+    if law == "distance" and first is not None and (first & (weight > 0)).any():
+        D = weight[:, None] * np.einsum("ki,kij->kj", u, A)
+        b = weight * np.einsum("ki,ki->k", u, pk)
+        top, rest = first & (weight > 0), ~first & (weight > 0)
+        levels = [(D[top], b[top]), (J_e, v_e)] + ([(D[rest], b[rest])] if rest.any() else [])
+        return solve_levels(levels, winv, lam, dof)
     Je_pinv = pinv_w(J_e, winv, lam)
     qd = Je_pinv @ v_e
     active = weight > 0
@@ -93,6 +131,31 @@ def solve_tasks(
             acc += weight[k] * (pinv_w(A[k], winv, lam) @ pk[k])
         return qd + N @ acc
     raise ValueError(f"Expected law in {LAWS}, got {law!r}")
+
+
+def solve_promoting(
+    law: str,
+    J_e: np.ndarray,
+    v_e: np.ndarray,
+    A: np.ndarray,
+    u: np.ndarray,
+    pk: np.ndarray,
+    weight: np.ndarray,
+    critical: np.ndarray,
+    winv: np.ndarray,
+    lam: float,
+) -> np.ndarray:
+    """:func:`solve_tasks`, then (``distance`` law) again with the ``critical (k,)`` rows that
+    the first solution leaves approaching faster than they ask promoted above the tip task."""
+    qd = solve_tasks(law, J_e, v_e, A, u, pk, weight, winv, lam)
+    if law != "distance" or not critical.any():
+        return qd
+    rate = np.einsum("ki,kij,j->k", u, A, qd)
+    want = np.einsum("ki,ki->k", u, pk)
+    late = critical & (weight > 0) & (rate < want - PROMOTE_TOL)
+    if not late.any():
+        return qd
+    return solve_tasks(law, J_e, v_e, A, u, pk, weight, winv, lam, first=late)
 
 
 def saturate_limits(

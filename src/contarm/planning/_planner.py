@@ -61,12 +61,20 @@ import numpy as np
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
-from ._laws import saturate_limits, solve_tasks
+from ._laws import saturate_limits, solve_promoting
 from ._qp import QP_OK, build_qp, solve_qp
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
 REWIND_MAX = 150  # rows a guard's plan may retrace to start where the margin was kept
+
+
+def joint_speed_limits(arm, setting) -> np.ndarray:
+    """``controller.max_joint_speed`` as one bound per joint (inf: none): ``None`` gives no bound
+    beyond the joint box, one number bounds every joint (m/s or rad/s), a list one each."""
+    if setting is None:
+        return np.full(arm.dof, np.inf)
+    return np.broadcast_to(np.asarray(setting, dtype=float), (arm.dof,)).copy()
 
 
 def default_weights(arm) -> np.ndarray:
@@ -170,6 +178,7 @@ class Planner:
         self.c = c
         w = default_weights(arm) if c["weights"] is None else np.asarray(c["weights"], dtype=float)
         self.winv = 1.0 / w
+        self.vmax = joint_speed_limits(arm, c["max_joint_speed"])
         if s["mode"] == "bands":
             self.sensing = BandSensing(
                 arm,
@@ -212,7 +221,7 @@ class Planner:
             raise ValueError("Expected numba for backend 'numba' (pip install 'contarm[fast]'), but it does not import")
         self.fast = None
         if backend != "numpy" and _fast.available():
-            self.fast = _fast.FastBackend(scenario, self.winv)  # every obstacle kind is packed
+            self.fast = _fast.FastBackend(scenario, self.winv, self.vmax)  # every obstacle kind is packed
         self.backend = "numba" if self.fast is not None else "numpy"
         self.compiled_step = self.fast is not None
         from ._controller import Controller
@@ -410,6 +419,7 @@ class Planner:
         law, lam = c["law"], c["damping"]
         dt = c["dt"]
         qd_lo, qd_hi = (self.lower - q) / dt, (self.upper - q) / dt
+        qd_lo, qd_hi = np.maximum(qd_lo, -self.vmax), np.minimum(qd_hi, self.vmax)
         has_tip = bool(at_tip.any())
         qd, nsat = self._solve(law, lam, J_e, v_e0, det, A_det, tip_det if has_tip else None, att, A_att, qd_lo, qd_hi)
         if self.second_order and len(det) + (len(tip_det) if has_tip else 0):
@@ -487,9 +497,12 @@ class Planner:
             u[k_obs + j] = -away
             pk[k_obs + j] = -away * speed
             weight[k_obs + j] = 1.0
+        critical = np.zeros(len(A), dtype=bool)
+        if law == "distance" and c["critical_rows"] == "promote":
+            critical[:k_obs] = det.distance < c["critical_distance"]
 
         def solve(v, winv, shift):
-            return solve_tasks(law, J_e, v, A, u, pk - shift, weight, winv, lam)
+            return solve_promoting(law, J_e, v, A, u, pk - shift, weight, critical, winv, lam)
 
         fixed = np.zeros(len(self.winv), dtype=bool)
         out = saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi, fixed)

@@ -314,6 +314,10 @@ class Scenario:
                     f"expected damper_start ({d_i}; default: the sensing range) > {key} ({d_s}; default: {what})",
                     "controller.damper_start",
                 )
+        mjs = controller["max_joint_speed"]
+        if isinstance(mjs, list) and len(mjs) != arm.dof:
+            raise ScenarioError(f"expected {arm.dof} max_joint_speed values (the arm's dof) or one number, got {len(mjs)}",
+                                "controller.max_joint_speed")  # fmt: skip
         if controller["weights"] is not None and len(controller["weights"]) != arm.dof:
             raise ScenarioError(
                 f"expected {arm.dof} weights (the arm's dof), got {len(controller['weights'])}", "controller.weights"

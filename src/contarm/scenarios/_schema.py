@@ -115,6 +115,8 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "tip_damper_stop": None,  # d_s at the tip (every law), m (default: collision_distance)
     "qp_tip_weight": 1.0e4,  # mu: weight of the tip-task slack in the qp law (1/damping^2)
     "qp_attractor_weight": 100.0,  # mu_a: weight of the attractor terms in the qp law
+    "max_joint_speed": None,  # m/s or rad/s: one bound for every joint, or one per joint (default: none)
+    "critical_rows": "promote",  # distance law: rows closer than r_c the tip task starves go above it | tip-first
 }
 
 PLANNING_DEFAULTS: dict[str, Any] = {
@@ -204,6 +206,10 @@ CONTROLLER_SCHEMA = {
         "tip_damper_stop": {"oneOf": [{"type": "null"}, NONNEG]},
         "qp_tip_weight": _num(0, L["weight"], exclusive_lo=True),
         "qp_attractor_weight": _num(0, L["weight"]),
+        "max_joint_speed": {
+            "oneOf": [{"type": "null"}, SPEED, _list(SPEED, 1, 3 * L["sections"] + 3)],
+        },
+        "critical_rows": {"enum": ["promote", "tip-first"]},
     },
 }
 
