@@ -340,8 +340,11 @@ def test_critical_row_promotion_equal():
         winv = np.where(rng.random(12) < 0.5, 0.0, 1.0 / rng.uniform(1, 70, 12))
         v_e = rng.normal(scale=0.05, size=3)
         want = solve_promoting("distance", J_e, v_e, A, u, pk, weight, crit, winv, 0.01)
-        got = fc.solve_promoting(2, J_e, v_e, A, u, pk, weight, crit, winv, 0.01)
+        got = fc.solve_promoting(2, J_e, v_e, A, u, pk, weight, crit, False, winv, 0.01)
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
+        want_p = solve_promoting("distance", J_e, v_e, A, u, pk, weight, crit, winv, 0.01, project=True)
+        got_p = fc.solve_promoting(2, J_e, v_e, A, u, pk, weight, crit, True, winv, 0.01)
+        np.testing.assert_allclose(got_p, want_p, rtol=1e-10, atol=1e-13)
         plain = fc.solve_tasks(2, J_e, v_e, A, u, pk, weight, winv, 0.01)
         promoted += not np.allclose(got, plain, rtol=0, atol=1e-15)
     assert 5 <= promoted <= 35, promoted  # both branches were exercised

@@ -342,3 +342,74 @@ def test_a_critical_row_is_promoted_only_when_the_tip_task_leaves_it_no_room():
     for law in ("paper", "chiaverini"):
         np.testing.assert_array_equal(solve_promoting(law, J_e, v_e, A, u, pk, np.ones(1), crit, winv, 1e-3),
                                       solve_tasks(law, J_e, v_e, A, u, pk, np.ones(1), winv, 1e-3))  # fmt: skip
+
+
+def _sphere_scene(**controller):
+    from contarm.evaluation._families import generate
+
+    d = generate("spheres", 75)  # a bench scene where the starved row let the body hit a sphere
+    d["sensing"] = {**d.get("sensing", {}), "mode": "ideal"}
+    d["controller"] = {**d.get("controller", {}), "law": "distance", **controller}
+    d["planning"] = {"mode": "reactive"}
+    return contarm.Scenario.from_dict(d)
+
+
+def _sphere_clearance(arm, Q, spheres, per_section=400):
+    """Independent: the dense backbone (arm.position) against the spheres' centres and radii."""
+    s = np.linspace(0.0, arm.n_sections, arm.n_sections * per_section + 1)
+    spacing = float(np.max(arm.rest_length + arm.extension[:, 1])) / per_section
+    c = np.array([o["center"] for o in spheres])
+    r = np.array([o["radius"] for o in spheres])
+    worst = np.inf
+    for q in Q:
+        p = arm.position(q, s)
+        worst = min(worst, float((np.linalg.norm(p[:, None] - c[None], axis=2) - r[None]).min()))
+    return worst - arm.body_radius - 0.5 * spacing
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_promoted_rows_keep_the_body_off_a_sphere_the_tip_task_starves(backend):
+    from contarm import _fast
+
+    if backend == "numba" and not _fast.available():
+        pytest.skip("numba not installed")
+    before = contarm.plan(_sphere_scene(critical_rows="tip-first"), backend=backend)
+    assert before.collided  # the premise: with the rows below the tip the body hits a sphere
+    sc = _sphere_scene()
+    res = contarm.plan(sc, backend=backend)
+    assert res.success, res.message
+    from contarm.evaluation._families import generate
+
+    spheres = [o for o in generate("spheres", 75)["obstacles"] if o["type"] == "sphere"]
+    assert len(spheres) == len(sc.obstacles)
+    assert _sphere_clearance(sc.arm, res.q, spheres) >= sc.controller["collision_distance"]
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_max_joint_speed_bounds_every_step(backend):
+    from contarm import _fast
+
+    if backend == "numba" and not _fast.available():
+        pytest.skip("numba not installed")
+    d = example_dict("paper-tube")
+    d["targets"] = d["targets"][:6]
+    free = contarm.plan(contarm.Scenario.from_dict(d), backend=backend)
+    dt = d.get("controller", {}).get("dt", 0.02)
+    peak = np.abs(np.diff(free.q, axis=0)).max(axis=0) / dt
+    vmax = np.maximum(0.5 * peak, 1e-3)  # below the free run's peaks: the bound acts
+    assert np.any(peak > vmax)
+    d["controller"] = {**d.get("controller", {}), "max_joint_speed": vmax.tolist()}
+    res = contarm.plan(contarm.Scenario.from_dict(d), backend=backend)
+    speed = np.abs(np.diff(res.q, axis=0)) / dt
+    assert np.all(speed <= vmax * (1 + 1e-9)), speed.max(axis=0)
+    assert res.reached >= 1
+
+
+def test_max_joint_speed_checked():
+    d = example_dict("paper-tube")
+    d["controller"] = {**d.get("controller", {}), "max_joint_speed": [0.1, 0.1]}
+    with pytest.raises(contarm.scenarios.ScenarioError, match="controller.max_joint_speed.*12 max_joint_speed values"):
+        contarm.Scenario.from_dict(d)
+    d["controller"]["max_joint_speed"] = -1.0
+    with pytest.raises(contarm.scenarios.ScenarioError, match="max_joint_speed"):
+        contarm.Scenario.from_dict(d)

@@ -110,6 +110,12 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
         feats |= {mode, law}
         if mode == "ideal" and sensing["second_order"] and law in ("distance", "qp"):
             feats.add("secant rows")
+        if rng.random() < 0.4:
+            controller["max_joint_speed"] = float(rng.uniform(0.01, 0.5))
+            feats.add("max_joint_speed")
+        if law == "distance" and rng.random() < 0.3:
+            controller["critical_rows"] = "tip-first"
+            feats.add("tip-first")
         d = {"name": f"twin-{seed}", "arm": arm_d, "sensing": sensing, "controller": controller,
              "obstacles": obstacles, "attractors": attractors, "targets": targets}  # fmt: skip
         try:
@@ -223,6 +229,7 @@ def test_the_random_scenes_cover_every_feature():
     for seed in SEEDS:
         seen |= random_scene(seed)[1]
     want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal", "secant rows"}
+    want |= {"max_joint_speed", "tip-first"}
     want |= {f"N={n}" for n in range(1, 6)}
     assert want <= seen, sorted(want - seen)
 

@@ -611,7 +611,7 @@ def _solve_first(Je, ve, Ak, u, pk, weight, first, winv, lam):
 
 
 @njit(cache=True)
-def solve_promoting(law, Je, ve, Ak, u, pk, weight, critical, winv, lam):
+def solve_promoting(law, Je, ve, Ak, u, pk, weight, critical, project, winv, lam):
     """contarm.planning.solve_promoting: the law, then (distance law) again with the critical
     rows the first solution leaves approaching faster than they ask above the tip task."""
     qd = solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam)
@@ -635,6 +635,19 @@ def solve_promoting(law, Je, ve, Ak, u, pk, weight, critical, winv, lam):
             nl += 1
     if nl == 0:
         return qd
+    if project:  # the least W-norm change of qd that meets the late rows
+        dof = qd.shape[0]
+        D = np.empty((nl, dof))
+        b = np.empty(nl)
+        r = 0
+        for i in range(k):
+            if not late[i]:
+                continue
+            for j in range(dof):
+                D[r, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
+            b[r] = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
+            r += 1
+        return qd + pinv_w(D, winv, lam) @ (b - D @ qd)
     return _solve_first(Je, ve, Ak, u, pk, weight, late, winv, lam)
 
 
@@ -683,7 +696,7 @@ def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
 
 
 @njit(cache=True)
-def saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, winv, lam, lo, hi):
+def saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, project, winv, lam, lo, hi):
     """contarm.planning.saturate_limits around solve_tasks; returns (qdot, n_saturated, saturated (dof,) bool)."""
     dof = winv.shape[0]
     fixed = np.zeros(dof, dtype=np.bool_)
@@ -700,7 +713,7 @@ def saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, winv, lam, lo, hi)
                 for j in range(dof):
                     acc += Ak[i, a_, j] * qd_fix[j]
                 shift[i, a_] = acc
-        qd = solve_promoting(law, Je, ve - shift_e, Ak, u, pk - shift, weight, critical, w, lam) + qd_fix
+        qd = solve_promoting(law, Je, ve - shift_e, Ak, u, pk - shift, weight, critical, project, w, lam) + qd_fix
         over = np.zeros(dof)
         omax = 0.0
         for j in range(dof):
@@ -946,10 +959,11 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
             pk[c, a_] = att_u[j, a_] * att_sp[j]
         weight[c] = 1.0
     critical = np.zeros(nt, dtype=np.bool_)
-    if C.promote:
+    if C.promote > 0:
         for c in range(ko):
             critical[c] = body_d[c] < rc
-    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, C.winv, C.damping, lo, hi)
+    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, C.promote == 2, C.winv, C.damping,
+                                      lo, hi)  # fmt: skip
     return qd, nsat, fixed, ve
 
 

@@ -144,9 +144,11 @@ def solve_promoting(
     critical: np.ndarray,
     winv: np.ndarray,
     lam: float,
+    project: bool = False,
 ) -> np.ndarray:
     """:func:`solve_tasks`, then (``distance`` law) again with the ``critical (k,)`` rows that
-    the first solution leaves approaching faster than they ask promoted above the tip task."""
+    the first solution leaves approaching faster than they ask promoted above the tip task; with
+    ``project``, instead, the least (W-norm) change of the first solution that meets those rows."""
     qd = solve_tasks(law, J_e, v_e, A, u, pk, weight, winv, lam)
     if law != "distance" or not critical.any():
         return qd
@@ -155,6 +157,9 @@ def solve_promoting(
     late = critical & (weight > 0) & (rate < want - PROMOTE_TOL)
     if not late.any():
         return qd
+    if project:
+        D = weight[late, None] * np.einsum("ki,kij->kj", u[late], A[late])
+        return qd + pinv_w(D, winv, lam) @ (weight[late] * want[late] - D @ qd)
     return solve_tasks(law, J_e, v_e, A, u, pk, weight, winv, lam, first=late)
 
 

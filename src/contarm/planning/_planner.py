@@ -498,11 +498,13 @@ class Planner:
             pk[k_obs + j] = -away * speed
             weight[k_obs + j] = 1.0
         critical = np.zeros(len(A), dtype=bool)
-        if law == "distance" and c["critical_rows"] == "promote":
+        if law == "distance" and c["critical_rows"] != "tip-first":
             critical[:k_obs] = det.distance < c["critical_distance"]
 
+        project = c["critical_rows"] == "project"
+
         def solve(v, winv, shift):
-            return solve_promoting(law, J_e, v, A, u, pk - shift, weight, critical, winv, lam)
+            return solve_promoting(law, J_e, v, A, u, pk - shift, weight, critical, winv, lam, project)
 
         fixed = np.zeros(len(self.winv), dtype=bool)
         out = saturate_limits(solve, J_e, v_e, A, self.winv, qd_lo, qd_hi, fixed)

@@ -209,7 +209,7 @@ CONTROLLER_SCHEMA = {
         "max_joint_speed": {
             "oneOf": [{"type": "null"}, SPEED, _list(SPEED, 1, 3 * L["sections"] + 3)],
         },
-        "critical_rows": {"enum": ["promote", "tip-first"]},
+        "critical_rows": {"enum": ["promote", "project", "tip-first"]},
     },
 }
 
