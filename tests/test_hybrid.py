@@ -79,15 +79,22 @@ def test_motion_bound_is_tight_for_the_base_translation():
 @needs_ompl
 def test_a_trap_the_reactive_law_fails_and_hybrid_solves():
     reactive = contarm.plan(Scenario.from_dict(wall_scene("reactive")))
-    assert not reactive.success and reactive.reached == 0 and reactive.global_plans == 0
+    # the reactive law alone fails: it pushes the body through the wall's points (the promoted
+    # critical rows, docs/evaluation.md) or, with the rows below the tip task, stalls before it
+    assert not reactive.success and reactive.global_plans == 0
+    assert reactive.collided or reactive.reached == 0
     sc = Scenario.from_dict(wall_scene("hybrid"))
     res = contarm.plan(sc)
     assert res.success, res.message
     assert res.global_plans >= 1 and res.planning_time > 0 and res.tracked.any()
-    # the hybrid run is the reactive run until the target is given up (where the reactive
-    # run's trajectory is cut back to its closest pose)
+    # the hybrid run is the reactive run until the guard refuses a step or the target is given
+    # up (where the reactive run's trajectory is cut back to its closest pose)
     n = int(np.argmax(res.tracked))
-    assert len(reactive.q) <= n and np.array_equal(res.q[: len(reactive.q)], reactive.q)
+    guard = [e["step"] for e in res.events if e["kind"] == "guard"]
+    m = min([n, *guard, len(reactive.q) - 1]) + 1
+    assert m > 10 and np.array_equal(res.q[:m], reactive.q[:m])
+    if not guard:
+        assert len(reactive.q) <= n
     ev = [e for e in res.events if e["kind"] == "global-plan"]
     assert ev and ev[0]["found"] and ev[0]["length"] > 0 and ev[0]["time"] > 0
     summary = res.summary()

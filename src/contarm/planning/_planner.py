@@ -617,6 +617,7 @@ class Planner:
             hist: deque[float] = deque(maxlen=c["stall_window"])
             best = (np.inf, len(rows_q) - 1)
             refused = False
+            plan_message = ""  # why this target's last global plan failed (a guard's, say)
             while True:
                 if refused:  # the last step was refused by the guard: a stall, from the same row
                     refused, stalled = False, True
@@ -669,6 +670,8 @@ class Planner:
                         continue
                     failed = True
                     message = f"{seg.message}, closest {best[0]:.4f} m"
+                elif failed and plan_message:  # the plans were spent on guarded steps: say why they failed
+                    message = f"{plan_message}, closest {best[0]:.4f} m"
                 if failed:
                     # end at the pose closest to the target
                     keep = best[1] + 1
@@ -689,6 +692,7 @@ class Planner:
                         back = self._rewind(rows_q, rows_clear, first_row, len(rows_q) - 1)
                         seg, best = take_segment(k, target, q, t, best, back)
                         moved, ok = len(seg) > 0, seg.ok
+                        plan_message = "" if ok else seg.message
                         if moved:
                             q, t = seg.q[-1], seg.t[-1]
                         if ok:
@@ -822,6 +826,7 @@ class Planner:
             hs = np.zeros(2, dtype=np.int64)
             best = np.array([np.inf, float(R[0])])
             resume = False
+            plan_message = ""  # why this target's last global plan failed (a guard's, say)
             d0 = float(np.linalg.norm(K[2][R[0]] - target))
             if self._global_due(False) and d0 > c["tolerance"]:
                 best[0] = d0
@@ -860,6 +865,8 @@ class Planner:
                         seg, K, target_rows, q, t = self._fast_global(
                             k, target, q, t, K, target_rows, R, best, events, back
                         )
+                    if seg is not None:
+                        plan_message = "" if seg.ok else seg.message
                     if seg is not None and (seg.ok or len(seg)):
                         if seg.ok:
                             steps_k, detour = 0, None
@@ -894,6 +901,8 @@ class Planner:
                         hs[:] = 0
                         continue
                     global_message = f"{seg.message}, closest {best[0]:.4f} m"
+                elif plan_message:  # the plans were spent on guarded steps: say why they failed
+                    global_message = f"{plan_message}, closest {best[0]:.4f} m"
                 failed = True
                 if code == 2:
                     message = _failure_message(k, "stalled", best[0], int(best[1]))
