@@ -525,3 +525,24 @@ def test_fast_point_rows_agree_with_the_published_schema():
             ok_fast = False
             assert f"obstacles[0].points[{i}]" in str(e)
         assert ok_fast == ok_published, (k, pts[i])
+
+
+@pytest.mark.parametrize(
+    "key, value, message",
+    [
+        ("damper_start", -1, "controller.damper_start: expected > 0, got -1"),
+        ("damper_start", "x", "controller.damper_start: expected null or a number, got 'x'"),
+        ("max_joint_speed", "fast", "controller.max_joint_speed: expected null or a number or a list, got 'fast'"),
+        ("max_joint_speed", [0.1, -2], "controller.max_joint_speed[1]: expected > 0, got -2"),
+        ("critical_rows", "sideways", "controller.critical_rows: expected ['promote', 'project', 'tip-first']"),
+    ],
+)
+def test_a_nullable_or_alternative_field_names_the_alternative_that_fits(tmp_path, capsys, key, value, message):
+    """A value of the right type but out of range is told its range (not "expected null")."""
+    d = _scene()
+    d["controller"] = {**d.get("controller", {}), key: value}
+    f = tmp_path / "s.yaml"
+    f.write_text(_y(d))
+    assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and not (tmp_path / "o").exists()

@@ -197,7 +197,19 @@ def validate_dict(d: Any) -> None:
         if err.validator == "oneOf" and all(set(s) == {"required"} for s in err.validator_value):
             keys = " or ".join(s["required"][0] for s in err.validator_value)
             raise ScenarioError(f"expected exactly one of {keys}", _path_str(err.absolute_path))
-        err = sorted(err.context, key=lambda e: -len(e.absolute_path))[0]
+        ctx = err.context
+        if err.validator == "oneOf":
+            # the alternatives of the value's own type (a number out of range, not "expected null")
+            fitting = [e for e in ctx if e.validator != "type" or len(e.absolute_path) > len(err.absolute_path)]
+            if not fitting:
+                kinds = [str(b.get("type", "")) for b in err.validator_value]
+                if all(kinds):
+                    names = {"null": "null", "number": "a number", "array": "a list", "integer": "an integer",
+                             "object": "a mapping", "string": "text", "boolean": "true or false"}  # fmt: skip
+                    want = " or ".join(dict.fromkeys(names.get(k, k) for k in kinds))
+                    raise ScenarioError(f"expected {want}, got {_short(err.instance)}", _path_str(err.absolute_path))
+            ctx = fitting or ctx
+        err = sorted(ctx, key=lambda e: -len(e.absolute_path))[0]
     path = _path_str(err.absolute_path)
     inst = err.instance
     if err.validator == "additionalProperties":
