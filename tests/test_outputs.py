@@ -197,6 +197,7 @@ def _child(*args, **kw):
     [
         ("numpy", signal.SIGINT, "contarm: interrupted\n"),
         ("numba", signal.SIGINT, "contarm: interrupted\n"),
+        ("numba-shared-cache", signal.SIGINT, "contarm: interrupted\n"),
         ("numpy", signal.SIGTERM, "contarm: interrupted (terminated)\n"),
     ],
 )
@@ -213,13 +214,26 @@ def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend, sig, line):
     out = tmp_path / "o"
     old = _old_set(out)
     before = _listing(tmp_path)
+    # a compile cache of the child's own (empty), so that the run does not depend on what a
+    # background warm-up (a README run just before the tests) is writing meanwhile: the numba
+    # child is interrupted while it compiles, after its one notice line
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path.parent / f"{tmp_path.name}-cache")}
+    private = backend != "numba-shared-cache"
+    if not private:  # the suite's own cache: warm, or being filled meanwhile
+        env, backend = dict(os.environ), "numba"
     p = _child("run", f, "--out", out, "--backend", backend, "--quiet", stdout=subprocess.PIPE,
-               stderr=subprocess.PIPE, text=True)  # fmt: skip
+               stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
     time.sleep(4.0)
     assert p.poll() is None, p.communicate()
     p.send_signal(sig)
     stdout, stderr = p.communicate(timeout=60)
     assert p.returncode == 130, stderr
+    from contarm._fast.warm import NOTICE
+
+    if backend == "numba" and private:
+        assert stderr.startswith(NOTICE)  # an empty cache: interrupted while it compiles
+    if stderr.startswith(NOTICE):
+        stderr = stderr.split("\n", 1)[1]
     assert stderr == line and stdout == ""
     assert _listing(tmp_path) == before
     assert {k: (out / k).read_text() for k in old} == old

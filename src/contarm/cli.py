@@ -682,9 +682,28 @@ def main(argv=None) -> int:
     from .io import OutputPathError
     from .scenarios import ScenarioError
 
-    old_term = None
+    old_term = old_int = None
+    interrupted = [False]
+
+    def _on_sigint(signum, frame):
+        interrupted[0] = True
+        raise KeyboardInterrupt
+
+    old_hook = sys.unraisablehook
+
+    def _unraisable(u):
+        # Ctrl-C inside a callback from C (numba's compiler calls back from LLVM) is printed as
+        # "Exception ignored ..." and the compile fails with some other error: remember it instead
+        if isinstance(u.exc_value, KeyboardInterrupt):
+            interrupted[0] = True
+            return
+        old_hook(u)
+
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            old_int = signal.signal(signal.SIGINT, _on_sigint)
+        sys.unraisablehook = _unraisable
     import warnings
 
     try:
@@ -711,7 +730,7 @@ def main(argv=None) -> int:
         where = f" {e.filename}" if e.filename else ""
         return _bad(f"cannot write{where}: {e.strerror or e}")
     except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
-        if _interrupt_in_chain(e):
+        if interrupted[0] or _interrupt_in_chain(e):
             sys.stderr.write("contarm: interrupted\n")
             return 130
         if debug:
@@ -724,6 +743,9 @@ def main(argv=None) -> int:
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+            sys.unraisablehook = old_hook
+        if old_int is not None:
+            signal.signal(signal.SIGINT, old_int)
 
 
 if __name__ == "__main__":
