@@ -189,7 +189,12 @@ def test_version_bare_command_and_run_help(capsys):
 
 # ------------------------------------------------------------------ subprocesses
 def _child(*args, **kw):
-    return subprocess.Popen([sys.executable, "-m", "contarm.cli", *map(str, args)], **kw)
+    # a child with Ctrl-C's default action, however the tests were started (a shell's background
+    # job inherits SIGINT ignored, and Python then leaves it ignored)
+    def _default_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    return subprocess.Popen([sys.executable, "-m", "contarm.cli", *map(str, args)], preexec_fn=_default_sigint, **kw)
 
 
 def _wait_until_running(p, settle: float = 1.5, timeout: float = 180.0) -> None:
