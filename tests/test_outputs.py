@@ -257,6 +257,42 @@ def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend, sig, line):
     assert {k: (out / k).read_text() for k in old} == old
 
 
+@pytest.mark.parametrize("how", ["unraisable", "swallowed"])
+def test_swallowed_interrupt_is_raised_again(monkeypatch, capsys, how):
+    """A Ctrl-C that some caller swallows (numba's compiler, when it lands in a callback from LLVM:
+    "Exception ignored", and the compile goes on for minutes) still ends the run, exit 130."""
+    import types
+
+    import contarm.cli as cli
+
+    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        pytest.skip("SIGINT is not Python's default here")
+    seen = {}
+
+    def _dispatch(args, parser):
+        if how == "unraisable":
+            ki = KeyboardInterrupt()
+            sys.unraisablehook(types.SimpleNamespace(exc_type=KeyboardInterrupt, exc_value=ki,
+                                                     exc_traceback=None, err_msg=None, object=None))  # fmt: skip
+        else:
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except BaseException:  # noqa: BLE001 - the swallowing caller
+                pass
+        seen["t0"] = time.monotonic()
+        while time.monotonic() - seen["t0"] < 20:  # the run goes on in Python code
+            sum(range(1000))
+        return 0
+
+    monkeypatch.setattr(cli, "_dispatch", _dispatch)
+    code = main(["schema"])
+    waited = time.monotonic() - seen["t0"]
+    err = capsys.readouterr().err
+    assert code == 130 and err == "contarm: interrupted\n"
+    assert waited < (1.0 if how == "unraisable" else 5.0), waited
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 def test_closed_pipe_ends_quietly():
     r, w = os.pipe()
     os.close(r)  # the reader has gone before a byte is written (`contarm schema | head -0`)

@@ -677,6 +677,7 @@ def main(argv=None) -> int:
     debug = bool(getattr(args, "debug", False))
     import signal
     import threading
+    import time
 
     from ._input import InputError
     from .io import OutputPathError
@@ -684,18 +685,42 @@ def main(argv=None) -> int:
 
     old_term = old_int = None
     interrupted = [False]
+    done = threading.Event()
+
+    poke = threading.Event()
+    watching = []
+
+    def _watch():
+        # raise the KeyboardInterrupt again in the main thread until main has reached its handler:
+        # a caller may swallow one (numba's compiler does, when it lands in a callback from LLVM,
+        # and then goes on for minutes on a cold cache, then the run itself)
+        import _thread
+
+        while not done.is_set():
+            if poke.wait(2.0):  # known to be swallowed: soon (not from inside the hook itself)
+                poke.clear()
+                time.sleep(0.05)
+            if not done.is_set():
+                _thread.interrupt_main()
+
+    def _note_interrupt():
+        interrupted[0] = True
+        if not watching:
+            watching.append(threading.Thread(target=_watch, name="contarm-interrupt", daemon=True))
+            watching[0].start()
 
     def _on_sigint(signum, frame):
-        interrupted[0] = True
+        _note_interrupt()
         raise KeyboardInterrupt
 
     old_hook = sys.unraisablehook
 
     def _unraisable(u):
-        # Ctrl-C inside a callback from C (numba's compiler calls back from LLVM) is printed as
-        # "Exception ignored ..." and the compile fails with some other error: remember it instead
+        # Ctrl-C inside a callback from C is printed as "Exception ignored ..." and the caller
+        # goes on: remember it, and have it raised again
         if isinstance(u.exc_value, KeyboardInterrupt):
-            interrupted[0] = True
+            _note_interrupt()
+            poke.set()
             return
         old_hook(u)
 
@@ -712,9 +737,11 @@ def main(argv=None) -> int:
                 warnings.simplefilter("ignore", RuntimeWarning)
             return _dispatch(args, parser)
     except KeyboardInterrupt:
+        done.set()
         sys.stderr.write("contarm: interrupted\n")
         return 130
     except _Terminated:  # SPEC's codes: a termination is an interruption too
+        done.set()
         sys.stderr.write("contarm: interrupted (terminated)\n")
         return 130
     except BrokenPipeError:
@@ -731,6 +758,7 @@ def main(argv=None) -> int:
         return _bad(f"cannot write{where}: {e.strerror or e}")
     except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
         if interrupted[0] or _interrupt_in_chain(e):
+            done.set()
             sys.stderr.write("contarm: interrupted\n")
             return 130
         if debug:
@@ -741,6 +769,7 @@ def main(argv=None) -> int:
         sys.stderr.write(f"contarm: internal error: {type(e).__name__}: {_one_line(e)[:300]}{hint}\n")
         return 3
     finally:
+        done.set()
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
             sys.unraisablehook = old_hook
