@@ -348,3 +348,52 @@ def test_critical_row_promotion_equal():
         plain = fc.solve_tasks(2, J_e, v_e, A, u, pk, weight, winv, 0.01)
         promoted += not np.allclose(got, plain, rtol=0, atol=1e-15)
     assert 5 <= promoted <= 35, promoted  # both branches were exercised
+
+
+_NRT_BALANCE = r"""
+import gc, sys
+import numpy as np
+from numba.core.runtime import rtsys
+from contarm.planning._planner import Planner
+from tests.test_twins import mesh_scene, random_scene
+
+scenes = [random_scene(s)[0] for s in range(12)] + [mesh_scene(s)[0] for s in range(3)]
+kinds = set()
+def run(sc):
+    fast = Planner(sc, backend="numba").fast
+    q, t, goal = sc.arm.start.copy(), 0.0, np.asarray(sc.targets[0], float)
+    for _ in range(15):
+        q = fast.step(q, t, goal)[0]
+        fast.clearance(q, t)
+        t += sc.controller["dt"]
+    fast.clearance_many(np.array([q, sc.arm.start]), t)
+for sc in scenes:  # compile (and load) first: what the compiler keeps is not a leak
+    run(sc)
+    kinds |= {type(o).__name__ for o in sc.obstacles}
+gc.collect()
+s0 = rtsys.get_allocation_stats()
+for sc in scenes:
+    run(sc)
+gc.collect()
+s1 = rtsys.get_allocation_stats()
+print(sorted(kinds), s1.alloc - s0.alloc, s1.free - s0.free, s1.mi_alloc - s0.mi_alloc, s1.mi_free - s0.mi_free)
+"""
+
+
+def test_compiled_kernels_free_what_they_allocate(tmp_path):
+    """The kernels compiled without reference counting (``contarm._fast._jit.nrt_free``) neither
+    leak nor free early: over steps and clearances of scenes with every obstacle kind, numba's
+    runtime frees exactly as many blocks as it allocates (its counters, NUMBA_NRT_STATS=1)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "NUMBA_NRT_STATS": "1", "PYTHONPATH": str(root)}
+    out = subprocess.run([sys.executable, "-c", _NRT_BALANCE], cwd=root, env=env, capture_output=True,
+                         text=True, timeout=900)  # fmt: skip
+    assert out.returncode == 0, out.stderr[-2000:]
+    kinds, alloc, free, mi_alloc, mi_free = out.stdout.strip().rsplit(" ", 4)
+    assert all(k in kinds for k in ("Points", "Sphere", "Tube", "Mesh")), kinds
+    assert int(alloc) > 1000 and int(alloc) == int(free) and int(mi_alloc) == int(mi_free), out.stdout

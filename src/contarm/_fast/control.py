@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ._jit import nrt_free
+
 from . import obstacles as ob_
 from .kinematics import base_frames, kinematics, point, positions
 from .qp import damper_least, qp_law
@@ -123,7 +125,7 @@ def _linspace(stop, num):
 COARSE = 8
 
 
-@njit(cache=True)
+@nrt_free
 def _eval_batch(A, W, t, P, La, aa, ba, s, k, X, D, N, f, fo):
     """``f[:k]`` the distance of the arm points ``X[:k]`` at ``s[:k]`` to the nearest obstacle,
     ``fo[:k]`` which obstacle (the lowest index among equally near ones)."""
@@ -137,7 +139,7 @@ def _eval_batch(A, W, t, P, La, aa, ba, s, k, X, D, N, f, fo):
                 fo[j] = ob
 
 
-@njit(cache=True)
+@nrt_free
 def _prune(W, t, ia, ib, fa, fb, xa, xb, isec, c0, c, Ls, kap, thr, cb, cbo):
     """Keep, of the candidate intervals ``c0:c`` (moved down to ``0:``), those whose lower bound
     is below ``thr``: the 1-Lipschitz bound was checked when they were made; here the obstacles'
@@ -157,7 +159,9 @@ def _prune(W, t, ia, ib, fa, fb, xa, xb, isec, c0, c, Ls, kap, thr, cb, cbo):
         h = Ls[i] * (ib[r] - ia[r])
         if kap[i] >= 0.0 and kap[i] * h <= math.pi and cb[j] - 0.125 * kap[i] * h * h >= thr:
             continue
-        ia[n], ib[n], fa[n], fb[n], xa[n], xb[n], isec[n] = ia[r], ib[r], fa[r], fb[r], xa[r], xb[r], i
+        ia[n], ib[n], fa[n], fb[n], isec[n] = ia[r], ib[r], fa[r], fb[r], i
+        for e in range(3):
+            xa[n, e], xb[n, e] = xa[r, e], xb[r, e]
         n += 1
     return n
 

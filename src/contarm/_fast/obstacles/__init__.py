@@ -46,6 +46,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from .._jit import nrt_free
+
 from . import mesh, points, sphere, tube
 
 #: (module, the contarm.world class it packs), in the order of the :class:`World` fields
@@ -74,7 +76,7 @@ def pack_world(obstacles, sensing_range: float) -> World:
     return World(kind=np.array(kind, dtype=np.int64), index=np.array(index, dtype=np.int64), **recs)
 
 
-@njit(cache=True)
+@nrt_free
 def distance(W, ob, x, t, d_out, n_out):
     """Distance ``d_out (m,)`` and away-direction ``n_out (m, 3)`` of points ``x (m, 3)`` to
     obstacle ``ob`` (scenario order)."""
@@ -89,7 +91,7 @@ def distance(W, ob, x, t, d_out, n_out):
         mesh.distance(W, i, x, t, d_out, n_out)
 
 
-@njit(cache=True)
+@nrt_free
 def velocity(W, ob, t, out):
     """Velocity ``(3,)`` of obstacle ``ob`` at time ``t``."""
     k, i = W.kind[ob], W.index[ob]
@@ -103,7 +105,7 @@ def velocity(W, ob, t, out):
         tube.velocity(W, i, t, out)
 
 
-@njit(cache=True)
+@nrt_free
 def read_bands(W, T, t, rng, psi, half, out):
     """Band readings of every obstacle: lowers ``out (nb, nsens)`` (start it at ``inf``)."""
     points.read_bands(W, T, t, rng, psi, half, out)
@@ -112,7 +114,7 @@ def read_bands(W, T, t, rng, psi, half, out):
     mesh.read_bands(W, T, t, rng, psi, half, out)
 
 
-@njit(cache=True)
+@nrt_free
 def chord_bounds(W, ob, XA, XB, t, out):
     """``out[j]``: a lower bound of obstacle ``ob``'s distance over the straight segment from
     ``XA[j]`` to ``XB[j]`` (-inf: none)."""

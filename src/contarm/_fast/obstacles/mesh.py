@@ -19,6 +19,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from .._jit import nrt_kept
+
 from ..mesh import PackedMesh, mesh_distance, mesh_distances, mesh_sector_distances, mesh_segment_bound
 
 KIND = 3
@@ -59,14 +61,14 @@ def view(W, i):
                       M.obb_c[l0:l1], M.obb_ax[l0:l1], M.obb_ext[l0:l1], M.nleaf[i], M.signed[i])  # fmt: skip
 
 
-@njit(cache=True)
+@nrt_kept
 def distance(W, i, x, t, d_out, n_out):
     """Signed (watertight) or unsigned distances ``d_out (m,)`` and away-directions ``n_out (m, 3)``
     of ``x (m, 3)`` to mesh ``i``: :meth:`contarm.world.Mesh.distance`."""
     mesh_distances(view(W, i), x, d_out, n_out)
 
 
-@njit(cache=True)
+@nrt_kept
 def read_bands(W, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by the exact readings of every mesh
     (:meth:`contarm.world.Mesh.sector_distances` with ``max_distance = rng``): the nearest point of
@@ -102,7 +104,7 @@ def velocity(W, i, t, out):
 CHORD_MAX = 0.003
 
 
-@njit(cache=True)
+@nrt_kept
 def chord_bounds(W, i, XA, XB, t, out):
     """``out[j]``: a lower bound of mesh ``i``'s distance over the straight segment from ``XA[j]``
     to ``XB[j]``: for segments up to :data:`CHORD_MAX` long, the exact smallest distance between

@@ -10,7 +10,9 @@ Record :class:`PointSets` (all sets of one world concatenated; set ``i`` is rows
   (into ``pts``) sorted by cell;
 * a static KD-tree per set, for the nearest point (distance, clearance, ideal sensing):
   ``kd_root (nset,)``, per node ``kd_lo, kd_hi (nnode, 3)`` bounding box, ``kd_left, kd_right``
-  children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``).
+  children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``);
+  ``kd_stack (KD_STACK,)`` the search's scratch stack (the search runs without reference counting,
+  :mod:`.._jit`, so it may not allocate one; a world is used by one thread at a time).
 """
 
 from __future__ import annotations
@@ -22,15 +24,19 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from .._jit import nrt_free
+
 KIND = 0
 NAME = "points"
 LEAF = 16
+#: the KD-tree search stack: a median-split tree holds at most depth + 1 entries (depth ~ log2(n / LEAF))
+KD_STACK = 128
 TWO_PI = 2.0 * math.pi
 
 PointSets = namedtuple(
     "PointSets",
     "pts off g_origin g_h g_dims g_cell_off g_start g_idx kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop "
-    "kd_perm",
+    "kd_perm kd_stack",
 )
 
 
@@ -114,7 +120,7 @@ def pack_sets(sets, sensing_range: float) -> PointSets:
         g_start=cat(starts), g_idx=cat(idxs), kd_root=root[:-1].copy() if ns else np.zeros(0, dtype=i64),
         kd_lo=np.ascontiguousarray(kd_lo, dtype=f64), kd_hi=np.ascontiguousarray(kd_hi, dtype=f64),
         kd_left=kd_left.astype(i64), kd_right=kd_right.astype(i64), kd_start=kd_start.astype(i64),
-        kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64),
+        kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64), kd_stack=np.zeros(KD_STACK, dtype=i64),
     )  # fmt: skip
 
 
@@ -141,13 +147,13 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
     return dd
 
 
-@njit(cache=True)
+@nrt_free
 def nearest(W, st, x0, x1, x2):
     """Nearest point of cloud ``st`` to ``x`` through its KD-tree: (distance, point index into
     ``W.points.pts``); equally near points go to the lowest index."""
     P = W.points
     pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
-    stack = np.empty(128, dtype=np.int64)
+    stack = P.kd_stack
     sp = 1
     stack[0] = P.kd_root[st]
     best, bi = np.inf, -1
@@ -176,7 +182,7 @@ def nearest(W, st, x0, x1, x2):
     return math.sqrt(best), bi
 
 
-@njit(cache=True)
+@nrt_free
 def distance(W, i, x, t, d_out, n_out):
     """Distances ``d_out (m,)`` and away-directions ``n_out (m, 3)`` of ``x (m, 3)`` to set ``i``."""
     P = W.points
@@ -191,7 +197,7 @@ def distance(W, i, x, t, d_out, n_out):
             n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
 
 
-@njit(cache=True)
+@nrt_free
 def see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
     """Point ``x`` as band ``b`` (frame ``T[b]``, centre ``p``) sees it: lowers ``out[b, j]`` of
     every sensor ``j`` whose field holds it, when within the range (``r2`` its square)."""
@@ -219,13 +225,13 @@ def see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
             out[b, j] = dist
 
 
-@njit(cache=True)
+@nrt_free
 def read_bands(W, T, t, rng, psi, half, out):
     """The band readings of the point clouds (:func:`read_sets`)."""
     read_sets(W.points, T, t, rng, psi, half, out)
 
 
-@njit(cache=True)
+@nrt_free
 def read_sets(P, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by every point of every set within ``rng`` of a
     band centre ``T[b, :3, 3]`` (through the grids)."""
@@ -250,12 +256,12 @@ def read_sets(P, T, t, rng, psi, half, out):
                             see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
 
 
-@njit(cache=True)
+@nrt_free
 def velocity(W, i, t, out):
     out[:] = 0.0
 
 
-@njit(cache=True)
+@nrt_free
 def chord_bounds(W, i, XA, XB, t, out):
     """No cheap bound over a segment for a point set: -inf."""
     out[:] = -np.inf

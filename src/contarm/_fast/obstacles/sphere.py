@@ -13,6 +13,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from .._jit import nrt_free
+
 KIND = 1
 NAME = "sphere"
 TWO_PI = 2.0 * math.pi
@@ -35,25 +37,32 @@ def pack(obstacles, sensing_range: float) -> Spheres:
     )
 
 
-@njit(cache=True)
-def center(W, i, t, out):
+@nrt_free
+def center3(W, i, t):
+    """Centre ``(x, y, z)`` of sphere ``i`` at time ``t`` (linear between its keyframes)."""
     S = W.sphere
     times, centers, nk = S.times, S.centers, S.nk[i]
     if nk == 1 or t <= times[i, 0]:
-        out[:] = centers[i, 0]
-        return
+        return centers[i, 0, 0], centers[i, 0, 1], centers[i, 0, 2]
     if t >= times[i, nk - 1]:
-        out[:] = centers[i, nk - 1]
-        return
+        return centers[i, nk - 1, 0], centers[i, nk - 1, 1], centers[i, nk - 1, 2]
     j = 0
     while times[i, j + 1] <= t:
         j += 1
-    for k in range(3):
-        slope = (centers[i, j + 1, k] - centers[i, j, k]) / (times[i, j + 1] - times[i, j])
-        out[k] = slope * (t - times[i, j]) + centers[i, j, k]
+    dt, u = times[i, j + 1] - times[i, j], t - times[i, j]
+    return (
+        (centers[i, j + 1, 0] - centers[i, j, 0]) / dt * u + centers[i, j, 0],
+        (centers[i, j + 1, 1] - centers[i, j, 1]) / dt * u + centers[i, j, 1],
+        (centers[i, j + 1, 2] - centers[i, j, 2]) / dt * u + centers[i, j, 2],
+    )
 
 
-@njit(cache=True)
+@nrt_free
+def center(W, i, t, out):
+    out[0], out[1], out[2] = center3(W, i, t)
+
+
+@nrt_free
 def velocity(W, i, t, out):
     S = W.sphere
     times, centers, nk = S.times, S.centers, S.nk[i]
@@ -67,15 +76,14 @@ def velocity(W, i, t, out):
         out[k] = (centers[i, j + 1, k] - centers[i, j, k]) / (times[i, j + 1] - times[i, j])
 
 
-@njit(cache=True)
+@nrt_free
 def distance(W, i, x, t, d_out, n_out):
     """Signed distances ``d_out (m,)`` (negative inside) and away-directions ``n_out (m, 3)``."""
     S = W.sphere
-    c = np.empty(3)
-    center(W, i, t, c)
+    c0, c1, c2 = center3(W, i, t)
     R = S.radius[i]
     for p in range(x.shape[0]):
-        v0, v1, v2 = x[p, 0] - c[0], x[p, 1] - c[1], x[p, 2] - c[2]
+        v0, v1, v2 = x[p, 0] - c0, x[p, 1] - c1, x[p, 2] - c2
         r = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
         d_out[p] = r - R
         if r > 0:
@@ -84,19 +92,18 @@ def distance(W, i, x, t, d_out, n_out):
             n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
 
 
-@njit(cache=True)
+@nrt_free
 def read_bands(W, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by the exact readings of every sphere
     (contarm.world.Sphere.sector_distances)."""
     S = W.sphere
     ns = psi.shape[0]
-    c = np.empty(3)
     for i in range(S.radius.shape[0]):
         R = S.radius[i]
-        center(W, i, t, c)
+        c0, c1, c2 = center3(W, i, t)
         for b in range(T.shape[0]):
             p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
-            g0, g1, g2 = c[0] - p0, c[1] - p1, c[2] - p2
+            g0, g1, g2 = c0 - p0, c1 - p1, c2 - p2
             cx = T[b, 0, 0] * g0 + T[b, 1, 0] * g1 + T[b, 2, 0] * g2
             cy = T[b, 0, 1] * g0 + T[b, 1, 1] * g1 + T[b, 2, 1] * g2
             cz = T[b, 0, 2] * g0 + T[b, 1, 2] * g1 + T[b, 2, 2] * g2
@@ -133,18 +140,17 @@ def read_bands(W, T, t, rng, psi, half, out):
                     out[b, j] = d
 
 
-@njit(cache=True)
+@nrt_free
 def chord_bounds(W, i, XA, XB, t, out):
     """``out[j]``: the smallest distance over the straight segment from ``XA[j]`` to ``XB[j]``:
     the distance from the centre to the segment less the radius (exact)."""
     S = W.sphere
-    c = np.empty(3)
-    center(W, i, t, c)
+    c0, c1, c2 = center3(W, i, t)
     R = S.radius[i]
     for j in range(XA.shape[0]):
         a0, a1, a2 = XA[j, 0], XA[j, 1], XA[j, 2]
         d0, d1, d2 = XB[j, 0] - a0, XB[j, 1] - a1, XB[j, 2] - a2
-        e0, e1, e2 = c[0] - a0, c[1] - a1, c[2] - a2
+        e0, e1, e2 = c0 - a0, c1 - a1, c2 - a2
         dd = d0 * d0 + d1 * d1 + d2 * d2
         w = 0.0 if dd == 0.0 else min(max((e0 * d0 + e1 * d1 + e2 * d2) / dd, 0.0), 1.0)
         f0, f1, f2 = e0 - w * d0, e1 - w * d1, e2 - w * d2

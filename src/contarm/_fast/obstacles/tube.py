@@ -23,6 +23,8 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from .._jit import nrt_free
+
 from . import points
 
 KIND = 2
@@ -67,7 +69,7 @@ def pack(obstacles, sensing_range: float) -> Tubes:
     )
 
 
-@njit(cache=True)
+@nrt_free
 def nearest_segment(W, i, x0, x1, x2, hint):
     """The segment of tube ``i`` nearest to ``x``: ``(squared distance, segment, raw projection
     parameter)``; the first of equally near ones.  Segment ``hint`` is tried first (points usually
@@ -98,7 +100,7 @@ def nearest_segment(W, i, x0, x1, x2, hint):
     return best, bk, braw
 
 
-@njit(cache=True)
+@nrt_free
 def distance(W, i, x, t, d_out, n_out):
     """Unsigned distances ``d_out (m,)`` of ``x (m, 3)`` to the wall of tube ``i`` (to the rim
     circle beyond an open end) and away-directions ``n_out (m, 3)``."""
@@ -155,13 +157,13 @@ def distance(W, i, x, t, d_out, n_out):
             n_out[p, 0], n_out[p, 1], n_out[p, 2] = a0, a1, a2
 
 
-@njit(cache=True)
+@nrt_free
 def read_bands(W, T, t, rng, psi, half, out):
     """The sensors see the wall rings (the paper's model), not the swept wall."""
     points.read_sets(W.tube.rings, T, t, rng, psi, half, out)
 
 
-@njit(cache=True)
+@nrt_free
 def velocity(W, i, t, out):
     out[:] = 0.0
 
@@ -176,7 +178,7 @@ def _seg_dist(W, k, x0, x1, x2):
     return math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
 
 
-@njit(cache=True)
+@nrt_free
 def chord_bounds(W, i, XA, XB, t, out):
     """``out[j]``: a lower bound of the distance to the wall of tube ``i`` over the straight
     segment from ``XA[j]`` to ``XB[j]``, or -inf.
@@ -221,7 +223,7 @@ def chord_bounds(W, i, XA, XB, t, out):
             out[j] = lb
 
 
-@njit(cache=True)
+@nrt_free
 def varying_distance(W, i, x, d_out, n_out):
     """:meth:`contarm.world.Tube.distance` for a tube of varying radius (the envelope ``g`` of the
     balls about the centerline, its class docstring): every segment group whose bounding sphere,
