@@ -15,9 +15,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ._jit import nrt_free
-
 from . import obstacles as ob_
+from ._jit import nrt_free
 from .kinematics import base_frames, kinematics, point, positions
 from .qp import damper_least, qp_law
 

@@ -77,7 +77,9 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> 
         qp_attractor_weight=float(c["qp_attractor_weight"]),
         qp_fn=_qp_address() if c["law"] == "qp" else 0,
         vmax=np.ascontiguousarray(vmax, dtype=np.float64),
-        promote=0 if c["law"] != "distance" else {"tip-first": 0, "promote": 1, "project": 2}[c.get("critical_rows", "promote")],
+        promote=0
+        if c["law"] != "distance"
+        else {"tip-first": 0, "promote": 1, "project": 2}[c.get("critical_rows", "promote")],
     )
 
 

@@ -44,10 +44,8 @@ from __future__ import annotations
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
 
 from .._jit import nrt_free
-
 from . import mesh, points, sphere, tube
 
 #: (module, the contarm.world class it packs), in the order of the :class:`World` fields

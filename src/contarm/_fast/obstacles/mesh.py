@@ -20,7 +20,6 @@ import numpy as np
 from numba import njit
 
 from .._jit import nrt_kept
-
 from ..mesh import PackedMesh, mesh_distance, mesh_distances, mesh_sector_distances, mesh_segment_bound
 
 KIND = 3

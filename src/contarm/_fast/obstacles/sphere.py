@@ -11,7 +11,6 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
 
 from .._jit import nrt_free
 

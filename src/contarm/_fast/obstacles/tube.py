@@ -24,7 +24,6 @@ import numpy as np
 from numba import njit
 
 from .._jit import nrt_free
-
 from . import points
 
 KIND = 2
