@@ -26,6 +26,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ._jit import nrt_free
+
 
 class PackedMesh(NamedTuple):
     """One mesh as plain arrays, the layout of :mod:`contarm.world._mesh` (a named tuple: the
@@ -42,6 +44,7 @@ class PackedMesh(NamedTuple):
     obb_ext: np.ndarray  # (nleaf, 3) half extents (-1: empty leaf)
     nleaf: int
     signed: bool
+    stack: np.ndarray  # (STACK,) int64: the BVH searches' scratch (they allocate nothing)
 
 
 def pack_mesh(mesh) -> PackedMesh:
@@ -49,14 +52,16 @@ def pack_mesh(mesh) -> PackedMesh:
     f = np.ascontiguousarray
     return PackedMesh(
         *(f(getattr(mesh, k), dtype=np.float64) for k in ("tri", "fn", "en", "vn", "lo", "hi", "obb_c", "obb_ax", "obb_ext")),
-        int(mesh.nleaf), bool(mesh.signed),
+        int(mesh.nleaf), bool(mesh.signed), np.zeros(STACK, dtype=np.int64),
     )  # fmt: skip
 
 
 LEAF = 8  # must equal contarm.world._mesh.LEAF
+#: a BVH search's stack: at most depth + 1 entries (the tree is balanced: depth ~ log2(nleaf))
+STACK = 128
 
 
-@njit(cache=True)
+@nrt_free
 def closest_on_triangle(tri, k, p0, p1, p2):
     """Closest point of triangle ``k`` to ``p`` and its feature (0 face, 1-3 vertex A/B/C, 4-6
     edge AB/BC/CA): Ericson, *Real-Time Collision Detection*, 5.1.5."""
@@ -97,7 +102,7 @@ def closest_on_triangle(tri, k, p0, p1, p2):
     return a0 + v * ab0 + w * ac0, a1 + v * ab1 + w * ac1, a2 + v * ab2 + w * ac2, 0
 
 
-@njit(cache=True)
+@nrt_free
 def _box_d2(lo, hi, nd, x0, x1, x2):
     dd = 0.0
     for k, xk in enumerate((x0, x1, x2)):
@@ -108,7 +113,7 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
     return dd
 
 
-@njit(cache=True)
+@nrt_free
 def _obb_d2(M, j, x0, x1, x2):
     """Squared distance from ``x`` to leaf ``j``'s oriented box (inf for an empty leaf)."""
     if M.obb_ext[j, 0] < 0:
@@ -122,13 +127,13 @@ def _obb_d2(M, j, x0, x1, x2):
     return dd
 
 
-@njit(cache=True)
+@nrt_free
 def mesh_nearest(M, x0, x1, x2):
     """Nearest surface point of ``x``: ``(q0, q1, q2, d2, triangle, feature)``."""
     tri, lo, hi, nleaf = M.tri, M.lo, M.hi, M.nleaf
     nt = tri.shape[0]
     first_leaf = nleaf - 1
-    stack = np.empty(128, dtype=np.int64)
+    stack = M.stack
     sp = 1
     stack[0] = 0
     best, bk, br = np.inf, -1, 0
@@ -160,7 +165,7 @@ def mesh_nearest(M, x0, x1, x2):
     return b0, b1, b2, best, bk, br
 
 
-@njit(cache=True)
+@nrt_free
 def mesh_distance(M, x0, x1, x2):
     """Signed (watertight) or unsigned distance of point ``x`` and the unit direction away."""
     fn, en, vn, signed = M.fn, M.en, M.vn, M.signed
@@ -182,7 +187,7 @@ def mesh_distance(M, x0, x1, x2):
     return 0.0, fn[k, 0], fn[k, 1], fn[k, 2]
 
 
-@njit(cache=True)
+@nrt_free
 def mesh_distances(M, x, d_out, n_out):
     """:func:`mesh_distance` of points ``x (m, 3)`` into ``d_out (m,)`` and ``n_out (m, 3)``."""
     for p in range(x.shape[0]):
@@ -190,12 +195,12 @@ def mesh_distances(M, x, d_out, n_out):
         d_out[p], n_out[p, 0], n_out[p, 1], n_out[p, 2] = d, n0, n1, n2
 
 
-@njit(cache=True)
+@nrt_free
 def _wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@nrt_free
 def _half_plane_cut(L, phi):
     """Distance from the origin to the part of triangle ``L (3, 3)`` (band frame) on the
     half-plane through the z-axis at azimuth ``phi``; ``inf`` where they do not meet."""
@@ -248,7 +253,7 @@ def _half_plane_cut(L, phi):
     return math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
 
 
-@njit(cache=True)
+@nrt_free
 def _triangle_sectors(L, psi, half, n_sub, max_distance, row):
     """Fold the wedge readings of one triangle ``L (3, 3)`` (band frame) into ``row (S,)``."""
     q0, q1, q2, _ = closest_on_triangle(L.reshape(1, 3, 3), 0, 0.0, 0.0, 0.0)
@@ -285,7 +290,7 @@ def _triangle_sectors(L, psi, half, n_sub, max_distance, row):
                 row[j] = r
 
 
-@njit(cache=True)
+@nrt_free
 def _disc_may_improve(X, Y, rad, dbox, row, ux, uy, ex, ey, ch):
     """Whether a box whose bounding sphere has its centre at ``(X, Y)`` in a band's frame (``z``
     aside) and radius ``rad`` can hold a point that improves a reading of that band: some sensor
@@ -390,7 +395,7 @@ def _clamp01(v):
     return min(max(v, 0.0), 1.0)
 
 
-@njit(cache=True)
+@nrt_free
 def _segment_segment(p0, p1, p2, d0, d1, d2, r0, r1, r2, e0, e1, e2):
     """Closest points of segments ``p + s d`` and ``r + u e`` (s, u in [0, 1]): ``(s, u)``
     (Ericson, *Real-Time Collision Detection*, 5.1.9)."""
@@ -417,7 +422,7 @@ def _segment_segment(p0, p1, p2, d0, d1, d2, r0, r1, r2, e0, e1, e2):
     return s, u
 
 
-@njit(cache=True)
+@nrt_free
 def segment_triangle(tri, k, a0, a1, a2, b0, b1, b2):
     """Distance between segment ``a -> b`` and triangle ``k``, and the point of the segment where
     it is attained: ``(d, x0, x1, x2)``.  Zero where the segment meets the triangle (Moller &
@@ -460,7 +465,7 @@ def segment_triangle(tri, k, a0, a1, a2, b0, b1, b2):
     return math.sqrt(best), x0, x1, x2
 
 
-@njit(cache=True)
+@nrt_free
 def mesh_segment_nearest(M, a0, a1, a2, b0, b1, b2):
     """Unsigned distance between segment ``a -> b`` and the surface: ``(d, x0, x1, x2, triangle)``
     with ``x`` the point of the segment where it is attained.  The BVH is walked nearest box (to
@@ -472,7 +477,7 @@ def mesh_segment_nearest(M, a0, a1, a2, b0, b1, b2):
     first_leaf = nleaf - 1
     m0, m1, m2 = 0.5 * (a0 + b0), 0.5 * (a1 + b1), 0.5 * (a2 + b2)
     half = 0.5 * math.sqrt((b0 - a0) ** 2 + (b1 - a1) ** 2 + (b2 - a2) ** 2)
-    stack = np.empty(128, dtype=np.int64)
+    stack = M.stack
     sp = 1
     stack[0] = 0
     best, bk = np.inf, -1
@@ -502,7 +507,7 @@ def mesh_segment_nearest(M, a0, a1, a2, b0, b1, b2):
     return best, x0, x1, x2, bk
 
 
-@njit(cache=True)
+@nrt_free
 def mesh_segment_bound(M, a0, a1, a2, b0, b1, b2):
     """A lower bound of :func:`mesh_distance` over the segment ``a -> b``: the exact smallest
     value for an open surface; for a watertight mesh the exact value when the segment lies

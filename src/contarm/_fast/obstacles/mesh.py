@@ -6,7 +6,7 @@ Record :class:`Meshes`: every mesh of the world concatenated, each array in the 
 mesh ``i`` owns triangles ``t_off[i]:t_off[i+1]`` of ``tri (nt, 3, 3), fn (nt, 3), en, vn
 (nt, 3, 3)``, nodes ``n_off[i]:n_off[i+1]`` of ``lo, hi (nn, 3)`` and leaves
 ``l_off[i]:l_off[i+1]`` of ``obb_c (nl, 3), obb_ax (nl, 3, 3), obb_ext (nl, 3)``; ``nleaf (n,)``,
-``signed (n,)`` (watertight: negative inside).  :func:`view` gives mesh ``i`` as the
+``signed (n,)`` (watertight: negative inside); ``stack`` the BVH searches' scratch.  :func:`view` gives mesh ``i`` as the
 :class:`~contarm._fast.mesh.PackedMesh` the kernels take (views, no copies).
 
 A mesh does not move (a scenario's ``transform`` is applied when it is loaded): its velocity is 0.
@@ -19,13 +19,13 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from .._jit import nrt_kept
-from ..mesh import PackedMesh, mesh_distance, mesh_distances, mesh_sector_distances, mesh_segment_bound
+from .._jit import nrt_free, nrt_kept
+from ..mesh import STACK, PackedMesh, mesh_distance, mesh_distances, mesh_sector_distances, mesh_segment_bound
 
 KIND = 3
 NAME = "mesh"
 
-Meshes = namedtuple("Meshes", "tri fn en vn lo hi obb_c obb_ax obb_ext t_off n_off l_off nleaf signed")
+Meshes = namedtuple("Meshes", "tri fn en vn lo hi obb_c obb_ax obb_ext t_off n_off l_off nleaf signed stack")
 
 
 def pack(obstacles, sensing_range: float) -> Meshes:
@@ -45,22 +45,23 @@ def pack(obstacles, sensing_range: float) -> Meshes:
     return Meshes(
         **arrays, t_off=offsets("tri"), n_off=offsets("lo"), l_off=offsets("obb_c"),
         nleaf=np.array([m.nleaf for m in obstacles], dtype=i64),
-        signed=np.array([m.signed for m in obstacles], dtype=np.bool_),
+        signed=np.array([m.signed for m in obstacles], dtype=np.bool_), stack=np.zeros(STACK, dtype=i64),
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def view(W, i):
-    """Mesh ``i`` of the world as a :class:`~contarm._fast.mesh.PackedMesh` (views)."""
+    """Mesh ``i`` of the world as a :class:`~contarm._fast.mesh.PackedMesh` (views; inlined, so
+    that the kernels taking it stay free of reference counting, :mod:`.._jit`)."""
     M = W.mesh
     t0, t1 = M.t_off[i], M.t_off[i + 1]
     n0, n1 = M.n_off[i], M.n_off[i + 1]
     l0, l1 = M.l_off[i], M.l_off[i + 1]
     return PackedMesh(M.tri[t0:t1], M.fn[t0:t1], M.en[t0:t1], M.vn[t0:t1], M.lo[n0:n1], M.hi[n0:n1],
-                      M.obb_c[l0:l1], M.obb_ax[l0:l1], M.obb_ext[l0:l1], M.nleaf[i], M.signed[i])  # fmt: skip
+                      M.obb_c[l0:l1], M.obb_ax[l0:l1], M.obb_ext[l0:l1], M.nleaf[i], M.signed[i], M.stack)  # fmt: skip
 
 
-@nrt_kept
+@nrt_free
 def distance(W, i, x, t, d_out, n_out):
     """Signed (watertight) or unsigned distances ``d_out (m,)`` and away-directions ``n_out (m, 3)``
     of ``x (m, 3)`` to mesh ``i``: :meth:`contarm.world.Mesh.distance`."""
@@ -103,7 +104,7 @@ def velocity(W, i, t, out):
 CHORD_MAX = 0.003
 
 
-@nrt_kept
+@nrt_free
 def chord_bounds(W, i, XA, XB, t, out):
     """``out[j]``: a lower bound of mesh ``i``'s distance over the straight segment from ``XA[j]``
     to ``XB[j]``: for segments up to :data:`CHORD_MAX` long, the exact smallest distance between
