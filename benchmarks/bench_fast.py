@@ -143,6 +143,33 @@ def pose(arm, rng):
     return q
 
 
+def whole_runs(r) -> list[str]:
+    """The whole-run table, measured first in the process (as a `contarm run` process plans one
+    scenario: the same plan measured after the 10^5-point rows ran 1.3-1.7x slower per step here,
+    the allocator's and caches' state after them)."""
+    lines = []
+    lines.append("| whole run (contarm.plan) | numpy | numba | per step, numba | numpy step / numba step |")
+    lines.append("|---|---|---|---|---|")
+    for name in contarm.BUILTIN:
+        sc = contarm.example(name)
+        res = contarm.plan(sc, backend="numba")
+        t_nb = stats(lambda sc=sc: contarm.plan(sc, backend="numba"), 1, max(r, 7))
+        t_np = stats(lambda sc=sc: contarm.plan(sc, backend="numpy"), 1, 3)
+        per = tuple(x / res.steps for x in t_nb)
+        pn = Planner(sc, "numpy")
+        qs = res.q[:: max(1, res.steps // 40)]
+        goal = np.asarray(sc.targets[0])
+        t_ctl = stats(lambda pn=pn, qs=qs, goal=goal: [pn.step(qq, 0.0, goal) for qq in qs], 1, r)
+        t_ctl = tuple(x / len(qs) for x in t_ctl)
+        lines.append(
+            f"| `{name}` ({res.steps} steps) | {ms(t_np)} | {ms(t_nb)} | {us(per)} | "
+            f"{t_ctl[1] / per[1]:.0f}× (numpy control step {us(t_ctl)}) |"
+        )
+    lines.append("")
+
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=7)
@@ -155,6 +182,7 @@ def main() -> None:
     print("Every cell: min / median / max over the timed loops.")
     print()
     rows = []
+    runs = whole_runs(r)
 
     tube = contarm.example("paper-tube")
     P = Planner(tube, "numba")
@@ -206,25 +234,7 @@ def main() -> None:
     print()
     print("(for the 10^5-point rows the two numba columns are: sensing in-kernel, whole step in-kernel)")
     print()
-
-    print("| whole run (contarm.plan) | numpy | numba | per step, numba | numpy step / numba step |")
-    print("|---|---|---|---|---|")
-    for name in contarm.BUILTIN:
-        sc = contarm.example(name)
-        res = contarm.plan(sc, backend="numba")
-        t_nb = stats(lambda sc=sc: contarm.plan(sc, backend="numba"), 1, max(r, 7))
-        t_np = stats(lambda sc=sc: contarm.plan(sc, backend="numpy"), 1, 3)
-        per = tuple(x / res.steps for x in t_nb)
-        pn = Planner(sc, "numpy")
-        qs = res.q[:: max(1, res.steps // 40)]
-        goal = np.asarray(sc.targets[0])
-        t_ctl = stats(lambda pn=pn, qs=qs, goal=goal: [pn.step(qq, 0.0, goal) for qq in qs], 1, r)
-        t_ctl = tuple(x / len(qs) for x in t_ctl)
-        print(
-            f"| `{name}` ({res.steps} steps) | {ms(t_np)} | {ms(t_nb)} | {us(per)} | "
-            f"{t_ctl[1] / per[1]:.0f}× (numpy control step {us(t_ctl)}) |"
-        )
-    print()
+    print("\n".join(runs))
 
     print("| obstacle points | numba step, bands (in-kernel) | numba step, ideal (in-kernel) |")
     print("|---|---|---|")

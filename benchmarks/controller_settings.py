@@ -39,7 +39,8 @@ FAMILIES = ("spheres", "cloud", "moving", "near", "traps", "tube")
 
 def work(args):
     family, seed, settings = args
-    from contarm.evaluation._bench import VARIANTS as BENCH, metrics
+    from contarm.evaluation._bench import VARIANTS as BENCH
+    from contarm.evaluation._bench import metrics
     from contarm.evaluation._families import generate
     from contarm.planning import plan
     from contarm.scenarios import Scenario

@@ -24,9 +24,13 @@ Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`, :mod:`.mesh`) d
   none (always a safe answer): the clearance prunes with it (a short arc of the arm lies within
   its sagitta of its chord).
 
-The kernels take the whole world and work on batches of points (one call per batch): taking a
-kind's record out of the world and passing it to a function costs about a microsecond in numba
-(it takes a reference to each of its arrays), reading it inside the function costs nothing.
+The kernels take the whole world and work on batches of points (one call per batch). They are
+compiled without reference counting (``nrt_free``, :mod:`.._jit`): a function that takes a record
+of arrays counts a reference to each of its arrays on the way in and out (~2 µs a call for the
+world's 66).  A kind kernel may therefore not allocate: scratch space lives in its record (the
+KD-tree's and the BVH's search stacks), and one that must allocate is ``nrt_kept`` (a mesh's band
+readings).  (The world stays a namedtuple: a structref would be one reference to count, but
+reading its fields needs reference counting.)
 
 Adding a kind (as :mod:`.mesh` was added), with no index shifts anywhere:
 
