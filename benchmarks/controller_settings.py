@@ -89,7 +89,7 @@ def main(argv) -> None:
 
         rows = []
         for f in argv[1:]:
-            with (gzip.open(f, "rt") if f.endswith(".gz") else open(f)) as fh:
+            with gzip.open(f, "rt") if f.endswith(".gz") else open(f) as fh:
                 rows += [json.loads(line) for line in fh]
         print(table(rows))
         return
