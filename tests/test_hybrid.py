@@ -249,7 +249,9 @@ def test_no_collision_free_pose_reaches_a_caged_target():
 
 @needs_ompl
 def test_no_path_found_within_the_time_limit(tmp_path):
-    d = wall_scene("global", time_limit=0.001)
+    # 1 µs: no machine finds the detour around the wall in it (1 ms was enough once the compiled
+    # clearance got faster: RRT-Connect found the path within it)
+    d = wall_scene("global", time_limit=1e-6)
     f = tmp_path / "t.yaml"
     f.write_text(contarm.scenarios.dump_yaml(d))
     r = subprocess.run(
@@ -257,7 +259,7 @@ def test_no_path_found_within_the_time_limit(tmp_path):
         capture_output=True, text=True, timeout=300,
     )  # fmt: skip
     assert r.returncode == 1, r.stderr
-    assert "no path to target 1 found within 0.001 s" in r.stdout
+    assert "no path to target 1 found within 1e-06 s" in r.stdout
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["global_plans"] == 1 and summary["success"] is False
     assert "leaked" not in r.stderr and "Info:" not in r.stderr and "Error:" not in r.stderr

@@ -265,8 +265,9 @@ def test_swallowed_interrupt_is_raised_again(monkeypatch, capsys, how):
 
     import contarm.cli as cli
 
-    if signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
-        pytest.skip("SIGINT is not Python's default here")
+    # Python's own Ctrl-C handler, which main() replaces (a shell's background job starts with
+    # SIGINT ignored, and Python then leaves it so)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
     seen = {}
 
     def _dispatch(args, parser):
@@ -285,12 +286,16 @@ def test_swallowed_interrupt_is_raised_again(monkeypatch, capsys, how):
         return 0
 
     monkeypatch.setattr(cli, "_dispatch", _dispatch)
-    code = main(["schema"])
-    waited = time.monotonic() - seen["t0"]
+    try:
+        code = main(["schema"])
+        waited = time.monotonic() - seen["t0"]
+        after = signal.getsignal(signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, before)
     err = capsys.readouterr().err
     assert code == 130 and err == "contarm: interrupted\n"
     assert waited < (1.0 if how == "unraisable" else 5.0), waited
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert after is signal.default_int_handler
 
 
 def test_closed_pipe_ends_quietly():
