@@ -144,9 +144,9 @@ def pose(arm, rng):
 
 
 def whole_runs(r) -> list[str]:
-    """The whole-run table, measured first in the process (as a `contarm run` process plans one
-    scenario: the same plan measured after the 10^5-point rows ran 1.3-1.7x slower per step here,
-    the allocator's and caches' state after them)."""
+    """The whole-run table, measured first in the process (before the 10^5-point clouds are built;
+    on this shared VM the same plan's time per step varies by up to 1.7x from minute to minute,
+    whatever ran before it in the process, so compare figures within one run)."""
     lines = []
     lines.append("| whole run (contarm.plan) | numpy | numba | per step, numba | numpy step / numba step |")
     lines.append("|---|---|---|---|---|")
