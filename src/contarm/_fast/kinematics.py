@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from ..kinematics._series import _DF_C, _DS_C, _F_C, _S_C, modal_coefficients
+from ._jit import nrt_free
 
 SQRT3 = math.sqrt(3.0)
 SWITCH = 0.5
@@ -64,7 +65,7 @@ def pack_arm(arm) -> PackedArm:
     )
 
 
-@njit(cache=True)
+@nrt_free
 def _horner(c, n, u):
     out = c[n - 1]
     for k in range(n - 2, -1, -1):
@@ -72,7 +73,7 @@ def _horner(c, n, u):
     return out
 
 
-@njit(cache=True)
+@nrt_free
 def _nterms(c):
     n = c.shape[0]
     while n > 1 and c[n - 1] == 0.0:
@@ -80,7 +81,7 @@ def _nterms(c):
     return n
 
 
-@njit(cache=True)
+@nrt_free
 def terms(u, model, coef):
     """S, F, dS/du, dF/du (see contarm.kinematics._series)."""
     if model == 1 or math.sqrt(u) < SWITCH:
@@ -120,7 +121,7 @@ def curve_parameters(q, L0, r):
     return La, aa, ba
 
 
-@njit(cache=True)
+@nrt_free
 def mm4(A, B, out):
     """out = A @ B for 4x4 (out must not alias A or B)."""
     for i in range(4):
@@ -128,7 +129,7 @@ def mm4(A, B, out):
             out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j] + A[i, 3] * B[3, j]
 
 
-@njit(cache=True)
+@nrt_free
 def section(L, a, b, xi, r, model, coef, T, dT, want):
     """Section transform at ``xi`` into ``T (4, 4)`` and, if ``want``, ``dT/dl_j`` into ``dT (3, 4, 4)``."""
     xi2 = xi * xi
@@ -213,7 +214,7 @@ def section(L, a, b, xi, r, model, coef, T, dT, want):
         dT[j, 3, 3] = 0.0
 
 
-@njit(cache=True)
+@nrt_free
 def _base_twist(Gc, w0, w1, w2, z):
     """The spatial derivative of a base rotation about axis ``w`` through ``(0, 0, z)``:
     ``[skew(w), -w x (0, 0, z)]`` into ``Gc (3, 4)``."""
@@ -224,7 +225,7 @@ def _base_twist(Gc, w0, w1, w2, z):
     Gc[1, 3] = w0 * z
 
 
-@njit(cache=True)
+@nrt_free
 def _inv4(T, rigid, out):
     if rigid:
         for i in range(3):
@@ -428,7 +429,7 @@ def point(arm, P, La, aa, ba, s):
     )
 
 
-@njit(cache=True)
+@nrt_free
 def point_tangent(arm, P, La, aa, ba, i, xi):
     """Point and derivative ``dx/ds`` on section ``i`` (0-based) at ``xi``, from
     :func:`base_frames`: ``(x, y, z, dx, dy, dz)``; ``|dx/ds|`` is the section's length."""
