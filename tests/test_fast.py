@@ -389,6 +389,7 @@ def test_compiled_kernels_free_what_they_allocate(tmp_path):
     import sys
     from pathlib import Path
 
+    pytest.importorskip("trimesh")  # the mesh scenes
     root = Path(__file__).resolve().parents[1]
     env = {**os.environ, "NUMBA_NRT_STATS": "1", "PYTHONPATH": str(root)}
     out = subprocess.run([sys.executable, "-c", _NRT_BALANCE], cwd=root, env=env, capture_output=True,
