@@ -351,25 +351,41 @@ def test_critical_row_promotion_equal():
 
 
 _NRT_BALANCE = r"""
-import gc, sys
+import copy, gc
 import numpy as np
 from numba.core.runtime import rtsys
+import contarm
 from contarm.planning._planner import Planner
+from contarm.world import Tube
 from tests.test_twins import mesh_scene, random_scene
 
 scenes = [random_scene(s)[0] for s in range(12)] + [mesh_scene(s)[0] for s in range(3)]
+varying = copy.copy(contarm.example("paper-tube"))  # a tube whose radius varies along it
+c = varying.obstacles[0].centerline
+varying.obstacles = [Tube(c, np.linspace(0.065, 0.055, len(c)))]
+scenes.append(varying)
 kinds = set()
 def run(sc):
     fast = Planner(sc, backend="numba").fast
     q, t, goal = sc.arm.start.copy(), 0.0, np.asarray(sc.targets[0], float)
-    for _ in range(15):
+    for _ in range(15):  # the step, the clearance (one and many)
         q = fast.step(q, t, goal)[0]
         fast.clearance(q, t)
         t += sc.controller["dt"]
     fast.clearance_many(np.array([q, sc.arm.start]), t)
+    short = copy.copy(sc)  # the compiled per-target loop (plan's run_inner), a few steps a target
+    short.controller = {**sc.controller, "max_steps_per_target": 10, "recovery": False}
+    short.planning = {**sc.planning, "mode": "reactive"}
+    Planner(short, backend="numba").run()
+    ctl = contarm.Controller.from_scenario(sc)  # a real arm's step, from readings or detections
+    src = contarm.SimulatedSensors.from_scenario(sc)
+    for k in range(3):
+        ctl.step(q, src.read(q, t + k * 0.02), goal, t + k * 0.02)
+    for m in (o for o in sc.obstacles if type(o).__name__ == "Mesh"):  # the kernels called from Python
+        m.distance(np.array([q[:3], goal]))
 for sc in scenes:  # compile (and load) first: what the compiler keeps is not a leak
     run(sc)
-    kinds |= {type(o).__name__ for o in sc.obstacles}
+    kinds |= {type(o).__name__ for o in sc.obstacles} | {sc.sensing["mode"]}
 gc.collect()
 s0 = rtsys.get_allocation_stats()
 for sc in scenes:
@@ -381,9 +397,11 @@ print(sorted(kinds), s1.alloc - s0.alloc, s1.free - s0.free, s1.mi_alloc - s0.mi
 
 
 def test_compiled_kernels_free_what_they_allocate(tmp_path):
-    """The kernels compiled without reference counting (``contarm._fast._jit.nrt_free``) neither
-    leak nor free early: over steps and clearances of scenes with every obstacle kind, numba's
-    runtime frees exactly as many blocks as it allocates (its counters, NUMBA_NRT_STATS=1)."""
+    """The kernels compiled without reference counting (``contarm._fast._jit.nrt_free``) do not
+    leak: over steps, clearances, the compiled per-target loop, ``Controller.step`` fed simulated
+    readings and the mesh kernels called from Python, on scenes with every obstacle kind (a
+    varying tube too) and both sensing modes, numba's runtime frees exactly as many blocks as it
+    allocates (its counters, NUMBA_NRT_STATS=1)."""
     import os
     import subprocess
     import sys
@@ -396,5 +414,5 @@ def test_compiled_kernels_free_what_they_allocate(tmp_path):
                          text=True, timeout=900)  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
     kinds, alloc, free, mi_alloc, mi_free = out.stdout.strip().rsplit(" ", 4)
-    assert all(k in kinds for k in ("Points", "Sphere", "Tube", "Mesh")), kinds
+    assert all(k in kinds for k in ("Points", "Sphere", "Tube", "Mesh", "bands", "ideal")), kinds
     assert int(alloc) > 1000 and int(alloc) == int(free) and int(mi_alloc) == int(mi_free), out.stdout

@@ -298,6 +298,31 @@ def test_swallowed_interrupt_is_raised_again(monkeypatch, capsys, how):
     assert after is signal.default_int_handler
 
 
+def test_interrupt_watchdog_ends_with_main(monkeypatch, capsys):
+    """A run that ends right after a swallowed Ctrl-C: the watchdog raises nothing after main has
+    returned (no KeyboardInterrupt in the caller), its thread is gone and the handlers restored."""
+    import threading
+    import types
+
+    import contarm.cli as cli
+
+    def _dispatch(args, parser):
+        sys.unraisablehook(types.SimpleNamespace(exc_type=KeyboardInterrupt, exc_value=KeyboardInterrupt(),
+                                                 exc_traceback=None, err_msg=None, object=None))  # fmt: skip
+        return 0  # the run ends before the watchdog's first re-raise (50 ms)
+
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        monkeypatch.setattr(cli, "_dispatch", _dispatch)
+        assert main(["schema"]) == 0
+        time.sleep(0.3)  # a late re-raise would land here
+        after = signal.getsignal(signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, before)
+    assert after is signal.default_int_handler
+    assert not any(t.name == "contarm-interrupt" for t in threading.enumerate())
+
+
 def test_closed_pipe_ends_quietly():
     r, w = os.pipe()
     os.close(r)  # the reader has gone before a byte is written (`contarm schema | head -0`)

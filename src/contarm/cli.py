@@ -685,10 +685,15 @@ def main(argv=None) -> int:
 
     old_term = old_int = None
     interrupted = [False]
-    done = threading.Event()
-
+    done = threading.Event()  # main is ending: no KeyboardInterrupt is raised any more
+    lock = threading.Lock()
     poke = threading.Event()
     watching = []
+
+    def _finish():
+        with lock:  # after this, the watchdog raises nothing more
+            done.set()
+        poke.set()
 
     def _watch():
         # raise the KeyboardInterrupt again in the main thread until main has reached its handler:
@@ -700,7 +705,9 @@ def main(argv=None) -> int:
             if poke.wait(2.0):  # known to be swallowed: soon (not from inside the hook itself)
                 poke.clear()
                 time.sleep(0.05)
-            if not done.is_set():
+            with lock:
+                if done.is_set():
+                    return
                 _thread.interrupt_main()
 
     def _note_interrupt():
@@ -710,6 +717,8 @@ def main(argv=None) -> int:
             watching[0].start()
 
     def _on_sigint(signum, frame):
+        if done.is_set():  # main is on its way out (an interrupt raised again just before)
+            return
         _note_interrupt()
         raise KeyboardInterrupt
 
@@ -737,19 +746,22 @@ def main(argv=None) -> int:
                 warnings.simplefilter("ignore", RuntimeWarning)
             return _dispatch(args, parser)
     except KeyboardInterrupt:
-        done.set()
+        _finish()
         sys.stderr.write("contarm: interrupted\n")
         return 130
     except _Terminated:  # SPEC's codes: a termination is an interruption too
-        done.set()
+        _finish()
         sys.stderr.write("contarm: interrupted (terminated)\n")
         return 130
     except BrokenPipeError:
+        _finish()
         _silence_stdout()
         return 0
     except (ScenarioError, InputError, OutputPathError) as e:
+        _finish()
         return _bad(str(e))
     except OSError as e:  # writing an output failed (disk full, permissions changed meanwhile)
+        _finish()
         if debug:
             import traceback
 
@@ -757,8 +769,8 @@ def main(argv=None) -> int:
         where = f" {e.filename}" if e.filename else ""
         return _bad(f"cannot write{where}: {e.strerror or e}")
     except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
+        _finish()
         if interrupted[0] or _interrupt_in_chain(e):
-            done.set()
             sys.stderr.write("contarm: interrupted\n")
             return 130
         if debug:
@@ -769,7 +781,9 @@ def main(argv=None) -> int:
         sys.stderr.write(f"contarm: internal error: {type(e).__name__}: {_one_line(e)[:300]}{hint}\n")
         return 3
     finally:
-        done.set()
+        _finish()
+        if watching:  # it raises nothing more; one raised just before was taken by _on_sigint
+            watching[0].join(timeout=5.0)
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
             sys.unraisablehook = old_hook

@@ -242,18 +242,20 @@ class OutputSet:
             self.committed = True
 
     def rollback(self) -> None:
-        """Remove every staged temporary and the folders made for them."""
-        for tmp, _, is_folder in self._staged:
-            with contextlib.suppress(OSError):
-                if is_folder:
-                    shutil.rmtree(tmp)
-                else:
-                    os.unlink(tmp)
-        self._staged.clear()
-        for d in reversed(self._made):
-            with contextlib.suppress(OSError):
-                d.rmdir()
-        self._made.clear()
+        """Remove every staged temporary and the folders made for them (a Ctrl-C meanwhile is held
+        until they are gone)."""
+        with deferred_interrupt():
+            for tmp, _, is_folder in self._staged:
+                with contextlib.suppress(OSError):
+                    if is_folder:
+                        shutil.rmtree(tmp)
+                    else:
+                        os.unlink(tmp)
+            self._staged.clear()
+            for d in reversed(self._made):
+                with contextlib.suppress(OSError):
+                    d.rmdir()
+            self._made.clear()
 
     def __enter__(self) -> OutputSet:
         return self

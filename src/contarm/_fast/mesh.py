@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ._jit import nrt_free
+from ._jit import nrt_free, nrt_kept
 
 
 class PackedMesh(NamedTuple):
@@ -313,7 +313,7 @@ def _disc_may_improve(X, Y, rad, dbox, row, ux, uy, ex, ey, ch):
     return False
 
 
-@njit(cache=True)
+@nrt_kept  # it allocates: explicit, whatever the caller
 def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
     """Exact band readings against the mesh (see the module docstring), folded into ``out``.
 

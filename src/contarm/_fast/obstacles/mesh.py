@@ -95,7 +95,7 @@ def read_bands(W, T, t, rng, psi, half, out):
                     out[b, :] = 0.0
 
 
-@njit(cache=True)
+@nrt_free
 def velocity(W, i, t, out):
     out[:] = 0.0
 
