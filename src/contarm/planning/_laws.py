@@ -73,6 +73,11 @@ def solve_levels(levels, winv: np.ndarray, lam: float, dof: int) -> np.ndarray:
     return qd
 
 
+def weighted_rows(A: np.ndarray, u: np.ndarray, pk: np.ndarray, weight: np.ndarray):
+    """The ``distance`` law's rows: ``D (k, dof) = w_k u_k^T A_k`` and ``b (k,) = w_k u_k . p_k``."""
+    return weight[:, None] * np.einsum("ki,kij->kj", u, A), weight * np.einsum("ki,ki->k", u, pk)
+
+
 def solve_tasks(
     law: str,
     J_e: np.ndarray,
@@ -102,8 +107,7 @@ def solve_tasks(
     """
     dof = J_e.shape[1]
     if law == "distance" and first is not None and (first & (weight > 0)).any():
-        D = weight[:, None] * np.einsum("ki,kij->kj", u, A)
-        b = weight * np.einsum("ki,ki->k", u, pk)
+        D, b = weighted_rows(A, u, pk, weight)
         top, rest = first & (weight > 0), ~first & (weight > 0)
         levels = [(D[top], b[top]), (J_e, v_e)] + ([(D[rest], b[rest])] if rest.any() else [])
         return solve_levels(levels, winv, lam, dof)
@@ -115,8 +119,7 @@ def solve_tasks(
     A, u, pk, weight = A[active], u[active], pk[active], weight[active]
     N = np.eye(dof) - Je_pinv @ J_e
     if law == "distance":
-        D = weight[:, None] * np.einsum("ki,kij->kj", u, A)
-        b = weight * np.einsum("ki,ki->k", u, pk)
+        D, b = weighted_rows(A, u, pk, weight)
         DN = D @ N
         return qd + N @ (pinv_w(DN, winv, lam) @ (b - D @ qd))
     if law == "paper":
