@@ -577,6 +577,15 @@ def _level(qd, N, M, b, winv, lam):
     return qd2, N2
 
 
+@nrt_free
+def _put_row(D, b, r, Ak, u, pk, weight, i):
+    """Row ``r`` of the distance law's system from task ``i``: ``D[r] = w_i u_i^T A_i``,
+    ``b[r] = w_i u_i . p_i`` (contarm.planning._laws.weighted_rows)."""
+    for j in range(D.shape[1]):
+        D[r, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
+    b[r] = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
+
+
 @njit(cache=True)
 def _solve_first(Je, ve, Ak, u, pk, weight, first, winv, lam):
     """The distance law with the rows ``first`` above the tip task (contarm.planning.solve_tasks)."""
@@ -595,16 +604,11 @@ def _solve_first(Je, ve, Ak, u, pk, weight, first, winv, lam):
     for i in range(k):
         if weight[i] <= 0:
             continue
-        bi = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
         if first[i]:
-            for j in range(dof):
-                Dt[it, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
-            bt[it] = bi
+            _put_row(Dt, bt, it, Ak, u, pk, weight, i)
             it += 1
         else:
-            for j in range(dof):
-                Dr[ir, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
-            br[ir] = bi
+            _put_row(Dr, br, ir, Ak, u, pk, weight, i)
             ir += 1
     qd, N = _level(np.zeros(dof), np.eye(dof), Dt, bt, winv, lam)
     qd, N = _level(qd, N, np.ascontiguousarray(Je), ve, winv, lam)
@@ -646,9 +650,7 @@ def solve_promoting(law, Je, ve, Ak, u, pk, weight, critical, project, winv, lam
         for i in range(k):
             if not late[i]:
                 continue
-            for j in range(dof):
-                D[r, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
-            b[r] = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
+            _put_row(D, b, r, Ak, u, pk, weight, i)
             r += 1
         return qd + pinv_w(D, winv, lam) @ (b - D @ qd)
     return _solve_first(Je, ve, Ak, u, pk, weight, late, winv, lam)
@@ -676,10 +678,7 @@ def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
         D = np.empty((na, dof))
         b = np.empty(na)
         for r in range(na):
-            i = idx[r]
-            for j in range(dof):
-                D[r, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
-            b[r] = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
+            _put_row(D, b, r, Ak, u, pk, weight, idx[r])
         DN = D @ N
         return qd + N @ (pinv_w(DN, winv, lam) @ (b - D @ qd))
     if law == 0:
