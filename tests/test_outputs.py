@@ -323,6 +323,25 @@ def test_interrupt_watchdog_ends_with_main(monkeypatch, capsys):
     assert not any(t.name == "contarm-interrupt" for t in threading.enumerate())
 
 
+def test_termination_inside_compiled_code_is_an_interruption(monkeypatch, capsys):
+    """SIGTERM whose exception numba turns into a SystemError ("returned a result with an
+    exception set") is still a termination: exit 130, its one line (was exit 3, internal error)."""
+    import contarm.cli as cli
+
+    def _dispatch(args, parser):
+        try:
+            signal.raise_signal(signal.SIGTERM)
+        except BaseException as e:  # noqa: BLE001 - as the compiled call reports it
+            raise SystemError("CPUDispatcher(...) returned a result with an exception set") from e
+        return 0
+
+    monkeypatch.setattr(cli, "_dispatch", _dispatch)
+    before = signal.getsignal(signal.SIGTERM)
+    assert main(["schema"]) == 130
+    assert capsys.readouterr().err == "contarm: interrupted (terminated)\n"
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
 def test_closed_pipe_ends_quietly():
     r, w = os.pipe()
     os.close(r)  # the reader has gone before a byte is written (`contarm schema | head -0`)

@@ -665,8 +665,8 @@ class _Terminated(BaseException):
     """SIGTERM, raised in the main thread so that staged outputs are removed on the way out."""
 
 
-def _on_sigterm(signum, frame):
-    raise _Terminated
+class _NeverRaised(Exception):
+    """Stands for the input-error classes until they are imported (inside main's try)."""
 
 
 def main(argv=None) -> int:
@@ -679,12 +679,11 @@ def main(argv=None) -> int:
     import threading
     import time
 
-    from ._input import InputError
-    from .io import OutputPathError
-    from .scenarios import ScenarioError
-
+    # bound before the handlers go in, so that a signal during the imports below (numpy, scipy:
+    # most of a second) is already an interruption; the real classes replace these in the try
+    ScenarioError = InputError = OutputPathError = _NeverRaised
     old_term = old_int = None
-    interrupted = [False]
+    interrupted, terminated = [False], [False]
     done = threading.Event()  # main is ending: no KeyboardInterrupt is raised any more
     lock = threading.Lock()
     poke = threading.Event()
@@ -722,6 +721,12 @@ def main(argv=None) -> int:
         _note_interrupt()
         raise KeyboardInterrupt
 
+    def _on_term(signum, frame):
+        if done.is_set():  # main is on its way out: its one line is written or being written
+            return
+        interrupted[0] = terminated[0] = True
+        raise _Terminated
+
     old_hook = sys.unraisablehook
 
     def _unraisable(u):
@@ -734,13 +739,17 @@ def main(argv=None) -> int:
         old_hook(u)
 
     if threading.current_thread() is threading.main_thread():
-        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
+        old_term = signal.signal(signal.SIGTERM, _on_term)
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             old_int = signal.signal(signal.SIGINT, _on_sigint)
         sys.unraisablehook = _unraisable
     import warnings
 
     try:
+        from ._input import InputError
+        from .io import OutputPathError
+        from .scenarios import ScenarioError
+
         with warnings.catch_warnings():
             if not debug:  # numerical warnings (an overflow in an extreme scene) would break the one-line contract
                 warnings.simplefilter("ignore", RuntimeWarning)
@@ -770,8 +779,8 @@ def main(argv=None) -> int:
         return _bad(f"cannot write{where}: {e.strerror or e}")
     except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
         _finish()
-        if interrupted[0] or _interrupt_in_chain(e):
-            sys.stderr.write("contarm: interrupted\n")
+        if interrupted[0] or _interrupt_in_chain(e):  # (raised inside compiled code: a SystemError)
+            sys.stderr.write("contarm: interrupted (terminated)\n" if terminated[0] else "contarm: interrupted\n")
             return 130
         if debug:
             import traceback
