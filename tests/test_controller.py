@@ -191,6 +191,8 @@ def test_compiled_controller_equals_numpy_twin():
                 np.testing.assert_array_equal(da["saturated"], db["saturated"])
             assert np.isclose(da["tip_residual"], db["tip_residual"], rtol=1e-8, atol=1e-9)  # qdot's rounding x J_e
             q = np.clip(q + qa * a.dt, sc.arm.lower, sc.arm.upper)
+        kernel = a._k_bands if mode == "bands" else a._k_ideal
+        assert kernel.fn is not None and kernel.fn is not kernel.disp  # the entry point was called
     want = {(m, w) for m in ("bands", "ideal") for w in ("paper", "chiaverini", "distance", "qp")}
     assert want <= seen, sorted(want - seen)
 
@@ -206,6 +208,17 @@ def test_compiled_bad_shape_and_out(tube):
     r = np.full((8, 8), np.inf)
     got = ctl.step(tube.arm.start, r, tube.targets[0], 0.0, out=out)
     assert got is out and np.all(np.isfinite(out))
+    # after the first call the kernel's entry point takes the arguments as they are: readings,
+    # q and target of other dtypes and layouts must be converted first, not misread
+    r = np.full((8, 8), np.inf)
+    r[2, 3], r[5, 0] = 0.02, 0.035
+    q = tube.arm.start + 0.01
+    ctl.reset()
+    want = ctl.step(q, r, tube.targets[0], 0.1).copy()
+    for rr, qq, gg in ((np.asfortranarray(r), q, tube.targets[0]), (r.astype(np.float32), list(q), list(tube.targets[0])),
+                       (np.hstack([r, r])[:, :8], q[None, :][0], np.asarray(tube.targets[0])[::1])):  # fmt: skip
+        ctl.reset()
+        np.testing.assert_allclose(ctl.step(qq, rr, gg, 0.1), want, rtol=1e-6 if rr.dtype == np.float32 else 0)
 
 
 def test_log_and_replay(tmp_path, tube):

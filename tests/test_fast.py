@@ -320,10 +320,10 @@ def test_chunked_compiled_loop_gives_the_same_trajectory():
 def test_critical_row_promotion_equal():
     """The compiled solve_promoting (and its three-level solve) against contarm.planning's, on
     random rows where promotion happens and where it does not."""
-    from contarm._fast import control as fc
+    from contarm._fast import laws as fl
     from contarm.planning._laws import PROMOTE_TOL, solve_promoting
 
-    assert fc.PROMOTE_TOL == PROMOTE_TOL
+    assert fl.PROMOTE_TOL == PROMOTE_TOL
     rng = np.random.default_rng(11)
     arm = contarm.Arm.paper()
     promoted = 0
@@ -340,14 +340,77 @@ def test_critical_row_promotion_equal():
         winv = np.where(rng.random(12) < 0.5, 0.0, 1.0 / rng.uniform(1, 70, 12))
         v_e = rng.normal(scale=0.05, size=3)
         want = solve_promoting("distance", J_e, v_e, A, u, pk, weight, crit, winv, 0.01)
-        got = fc.solve_promoting(2, J_e, v_e, A, u, pk, weight, crit, False, winv, 0.01)
+        got = fl.solve_promoting_new(2, J_e, v_e, A, u, pk, weight, crit, False, winv, 0.01)
         np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
         want_p = solve_promoting("distance", J_e, v_e, A, u, pk, weight, crit, winv, 0.01, project=True)
-        got_p = fc.solve_promoting(2, J_e, v_e, A, u, pk, weight, crit, True, winv, 0.01)
+        got_p = fl.solve_promoting_new(2, J_e, v_e, A, u, pk, weight, crit, True, winv, 0.01)
         np.testing.assert_allclose(got_p, want_p, rtol=1e-10, atol=1e-13)
-        plain = fc.solve_tasks(2, J_e, v_e, A, u, pk, weight, winv, 0.01)
+        plain = fl.solve_tasks_new(2, J_e, v_e, A, u, pk, weight, winv, 0.01)
         promoted += not np.allclose(got, plain, rtol=0, atol=1e-15)
     assert 5 <= promoted <= 35, promoted  # both branches were exercised
+
+
+def test_step_scratch_layout_fills_its_buffers_exactly():
+    """The control step's scratch (contarm._fast.scratch): the views carve() cuts end where
+    sizes() says the buffers end, for any dimensions (a view past the end would be cut short)."""
+    from contarm._fast.scratch import carved_ends, sizes
+
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        dims = (int(rng.integers(3, 40)), int(rng.integers(1, 8)), int(rng.integers(0, 12)), int(rng.integers(0, 12)),
+                int(rng.integers(0, 200)), int(rng.integers(0, 5)))  # fmt: skip
+        nf, ni, nb = sizes(*dims)
+        big = (np.zeros(nf + 100), np.zeros(ni + 100, dtype=np.int64), np.zeros(nb + 100, dtype=np.bool_))
+        assert carved_ends(*big, *dims) == (nf, ni, nb), dims
+
+
+def test_compiled_laws_and_saturation_equal_the_numpy_twin():
+    """The allocation-free compiled laws (contarm._fast.laws: paper, chiaverini, distance with
+    promotion and projection) and their joint-limit saturation against contarm.planning's, on
+    random poses, rows and bounds tight enough that several joints saturate."""
+    from contarm._fast import laws as fl
+    from contarm.planning._laws import saturate_limits, solve_promoting, solve_tasks
+
+    rng = np.random.default_rng(5)
+    arm = contarm.Arm.paper()
+    names = {0: "paper", 1: "chiaverini", 2: "distance"}
+    saturated = []
+    for trial in range(60):
+        q = rng.uniform(arm.lower, arm.upper)
+        k = int(rng.integers(0, 6))
+        J6 = arm.jacobian6(q, np.concatenate([[3.0], rng.uniform(0, 3, k)]))
+        J_e, A = np.ascontiguousarray(J6[0, :3]), np.ascontiguousarray(J6[1:, :3])
+        u = rng.normal(size=(k, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        pk = rng.uniform(0, 0.05, (k, 1)) * u
+        weight = rng.choice([0.0, 0.3, 1.0], k)
+        crit = rng.random(k) < 0.6
+        winv = 1.0 / rng.uniform(1, 70, arm.dof)
+        v_e = rng.normal(scale=0.05, size=3)
+        lam = float(rng.choice([1e-3, 0.01, 0.1]))
+        law = trial % 3
+        want = solve_tasks(names[law], J_e, v_e, A, u, pk, weight, winv, lam)
+        np.testing.assert_allclose(fl.solve_tasks_new(law, J_e, v_e, A, u, pk, weight, winv, lam), want,
+                                   rtol=1e-10, atol=1e-13)  # fmt: skip
+        scale = rng.uniform(0.2, 3.0) * np.abs(want).max()
+        lo, hi = -scale * rng.uniform(0.1, 1, arm.dof), scale * rng.uniform(0.1, 1, arm.dof)
+        project = bool(trial % 2)
+        fixed = np.zeros(arm.dof, dtype=bool)
+
+        def solve(v, w, shift, law=law, project=project):
+            if law == 2:
+                return solve_promoting("distance", J_e, v, A, u, pk - shift, weight, crit, w, lam, project)
+            return solve_tasks(names[law], J_e, v, A, u, pk - shift, weight, w, lam)
+
+        want_qd, want_n = saturate_limits(solve, J_e, v_e, A, winv, lo, hi, fixed)
+        W = fl.new_work(arm.dof, k)
+        qd = np.empty(arm.dof)
+        n = fl.saturate_limits(law, J_e, v_e, A, u, pk, weight, crit, project, winv, lam, lo, hi, W, qd)
+        assert n == want_n
+        np.testing.assert_array_equal(W.fixed, fixed)
+        np.testing.assert_allclose(qd, want_qd, rtol=1e-9, atol=1e-12)
+        saturated.append(n)
+    assert max(saturated) >= 4 and min(saturated) == 0, saturated  # both regimes exercised
 
 
 _NRT_BALANCE = r"""

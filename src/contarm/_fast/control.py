@@ -16,12 +16,11 @@ import numpy as np
 from numba import njit
 
 from . import obstacles as ob_
-from ._jit import nrt_free
-from .kinematics import base_frames, kinematics, point, positions
-from .qp import damper_least, qp_law
-
-#: contarm.planning._laws.PROMOTE_TOL (a test holds them equal)
-PROMOTE_TOL = 1e-9
+from ._jit import nrt_free, nrt_kept
+from .kinematics import base_frames, kinematics, kinematics_into, point, positions, positions_into
+from .laws import PROMOTE_TOL, saturate_limits  # noqa: F401 (PROMOTE_TOL: a test reads it here)
+from .qp import damper_least, qp_law_into
+from .scratch import carve, sizes
 
 TWO_PI = 2.0 * math.pi
 ACC = 5e-5  # contarm.world._clearance.ACCURACY
@@ -56,7 +55,8 @@ def _attr_dist(q, s, A, c):
 @njit(cache=True)
 def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip, npts=9, rounds=4, tol=0.0):
     """contarm.world.grid_refine (9 points, 4 rounds; branch and bound when ``lip > 0``) on the
-    distance to obstacle ``ob`` (or, when ``ob < 0``, to the attractor centre ``attr_c``)."""
+    distance to obstacle ``ob`` of the world ``W`` (or, when ``W`` is None, to the attractor
+    centre ``attr_c``)."""
     k = lo.shape[0]
     a, b = lo.copy(), hi.copy()
     best_x = np.zeros(k)
@@ -77,10 +77,10 @@ def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip, npts=9, rounds=4, tol=0.0)
             rr = live[r]
             for i in range(npts):
                 xs[r * npts + i] = a[rr] + (b[rr] - a[rr]) * w[i]
-        if ob >= 0:
-            f, _n = _dist_at(q, xs, A, W, ob, t)
-        else:
+        if W is None:  # (numba prunes the other branch when W is None)
             f = _attr_dist(q, xs, A, attr_c)
+        else:
+            f, _n = _dist_at(q, xs, A, W, ob, t)
         steps = np.empty(nl)
         for r in range(nl):
             rr = live[r]
@@ -297,21 +297,29 @@ def band_detections(T, t, W, S, ST):
 
 @njit(cache=True)
 def group_readings(T, t, r, S, ST):
+    """:func:`group_into` with fresh buffers: ``(s (k,), d (k,), u (k, 3), vel (k, 3), band (k,))``."""
+    nb, ns = T.shape[0], S.psi.shape[0]
+    maxk = nb * ns
+    s_o, d_o, u_o, v_o = np.empty(maxk), np.empty(maxk), np.empty((maxk, 3)), np.empty((maxk, 3))
+    b_o, members, new_n = np.empty(maxk, dtype=np.int64), np.empty(ns, dtype=np.int64), np.empty(nb, dtype=np.int64)
+    new_u, new_d, new_v = np.empty((nb, ns, 3)), np.empty((nb, ns)), np.empty((nb, ns))
+    k = group_into(T, t, r, S, ST, s_o, d_o, u_o, v_o, b_o, members, new_n, new_u, new_d, new_v)
+    return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), v_o[:k].copy(), b_o[:k].copy()
+
+
+@nrt_free
+def group_into(T, t, r, S, ST, s_o, d_o, u_o, vel, b_o, members, new_n, new_u, new_d, new_v):
     """contarm.sensing.BandSensing.detect: readings ``r (nb, nsens)`` (m; a sensor detects when
     its reading is ``<= S.rng`` (to rounding: ``RANGE_SLACK``): ``inf``, NaN or anything beyond the range is nothing) of the bands
     at frames ``T (nb, 4, 4)`` -> objects, directions, approach speeds; updates ``ST``.
 
-    Returns (s (k,), d (k,), u (k, 3), vel (k, 3), band (k,))."""
+    Writes the ``k`` detections ``s_o, d_o (k,), u_o, vel (k, 3), b_o (k,)`` (band) and returns
+    ``k``; ``members (ns,)``, ``new_n (nb,)``, ``new_u (nb, ns, 3)``, ``new_d, new_v (nb, ns)``
+    are scratch.  No allocation."""
     band_s, psi = S.band_s, S.psi
     nb, ns = T.shape[0], psi.shape[0]
     rng = S.rng * (1.0 + RANGE_SLACK)
-    maxk = nb * ns
-    s_o = np.empty(maxk)
-    d_o = np.empty(maxk)
-    u_o = np.empty((maxk, 3))
-    b_o = np.empty(maxk, dtype=np.int64)
     k = 0
-    members = np.empty(ns, dtype=np.int64)
     for b in range(nb):
         ndet = 0
         for j in range(ns):
@@ -372,15 +380,20 @@ def group_readings(T, t, r, S, ST):
             b_o[k] = b
             k += 1
             nm = 0
-    vel = np.zeros((k, 3))
+    for i in range(k):
+        for a_ in range(3):
+            vel[i, a_] = 0.0
     meta, prev_p, prev_n, prev_u, prev_d, prev_v = ST.meta, ST.prev_p, ST.prev_n, ST.prev_u, ST.prev_d, ST.prev_v
     if S.estimate_velocity:
         have_prev = meta[0] > 0 and t > meta[1]
         dt = t - meta[1]
-        new_n = np.zeros(nb, dtype=np.int64)
-        new_u = np.zeros((nb, ns, 3))
-        new_d = np.zeros((nb, ns))
-        new_v = np.zeros((nb, ns))
+        for b in range(nb):
+            new_n[b] = 0
+            for j in range(ns):
+                new_d[b, j] = 0.0
+                new_v[b, j] = 0.0
+                for a_ in range(3):
+                    new_u[b, j, a_] = 0.0
         for i in range(k):
             b = b_o[i]
             speed = 0.0
@@ -397,7 +410,8 @@ def group_readings(T, t, r, S, ST):
                     raw = mv / dt - (d_o[i] - prev_d[b, jb]) / dt
                     speed = min(max(0.5 * prev_v[b, jb] + 0.5 * raw, 0.0), 1.0)
             c = new_n[b]
-            new_u[b, c] = u_o[i]
+            for a_ in range(3):
+                new_u[b, c, a_] = u_o[i, a_]
             new_d[b, c] = d_o[i]
             new_v[b, c] = speed
             new_n[b] = c + 1
@@ -408,11 +422,14 @@ def group_readings(T, t, r, S, ST):
         for b in range(nb):
             for a_ in range(3):
                 prev_p[b, a_] = T[b, a_, 3]
-        prev_n[:] = new_n
-        prev_u[:] = new_u
-        prev_d[:] = new_d
-        prev_v[:] = new_v
-    return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), vel, b_o[:k].copy()
+        for b in range(nb):
+            prev_n[b] = new_n[b]
+            for j in range(ns):
+                prev_d[b, j] = new_d[b, j]
+                prev_v[b, j] = new_v[b, j]
+                for a_ in range(3):
+                    prev_u[b, j, a_] = new_u[b, j, a_]
+    return k
 
 
 @njit(cache=True)
@@ -521,225 +538,6 @@ def alpha_o(d, rc, k2):
 
 
 @njit(cache=True)
-def pinv_w(Am, winv, lam):
-    rows, dof = Am.shape
-    AW = np.empty((rows, dof))
-    for i in range(rows):
-        for j in range(dof):
-            AW[i, j] = Am[i, j] * winv[j]
-    M = AW @ Am.T
-    for i in range(rows):
-        M[i, i] += lam * lam
-    return _solve(M, AW).T.copy()
-
-
-@njit(cache=True)
-def _solve(M, B):
-    """``M^-1 B`` by Gaussian elimination with partial pivoting (``M (n, n)`` is overwritten):
-    what np.linalg.solve computes, without numba's LAPACK bindings and their compile time."""
-    n, k = M.shape[0], B.shape[1]
-    X = B.copy()
-    for c in range(n):
-        p = c
-        big = abs(M[c, c])
-        for r in range(c + 1, n):
-            if abs(M[r, c]) > big:
-                p, big = r, abs(M[r, c])
-        if p != c:
-            for j in range(n):
-                M[c, j], M[p, j] = M[p, j], M[c, j]
-            for j in range(k):
-                X[c, j], X[p, j] = X[p, j], X[c, j]
-        piv = M[c, c]
-        for r in range(c + 1, n):
-            f = M[r, c] / piv
-            if f != 0.0:
-                for j in range(c + 1, n):
-                    M[r, j] -= f * M[c, j]
-                for j in range(k):
-                    X[r, j] -= f * X[c, j]
-    for c in range(n - 1, -1, -1):
-        for j in range(k):
-            acc = X[c, j]
-            for r in range(c + 1, n):
-                acc -= M[c, r] * X[r, j]
-            X[c, j] = acc / M[c, c]
-    return X
-
-
-@njit(cache=True)
-def _level(qd, N, M, b, winv, lam):
-    """One level of contarm.planning.solve_levels: ``(qdot, N)`` after the rows ``M qdot = b``."""
-    MN = M @ N
-    P = pinv_w(MN, winv, lam)
-    qd2 = qd + N @ (P @ (b - M @ qd))
-    N2 = N - N @ (P @ MN)
-    return qd2, N2
-
-
-@nrt_free
-def _put_row(D, b, r, Ak, u, pk, weight, i):
-    """Row ``r`` of the distance law's system from task ``i``: ``D[r] = w_i u_i^T A_i``,
-    ``b[r] = w_i u_i . p_i`` (contarm.planning._laws.weighted_rows)."""
-    for j in range(D.shape[1]):
-        D[r, j] = weight[i] * (u[i, 0] * Ak[i, 0, j] + u[i, 1] * Ak[i, 1, j] + u[i, 2] * Ak[i, 2, j])
-    b[r] = weight[i] * (u[i, 0] * pk[i, 0] + u[i, 1] * pk[i, 1] + u[i, 2] * pk[i, 2])
-
-
-@njit(cache=True)
-def _solve_first(Je, ve, Ak, u, pk, weight, first, winv, lam):
-    """The distance law with the rows ``first`` above the tip task (contarm.planning.solve_tasks)."""
-    dof = Je.shape[1]
-    k = weight.shape[0]
-    ntop, nrest = 0, 0
-    for i in range(k):
-        if weight[i] > 0:
-            if first[i]:
-                ntop += 1
-            else:
-                nrest += 1
-    Dt, bt = np.empty((ntop, dof)), np.empty(ntop)
-    Dr, br = np.empty((nrest, dof)), np.empty(nrest)
-    it, ir = 0, 0
-    for i in range(k):
-        if weight[i] <= 0:
-            continue
-        if first[i]:
-            _put_row(Dt, bt, it, Ak, u, pk, weight, i)
-            it += 1
-        else:
-            _put_row(Dr, br, ir, Ak, u, pk, weight, i)
-            ir += 1
-    qd, N = _level(np.zeros(dof), np.eye(dof), Dt, bt, winv, lam)
-    qd, N = _level(qd, N, np.ascontiguousarray(Je), ve, winv, lam)
-    if nrest > 0:
-        qd, N = _level(qd, N, Dr, br, winv, lam)
-    return qd
-
-
-@njit(cache=True)
-def solve_promoting(law, Je, ve, Ak, u, pk, weight, critical, project, winv, lam):
-    """contarm.planning.solve_promoting: the law, then (distance law) again with the critical
-    rows the first solution leaves approaching faster than they ask above the tip task."""
-    qd = solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam)
-    if law != 2:
-        return qd
-    k = weight.shape[0]
-    late = np.zeros(k, dtype=np.bool_)
-    nl = 0
-    for i in range(k):
-        if not critical[i] or weight[i] <= 0:
-            continue
-        rate, want = 0.0, 0.0
-        for a_ in range(3):
-            acc = 0.0
-            for j in range(qd.shape[0]):
-                acc += Ak[i, a_, j] * qd[j]
-            rate += u[i, a_] * acc
-            want += u[i, a_] * pk[i, a_]
-        if rate < want - PROMOTE_TOL:
-            late[i] = True
-            nl += 1
-    if nl == 0:
-        return qd
-    if project:  # the least W-norm change of qd that meets the late rows
-        dof = qd.shape[0]
-        D = np.empty((nl, dof))
-        b = np.empty(nl)
-        r = 0
-        for i in range(k):
-            if not late[i]:
-                continue
-            _put_row(D, b, r, Ak, u, pk, weight, i)
-            r += 1
-        return qd + pinv_w(D, winv, lam) @ (b - D @ qd)
-    return _solve_first(Je, ve, Ak, u, pk, weight, late, winv, lam)
-
-
-@njit(cache=True)
-def solve_tasks(law, Je, ve, Ak, u, pk, weight, winv, lam):
-    dof = Je.shape[1]
-    Jp = pinv_w(Je, winv, lam)
-    qd = Jp @ ve
-    na = 0
-    for i in range(weight.shape[0]):
-        if weight[i] > 0:
-            na += 1
-    if na == 0:
-        return qd
-    idx = np.empty(na, dtype=np.int64)
-    c = 0
-    for i in range(weight.shape[0]):
-        if weight[i] > 0:
-            idx[c] = i
-            c += 1
-    N = np.eye(dof) - Jp @ Je
-    if law == 2:
-        D = np.empty((na, dof))
-        b = np.empty(na)
-        for r in range(na):
-            _put_row(D, b, r, Ak, u, pk, weight, idx[r])
-        DN = D @ N
-        return qd + N @ (pinv_w(DN, winv, lam) @ (b - D @ qd))
-    if law == 0:
-        out = qd.copy()
-        for r in range(na):
-            i = idx[r]
-            Ai = np.ascontiguousarray(Ak[i])
-            AN = Ai @ N
-            out += weight[i] * (pinv_w(AN, winv, lam) @ (pk[i] - Ai @ qd))
-        return out
-    acc = np.zeros(dof)
-    for r in range(na):
-        i = idx[r]
-        Ai = np.ascontiguousarray(Ak[i])
-        acc += weight[i] * (pinv_w(Ai, winv, lam) @ pk[i])
-    return qd + N @ acc
-
-
-@njit(cache=True)
-def saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, project, winv, lam, lo, hi):
-    """contarm.planning.saturate_limits around solve_tasks; returns (qdot, n_saturated, saturated (dof,) bool)."""
-    dof = winv.shape[0]
-    fixed = np.zeros(dof, dtype=np.bool_)
-    qd_fix = np.zeros(dof)
-    w = winv.copy()
-    k = Ak.shape[0]
-    qd = np.zeros(dof)
-    for _ in range(dof):
-        shift_e = Je @ qd_fix
-        shift = np.zeros((k, 3))
-        for i in range(k):
-            for a_ in range(3):
-                acc = 0.0
-                for j in range(dof):
-                    acc += Ak[i, a_, j] * qd_fix[j]
-                shift[i, a_] = acc
-        qd = solve_promoting(law, Je, ve - shift_e, Ak, u, pk - shift, weight, critical, project, w, lam) + qd_fix
-        over = np.zeros(dof)
-        omax = 0.0
-        for j in range(dof):
-            if not fixed[j]:
-                over[j] = max(qd[j] - hi[j], 0.0) + max(lo[j] - qd[j], 0.0)
-                if over[j] > omax:
-                    omax = over[j]
-        if omax <= 1e-15:
-            break
-        jmax = 0
-        while over[jmax] < omax - 1e-12 * max(1.0, omax):
-            jmax += 1
-        fixed[jmax] = True
-        qd_fix[jmax] = min(max(qd[jmax], lo[jmax]), hi[jmax])
-        w[jmax] = 0.0
-    nsat = 0
-    for j in range(dof):
-        qd[j] = min(max(qd[j], lo[j]), hi[j])
-        if fixed[j]:
-            nsat += 1
-    return qd, nsat, fixed
-
-
-@njit(cache=True)
 def sense(q, t, A, W, S, ST):
     """The simulated sensors of the world ``W`` read at pose ``q``, time ``t`` and turned into
     detections ``(s, d, u, vel, source)`` (bands: :func:`band_detections`, ``source`` the band;
@@ -785,71 +583,133 @@ def control(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST):
     ``weight`` is each detection's alpha_n (eq. 8; a detection at the tip acts through the tip's
     velocity damper instead, and its entry is its alpha_n too); ``tip_residual`` is
     ``|J_e qdot - v_e|`` (m/s), ``v_e`` the tip velocity asked for after the tip damper.
-    ``W`` is read by the secant rows only (ideal sensing, ``S.second_order``; a standalone
-    controller has them off) and passed through otherwise; ``S.rng`` is r_0; ``ST`` holds the
-    qp law's warm start (:mod:`.qp`)."""
-    law, rc = C.law, C.rc
+    ``W`` is read by the secant rows only (ideal sensing, ``S.second_order``); ``S.rng`` is r_0;
+    ``ST`` holds the qp law's warm start (:mod:`.qp`).  The work is :func:`control_into`'s, in
+    three buffers made here (:mod:`.scratch`)."""
+    dof, k = q.shape[0], ds_.shape[0]
+    na = AT.centers.shape[0]
+    nf, ni, nbo = sizes(dof, A.n, 0, 0, k, na)
+    fb, ib, bb = np.empty(nf), np.empty(ni, dtype=np.int64), np.zeros(nbo, dtype=np.bool_)
+    qd, w, fixed = np.empty(dof), np.empty(k), np.empty(dof, dtype=np.bool_)
+    n_active, nsat, res = control_into(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST, fb, ib, bb, 0, 0,
+                                       k, qd, w, fixed, True)  # fmt: skip
+    return qd, n_active, nsat, w, fixed, res
+
+
+@nrt_free
+def control_into(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST, fb, ib, bb, nb, ns, cap, qd_out, w_out,
+                 fixed_out, secant):  # fmt: skip
+    """:func:`control` in the buffers ``fb, ib, bb`` (:func:`.scratch.sizes` of ``(dof, A.n, nb,
+    ns, cap, attractors)``, ``cap >= k``): writes ``qd_out (dof,)``, ``w_out (k,)``, ``fixed_out
+    (dof,)``; returns ``(n_active, n_saturated, tip_residual)``.  No allocation (but the qp law's
+    and the attractors').  ``secant``: the secant pass may run (it reads ``W``; ``W`` None: no
+    world, no secant pass)."""
+    dof = q.shape[0]
+    SW = carve(fb, ib, bb, dof, A.n, nb, ns, cap, AT.centers.shape[0])[0]
+    n_active, nsat, ko, kt, nat = _first_pass(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, SW)
+    if W is not None:  # (numba prunes this when W is None: a standalone controller has no world)
+        if secant and S.mode == 1 and S.second_order and (C.law == 2 or C.law == 3) and ko + kt > 0:
+            nsat = _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat)
+    for j in range(dof):
+        qd_out[j] = SW.qd[j]
+        fixed_out[j] = SW.L.fixed[j]
+    for i in range(ds_.shape[0]):
+        w_out[i] = SW.wdet[i]
+    return n_active, nsat, _residual(SW.Je, SW.qd, SW.ve_d)
+
+
+@nrt_free
+def _residual(Je, qd, ve_d):
+    """``|J_e qdot - v_e|``."""
+    res = 0.0
+    for a_ in range(3):
+        acc = -ve_d[a_]
+        for j in range(qd.shape[0]):
+            acc += Je[a_, j] * qd[j]
+        res += acc * acc
+    return math.sqrt(res)
+
+
+@nrt_kept
+def _attractor_tasks(q, t, A, AT, att_s, att_u, att_sp):
+    """The attractor tasks of pose ``q`` into ``att_s (na,)``, ``att_u (na, 3)`` (toward),
+    ``att_sp (na,)``; returns how many (those not yet reached)."""
+    n = A.n
+    centers, arad, again, amax = AT.centers, AT.radius, AT.gain, AT.max_speed
+    na = centers.shape[0]
+    nat = 0
+    if na == 0:
+        return 0
+    sa_ = _linspace(float(n), 16 * n + 1)
+    ds1 = sa_[1]
+    for j in range(na):
+        c = centers[j]
+        f = _attr_dist(q, sa_, A, c)
+        i = 0
+        for ii in range(1, f.shape[0]):
+            if f[ii] - arad[j] < f[i] - arad[j]:
+                i = ii
+        lo = np.array([max(0.0, sa_[i] - ds1)])
+        hi = np.array([min(float(n), sa_[i] + ds1)])
+        xb, vb = _grid_refine(q, A, None, -1, t, lo, hi, c, -1.0)
+        d = vb[0] - arad[j]
+        if d <= 0:
+            continue
+        pt = _positions(q, xb, A)[0]
+        gx, gy, gz = c[0] - pt[0], c[1] - pt[1], c[2] - pt[2]
+        gn = max(math.sqrt(gx * gx + gy * gy + gz * gz), 1e-12)
+        att_s[nat] = xb[0]
+        att_u[nat, 0], att_u[nat, 1], att_u[nat, 2] = gx / gn, gy / gn, gz / gn
+        att_sp[nat] = min(again[j] * d, amax[j])
+        nat += 1
+    return nat
+
+
+@nrt_free
+def _first_pass(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, SW):
+    """:func:`control` up to its secant rows, in ``SW`` (:data:`.scratch.StepWork`): the tasks
+    and their first solution (``SW.qd``, ``SW.L.fixed``, ``SW.ve_d``, ``SW.wdet``).  Returns
+    ``(n_active, n_saturated, ko, kt, nat)``: body and tip detections, attractor tasks."""
+    rc = C.rc
     eta, vmax, dt = C.tip_gain, C.max_tip_speed, C.dt
     n = A.n
     dof = q.shape[0]
     r0 = S.rng
-    # attractor tasks
-    centers, arad, again, amax = AT.centers, AT.radius, AT.gain, AT.max_speed
-    na = centers.shape[0]
-    att_s = np.empty(na)
-    att_u = np.empty((na, 3))
-    att_sp = np.empty(na)
-    nat = 0
-    if na > 0:
-        sa_ = _linspace(float(n), 16 * n + 1)
-        ds1 = sa_[1]
-        for j in range(na):
-            c = centers[j]
-            f = _attr_dist(q, sa_, A, c)
-            i = 0
-            for ii in range(1, f.shape[0]):
-                if f[ii] - arad[j] < f[i] - arad[j]:
-                    i = ii
-            lo = np.array([max(0.0, sa_[i] - ds1)])
-            hi = np.array([min(float(n), sa_[i] + ds1)])
-            xb, vb = _grid_refine(q, A, W, -1, t, lo, hi, c, -1.0)
-            d = vb[0] - arad[j]
-            if d <= 0:
-                continue
-            pt = _positions(q, xb, A)[0]
-            gx, gy, gz = c[0] - pt[0], c[1] - pt[1], c[2] - pt[2]
-            gn = max(math.sqrt(gx * gx + gy * gy + gz * gz), 1e-12)
-            att_s[nat] = xb[0]
-            att_u[nat, 0], att_u[nat, 1], att_u[nat, 2] = gx / gn, gy / gn, gz / gn  # toward
-            att_sp[nat] = min(again[j] * d, amax[j])
-            nat += 1
+    nat = _attractor_tasks(q, t, A, AT, SW.att_s, SW.att_u, SW.att_sp)
     # split off detections at the tip
-    kt = 0
-    for i in range(ds_.shape[0]):
-        if ds_[i] >= n - 1e-9:
-            kt += 1
-    ko = ds_.shape[0] - kt
-    body_s, body_d, body_u, body_v = np.empty(ko), np.empty(ko), np.empty((ko, 3)), np.empty((ko, 3))
-    tip_d, tip_u, tip_v = np.empty(kt), np.empty((kt, 3)), np.empty((kt, 3))
-    body_o, tip_o = np.empty(ko, dtype=np.int64), np.empty(kt, dtype=np.int64)
-    cb = ct = 0
-    for i in range(ds_.shape[0]):
+    k = ds_.shape[0]
+    body_s, body_d, body_u, body_v, body_o = SW.body_s, SW.body_d, SW.body_u, SW.body_v, SW.body_o
+    tip_d, tip_u, tip_v, tip_o = SW.tip_d, SW.tip_u, SW.tip_v, SW.tip_o
+    ko = kt = 0
+    for i in range(k):
         if ds_[i] < n - 1e-9:
-            body_s[cb], body_d[cb], body_u[cb], body_v[cb], body_o[cb] = ds_[i], dd_[i], du_[i], dv_[i], src_[i]
-            cb += 1
+            body_s[ko], body_d[ko], body_o[ko] = ds_[i], dd_[i], src_[i]
+            for a_ in range(3):
+                body_u[ko, a_], body_v[ko, a_] = du_[i, a_], dv_[i, a_]
+            ko += 1
         else:
-            tip_d[ct], tip_u[ct], tip_v[ct], tip_o[ct] = dd_[i], du_[i], dv_[i], src_[i]
-            ct += 1
-    s_tasks = np.empty(1 + ko + nat)
+            tip_d[kt], tip_o[kt] = dd_[i], src_[i]
+            for a_ in range(3):
+                tip_u[kt, a_], tip_v[kt, a_] = du_[i, a_], dv_[i, a_]
+            kt += 1
+    m = 1 + ko + nat
+    s_tasks = SW.s_tasks[:m]
     s_tasks[0] = float(n)
-    s_tasks[1 : 1 + ko] = body_s
-    s_tasks[1 + ko :] = att_s[:nat]
-    T = np.empty((s_tasks.shape[0], 4, 4))
-    J = np.empty((s_tasks.shape[0], 6, dof))
-    kinematics(q, s_tasks, A, T, J, True)
-    Je = np.ascontiguousarray(J[0, :3])
-    Ak = np.ascontiguousarray(J[1:, :3])
-    ve = np.empty(3)
+    for i in range(ko):
+        s_tasks[1 + i] = body_s[i]
+    for i in range(nat):
+        s_tasks[1 + ko + i] = SW.att_s[i]
+    T, J = SW.T[:m], SW.J[:m]
+    kinematics_into(q, s_tasks, A, T, J, True, SW.K)
+    Je, Ak = SW.Je, SW.Ak[: m - 1]
+    for a_ in range(3):
+        for j in range(dof):
+            Je[a_, j] = J[0, a_, j]
+    for i in range(m - 1):
+        for a_ in range(3):
+            for j in range(dof):
+                Ak[i, a_, j] = J[1 + i, a_, j]
+    ve = SW.ve
     for a_ in range(3):
         ve[a_] = eta * (goal[a_] - T[0, a_, 3])
     sp = math.sqrt(ve[0] ** 2 + ve[1] ** 2 + ve[2] ** 2)
@@ -860,67 +720,86 @@ def control(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST):
     for i in range(ko):
         if alpha_n(body_d[i], rc, r0) > 0:
             n_active += 1
-    lo = np.empty(dof)
-    hi = np.empty(dof)
+    lo, hi = SW.lo, SW.hi
     for j in range(dof):
         lo[j] = max((A.lower[j] - q[j]) / dt, -C.vmax[j])
         hi[j] = min((A.upper[j] - q[j]) / dt, C.vmax[j])
-    att_u_, att_sp_ = att_u[:nat], att_sp[:nat]
-    wdet = np.empty(ds_.shape[0])
-    for i in range(ds_.shape[0]):
-        wdet[i] = alpha_n(dd_[i], rc, r0)
-    qd, nsat, fixed, ve_d = _solve_from(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u_, att_sp_, C,
-                                        r0, lo, hi, ST, 1.0)  # fmt: skip
-    if S.mode == 1 and S.second_order and (law == 2 or law == 3) and ko + kt > 0:
-        # ideal sensing's secant rows (Planner.step, docs/sensing.md): the away-direction at the
-        # middle of each detection point's predicted chord, a second row where it is the more
-        # pessimistic; every row of a pair weighs 1/sqrt(2)
-        kk = ko + kt
-        s_all = np.empty(kk)
-        s_all[:ko] = body_s
-        s_all[ko:] = float(n)
-        q1 = np.empty(dof)
-        for j in range(dof):
-            q1[j] = min(max(q[j] + qd[j] * dt, A.lower[j]), A.upper[j])
-        p0 = _positions(q, s_all, A)
-        pm = 0.5 * (p0 + _positions(q1, s_all, A))
-        um = np.empty((kk, 3))
-        fm = np.empty(1)
-        nm = np.empty((1, 3))
-        for i in range(kk):
-            ob_.distance(W, body_o[i] if i < ko else tip_o[i - ko], pm[i : i + 1], t + 0.5 * dt, fm, nm)
-            uu = body_u[i] if i < ko else tip_u[i - ko]
-            lean = 0.0
-            for a_ in range(3):
-                lean += (nm[0, a_] - uu[a_]) * 2.0 * (pm[i, a_] - p0[i, a_])
-            for a_ in range(3):
-                um[i, a_] = nm[0, a_] if lean < 0.0 else uu[a_]
-        body_u2 = np.concatenate((body_u, um[:ko]))
-        tip_u2 = np.concatenate((tip_u, um[ko:]))
-        Ak2 = np.concatenate((Ak[:ko], Ak[:ko], Ak[ko:]))
-        qd, nsat, fixed, ve_d = _solve_from(Je, ve, Ak2, body_u2, np.concatenate((body_d, body_d)),
-                               np.concatenate((body_v, body_v)), tip_u2, np.concatenate((tip_d, tip_d)),
-                               np.concatenate((tip_v, tip_v)), att_u_, att_sp_, C, r0, lo, hi, ST,
-                               math.sqrt(0.5))  # fmt: skip
-    res = 0.0
-    for a_ in range(3):
-        acc = -ve_d[a_]
-        for j in range(dof):
-            acc += Je[a_, j] * qd[j]
-        res += acc * acc
-    return qd, n_active, nsat, wdet, fixed, math.sqrt(res)
+    for i in range(k):
+        SW.wdet[i] = alpha_n(dd_[i], rc, r0)
+    nsat = _solve_from(Je, ve, Ak, body_u[:ko], body_d[:ko], body_v[:ko], tip_u[:kt], tip_d[:kt], tip_v[:kt],
+                       SW.att_u[:nat], SW.att_sp[:nat], C, r0, lo, hi, ST, 1.0, SW)  # fmt: skip
+    return n_active, nsat, ko, kt, nat
 
 
-@njit(cache=True)
+@nrt_free
+def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat):
+    """Ideal sensing's secant rows (Planner.step, docs/sensing.md), after :func:`_first_pass`:
+    the away-direction at the middle of each detection point's predicted chord, a second row
+    where it is the more pessimistic; every row of a pair weighs 1/sqrt(2).  Solves again into
+    ``SW``; returns the number of saturated joints."""
+    n, dof, dt = A.n, q.shape[0], C.dt
+    kk = ko + kt
+    s_all, q1, p0, p1, fm, nm = SW.s_all[:kk], SW.q1, SW.p0[:kk], SW.p1[:kk], SW.fm, SW.nm
+    for i in range(ko):
+        s_all[i] = SW.body_s[i]
+    for i in range(ko, kk):
+        s_all[i] = float(n)
+    for j in range(dof):
+        q1[j] = min(max(q[j] + SW.qd[j] * dt, A.lower[j]), A.upper[j])
+    positions_into(q, s_all, A, p0, SW.K)
+    positions_into(q1, s_all, A, p1, SW.K)
+    body_u, body_d, body_v = SW.body_u, SW.body_d, SW.body_v
+    tip_u, tip_d, tip_v = SW.tip_u, SW.tip_d, SW.tip_v
+    for i in range(kk):
+        for a_ in range(3):
+            p1[i, a_] = 0.5 * (p0[i, a_] + p1[i, a_])  # the chord's middle
+        ob_.distance(W, SW.body_o[i] if i < ko else SW.tip_o[i - ko], p1[i : i + 1], t + 0.5 * dt, fm, nm)
+        lean = 0.0
+        for a_ in range(3):
+            uu = body_u[i, a_] if i < ko else tip_u[i - ko, a_]
+            lean += (nm[0, a_] - uu) * 2.0 * (p1[i, a_] - p0[i, a_])
+        # the second row of the pair, behind the first rows (body: ko + i; tip: kt + i - ko)
+        for a_ in range(3):
+            if i < ko:
+                body_u[ko + i, a_] = nm[0, a_] if lean < 0.0 else body_u[i, a_]
+            else:
+                tip_u[kt + i - ko, a_] = nm[0, a_] if lean < 0.0 else tip_u[i - ko, a_]
+    for i in range(ko):
+        body_d[ko + i] = body_d[i]
+        for a_ in range(3):
+            body_v[ko + i, a_] = body_v[i, a_]
+    for i in range(kt):
+        tip_d[kt + i] = tip_d[i]
+        for a_ in range(3):
+            tip_v[kt + i, a_] = tip_v[i, a_]
+    # Ak2 = [Ak[:ko], Ak[:ko], Ak[ko:]]: the attractor rows move behind the doubled body rows
+    Ak = SW.Ak
+    for i in range(nat - 1, -1, -1):
+        for a_ in range(3):
+            for j in range(dof):
+                Ak[2 * ko + i, a_, j] = Ak[ko + i, a_, j]
+    for i in range(ko):
+        for a_ in range(3):
+            for j in range(dof):
+                Ak[ko + i, a_, j] = Ak[i, a_, j]
+    return _solve_from(SW.Je, SW.ve, Ak[: 2 * ko + nat], body_u[: 2 * ko], body_d[: 2 * ko], body_v[: 2 * ko],
+                       tip_u[: 2 * kt], tip_d[: 2 * kt], tip_v[: 2 * kt], SW.att_u[:nat], SW.att_sp[:nat], C, S.rng,
+                       SW.lo, SW.hi, ST, math.sqrt(0.5), SW)  # fmt: skip
+
+
+@nrt_free
 def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, r0, lo, hi, ST,
-                row_scale):  # fmt: skip
-    """Detections -> tasks -> ``(qdot, n_saturated, saturated (dof,) bool, v_e)`` (Planner._solve),
-    ``v_e`` the tip velocity after the tip's velocity damper: that damper
-    on the tip task, then the law (``C.law``) on the body rows ``Ak[:ko]`` and the attractor rows
-    ``Ak[ko:]``; ``row_scale`` scales the body rows' weights (the secant pass)."""
+                row_scale, SW):  # fmt: skip
+    """Detections -> tasks -> ``SW.qd``, ``SW.L.fixed`` (saturated joints), ``SW.ve_d`` (the tip
+    velocity after the tip's velocity damper); returns the number of saturated joints
+    (Planner._solve): that damper on the tip task, then the law (``C.law``) on the body rows
+    ``Ak[:ko]`` and the attractor rows ``Ak[ko:]``; ``row_scale`` scales the body rows' weights
+    (the secant pass)."""
     law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
     ko, kt, nat = body_d.shape[0], tip_d.shape[0], att_sp.shape[0]
-    ve = ve0.copy()
+    ve = SW.ve_d
+    for a_ in range(3):
+        ve[a_] = ve0[a_]
     d_i, d_s = C.damper_start, C.tip_damper_stop
     for i in range(kt):
         # the tip's velocity damper on this distance (Planner._solve)
@@ -932,17 +811,15 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
         if rate < least:
             for a_ in range(3):
                 ve[a_] = ve[a_] + (least - rate) * uu[a_]
+    qd, fixed = SW.qd, SW.L.fixed
     if law == 3:  # the qp law (.qp): dampers on the body and tip distances, daqp
-        qd, nsat = qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST)
-        fixed = np.zeros(qd.shape[0], dtype=np.bool_)
+        nsat = qp_law_into(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST, qd)
         for j in range(qd.shape[0]):  # at a bound (contarm.planning.Planner._solve, the qp law)
             tl = 1e-9 * max(1.0, abs(qd[j]))
             fixed[j] = qd[j] <= lo[j] + tl or qd[j] >= hi[j] - tl
-        return qd, nsat, fixed, ve
+        return nsat
     nt = ko + nat
-    u = np.zeros((nt, 3))
-    pk = np.zeros((nt, 3))
-    weight = np.zeros(nt)
+    u, pk, weight, critical = SW.u[:nt], SW.pk[:nt], SW.weight[:nt], SW.critical[:nt]
     for c in range(ko):
         d = body_d[c]
         wgt = row_scale * alpha_n(d, rc, r0)
@@ -954,19 +831,16 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
             u[c, a_] = body_u[c, a_]
             pk[c, a_] = speed * body_u[c, a_]
         weight[c] = wgt
+        critical[c] = C.promote > 0 and d < rc
     for j in range(nat):
         c = ko + j
         for a_ in range(3):
             u[c, a_] = att_u[j, a_]
             pk[c, a_] = att_u[j, a_] * att_sp[j]
         weight[c] = 1.0
-    critical = np.zeros(nt, dtype=np.bool_)
-    if C.promote > 0:
-        for c in range(ko):
-            critical[c] = body_d[c] < rc
-    qd, nsat, fixed = saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, C.promote == 2, C.winv, C.damping,
-                                      lo, hi)  # fmt: skip
-    return qd, nsat, fixed, ve
+        critical[c] = False
+    return saturate_limits(law, Je, ve, Ak, u, pk, weight, critical, C.promote == 2, C.winv, C.damping, lo, hi,
+                           SW.L, qd)  # fmt: skip
 
 
 @njit(cache=True)
@@ -1092,55 +966,72 @@ def _finite(q, goal):
 
 
 @njit(cache=True)
-def _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_):
-    k = ds_.shape[0]
-    O.qd[:] = qd
-    O.sat[:] = fixed
-    O.info[0] = k
-    O.info[1] = n_active
-    O.info[2] = nsat
-    O.info[3] = res
-    O.s[:k] = ds_
-    O.d[:k] = dd_
-    O.u[:k] = du_
-    O.weight[:k] = w
-
-
-@njit(cache=True)
 def py_control_bands(q, t, goal, r, B, O):
     """contarm.Controller.step with band readings ``r (nb, nsens)``: the bands' frames from ``q``,
-    :func:`group_readings` (updates ``B.ST``), :func:`control`; results into ``O`` (:class:`.records.Outputs`).
-    Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+    :func:`group_into` (updates ``B.ST``), :func:`control_into`; results into ``O``
+    (:class:`.records.Outputs`, whose buffers are the step's scratch).  Returns 0, or 1 (nothing
+    done) when ``q`` or ``goal`` is not finite."""
     if not _finite(q, goal):
         return 1
-    A, S, C = B.A, B.S, B.C
-    bs = S.band_s
-    Tb = np.empty((bs.shape[0], 4, 4))
-    Jb = np.empty((0, 6, q.shape[0]))
-    kinematics(q, bs, A, Tb, Jb, False)
-    if C.avoidance:
-        ds_, dd_, du_, dv_, src_ = group_readings(Tb, t, r, S, B.ST)
-    else:
-        ds_, dd_, du_, dv_, src_ = no_detections()
-    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, src_, A, B.W, S, C, B.AT, B.ST)
-    _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
+    _bands_into(q, t, goal, r, B.A, B.S, B.C, B.AT, B.ST, O.fb, O.ib, O.bb, O.dims, O.qd, O.sat, O.info, O.s, O.d,
+                O.u, O.weight)  # fmt: skip
     return 0
+
+
+@nrt_free
+def _bands_into(q, t, goal, r, A, S, C, AT, ST, fb, ib, bb, dims, qd, sat, info, s_out, d_out, u_out, w_out):
+    nb, ns, cap = dims[0], dims[1], dims[2]
+    SW = carve(fb, ib, bb, q.shape[0], A.n, nb, ns, cap, AT.centers.shape[0])[0]
+    kinematics_into(q, S.band_s, A, SW.Tbands, SW.J, False, SW.K)
+    k = 0
+    if C.avoidance:
+        k = group_into(SW.Tbands, t, r, S, ST, SW.s_o, SW.d_o, SW.u_o, SW.gvel, SW.b_o, SW.members, SW.new_n,
+                       SW.new_u, SW.new_d, SW.new_v)  # fmt: skip
+    ds_, dd_, du_, dv_, src_ = SW.s_o[:k], SW.d_o[:k], SW.u_o[:k], SW.gvel[:k], SW.b_o[:k]
+    _write_outputs(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, fb, ib, bb, nb, ns, cap, qd, sat, info,
+                   s_out, d_out, u_out, w_out)  # fmt: skip
+
+
+@nrt_free
+def _write_outputs(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, fb, ib, bb, nb, ns, cap, qd, sat, info,
+                   s_out, d_out, u_out, w_out):  # fmt: skip
+    """:func:`control_into` (no world) on the detections, its results and the detections into
+    the controller's outputs."""
+    k = ds_.shape[0]
+    n_active, nsat, res = control_into(q, t, goal, ds_, dd_, du_, dv_, src_, A, None, S, C, AT, ST, fb, ib, bb, nb,
+                                       ns, cap, qd, w_out[:k], sat, False)  # fmt: skip
+    info[0] = k
+    info[1] = n_active
+    info[2] = nsat
+    info[3] = res
+    for i in range(k):
+        s_out[i] = ds_[i]
+        d_out[i] = dd_[i]
+        for a_ in range(3):
+            u_out[i, a_] = du_[i, a_]
 
 
 @njit(cache=True)
 def py_control_ideal(q, t, goal, s, d, u, v, B, O):
-    """contarm.Controller.step with detections given (ideal mode): :func:`control`; results into ``O``.
-    Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+    """contarm.Controller.step with detections given (ideal mode): :func:`control_into`;
+    results into ``O``.  Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
     if not _finite(q, goal):
         return 1
-    if B.C.avoidance:
-        ds_, dd_, du_, dv_ = s, d, u, v
-        src_ = np.full(s.shape[0], -1, dtype=np.int64)
-    else:
-        ds_, dd_, du_, dv_, src_ = no_detections()
-    qd, n_active, nsat, w, fixed, res = control(q, t, goal, ds_, dd_, du_, dv_, src_, B.A, B.W, B.S, B.C, B.AT, B.ST)
-    _write_outputs(O, qd, n_active, nsat, w, fixed, res, ds_, dd_, du_)
+    _ideal_into(q, t, goal, s, d, u, v, B.A, B.S, B.C, B.AT, B.ST, O.fb, O.ib, O.bb, O.dims, O.qd, O.sat, O.info,
+                O.s, O.d, O.u, O.weight)  # fmt: skip
     return 0
+
+
+@nrt_free
+def _ideal_into(q, t, goal, s, d, u, v, A, S, C, AT, ST, fb, ib, bb, dims, qd, sat, info, s_out, d_out, u_out,
+                w_out):  # fmt: skip
+    nb, ns, cap = dims[0], dims[1], dims[2]
+    k = s.shape[0] if C.avoidance else 0
+    src_ = carve(fb, ib, bb, q.shape[0], A.n, nb, ns, cap, AT.centers.shape[0])[0].b_o[:k]
+    for i in range(k):
+        src_[i] = -1
+    _write_outputs(q, t, goal, s[:k], d[:k], u[:k], v[:k], src_, A, S, C, AT, ST, fb, ib, bb, nb, ns, cap, qd, sat,
+                   info, s_out, d_out, u_out, w_out)  # fmt: skip
 
 
 @njit(cache=True)

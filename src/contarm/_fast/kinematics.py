@@ -106,19 +106,14 @@ def terms_sf(u, model, coef):
     return math.sin(x) / x, (1.0 - math.cos(x)) / (x * x)
 
 
-@njit(cache=True)
-def curve_parameters(q, L0, r):
-    """``(L, a, b)`` of every section, shapes (N,) (contarm.kinematics.curve_parameters)."""
-    n = L0.shape[0]
-    La = np.empty(n)
-    aa = np.empty(n)
-    ba = np.empty(n)
-    for k in range(n):
+@nrt_free
+def curve_parameters(q, L0, r, La, aa, ba):
+    """``(L, a, b)`` of every section into ``La, aa, ba (N,)`` (contarm.kinematics.curve_parameters)."""
+    for k in range(L0.shape[0]):
         l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
         La[k] = L0[k] + (l1 + l2 + l3) / 3.0
         aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * r[k])
         ba[k] = (l3 - l2) / (SQRT3 * r[k])
-    return La, aa, ba
 
 
 @nrt_free
@@ -264,10 +259,31 @@ def _inv4(T, rigid, out):
         out[3, 3] = 1.0
 
 
+#: the scratch of :func:`kinematics_into` for ``n`` sections and ``dof`` joints: ``Tb, tmp,
+#: tmp2, Ti, Pi, Qk, Tl (4, 4)``, ``La, aa, ba (n,)``, ``Ttip, P (n, 4, 4)``, ``dTtip (n, 3, 4,
+#: 4)``, ``G (dof, 3, 4)``, ``dTl (3, 4, 4)``
+KinWork = namedtuple("KinWork", "Tb La aa ba Ttip dTtip P tmp tmp2 G Ti Pi Qk Tl dTl")
+
+
+@njit(cache=True)
+def new_kin_work(n, dof):
+    return KinWork(
+        np.empty((4, 4)), np.empty(n), np.empty(n), np.empty(n), np.empty((n, 4, 4)), np.empty((n, 3, 4, 4)),
+        np.empty((n, 4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((dof, 3, 4)), np.empty((4, 4)),
+        np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4)), np.empty((3, 4, 4)),
+    )  # fmt: skip
+
+
 @njit(cache=True)
 def kinematics(q, s, arm, T_out, J_out, want):
     """Transforms ``T_out (m, 4, 4)`` and, if ``want``, Jacobians ``J_out (m, 6, dof)`` at arc
     parameters ``s (m,)`` of the arm record ``arm`` (:class:`PackedArm`)."""
+    kinematics_into(q, s, arm, T_out, J_out, want, new_kin_work(arm.L0.shape[0], q.shape[0]))
+
+
+@nrt_free
+def kinematics_into(q, s, arm, T_out, J_out, want, K):
+    """:func:`kinematics` in the buffers of ``K`` (:data:`KinWork`): no allocation."""
     L0, r, offsets, base_idx, model, coef = arm.L0, arm.r, arm.offsets, arm.base_idx, arm.model, arm.coef
     n = L0.shape[0]
     dof = q.shape[0]
@@ -276,7 +292,10 @@ def kinematics(q, s, arm, T_out, J_out, want):
     z = q[base_idx[2]] if base_idx[2] >= 0 else 0.0
     ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
     # Tb = Trans(0,0,z) Rx(al) Ry(be)
-    Tb = np.zeros((4, 4))
+    Tb = K.Tb
+    for i in range(4):
+        for j in range(4):
+            Tb[i, j] = 0.0
     Tb[0, 0] = cb
     Tb[0, 2] = sb
     Tb[1, 0] = sa * sb
@@ -287,21 +306,26 @@ def kinematics(q, s, arm, T_out, J_out, want):
     Tb[2, 2] = ca * cb
     Tb[2, 3] = z
     Tb[3, 3] = 1.0
-    La, aa, ba = curve_parameters(q, L0, r)
-    Ttip = np.empty((n, 4, 4))
-    dTtip = np.empty((n, 3, 4, 4))
+    La, aa, ba = K.La, K.aa, K.ba
+    curve_parameters(q, L0, r, La, aa, ba)
+    Ttip, dTtip = K.Ttip, K.dTtip
     for k in range(n):
         section(La[k], aa[k], ba[k], 1.0, r[k], model, coef, Ttip[k], dTtip[k], want)
-    P = np.empty((n, 4, 4))
-    P[0] = Tb
-    tmp = np.empty((4, 4))
-    tmp2 = np.empty((4, 4))
+    P = K.P
+    for i in range(4):
+        for j in range(4):
+            P[0, i, j] = Tb[i, j]
+    tmp, tmp2 = K.tmp, K.tmp2
     for k in range(1, n):
         mm4(P[k - 1], Ttip[k - 1], tmp)
         mm4(tmp, offsets[k - 1], P[k])
     rigid = model == 0
-    G = np.zeros((dof, 3, 4))
+    G = K.G
     if want:
+        for c in range(dof):
+            for a_ in range(3):
+                for b_ in range(4):
+                    G[c, a_, b_] = 0.0
         # base joints: G = dTb Tb^-1 (a twist): alpha about x through (0,0,z); beta about Rx e_y; z along e_z
         if base_idx[0] >= 0:
             _base_twist(G[base_idx[0]], 1.0, 0.0, 0.0, z)
@@ -309,9 +333,7 @@ def kinematics(q, s, arm, T_out, J_out, want):
             _base_twist(G[base_idx[1]], 0.0, ca, sa, z)
         if base_idx[2] >= 0:
             G[base_idx[2], 2, 3] = 1.0
-        Ti = np.empty((4, 4))
-        Pi = np.empty((4, 4))
-        Qk = np.empty((4, 4))
+        Ti, Pi, Qk = K.Ti, K.Pi, K.Qk
         for k in range(n - 1):
             _inv4(Ttip[k], rigid, Ti)
             _inv4(P[k], rigid, Pi)
@@ -322,8 +344,7 @@ def kinematics(q, s, arm, T_out, J_out, want):
                 for a_ in range(3):
                     for b_ in range(4):
                         G[3 * k + j, a_, b_] = tmp2[a_, b_]
-    Tl = np.empty((4, 4))
-    dTl = np.empty((3, 4, 4))
+    Tl, dTl = K.Tl, K.dTl
     for m in range(s.shape[0]):
         i = int(math.floor(s[m]))
         if i > n - 1:
@@ -377,12 +398,20 @@ def evaluate(pa: PackedArm, q, s, want_jacobian: bool = True):
 def base_frames(q, arm, P, La, aa, ba):
     """The frames of the section bases ``P (N, 4, 4)`` and the curve parameters ``La, aa, ba
     (N,)`` of pose ``q``: what :func:`point` needs (computed once per pose)."""
+    base_frames_into(q, arm, P, La, aa, ba, np.empty((4, 4)), np.empty((3, 4, 4)), np.empty((4, 4)))
+
+
+@nrt_free
+def base_frames_into(q, arm, P, La, aa, ba, Tt, dT, tmp):
+    """:func:`base_frames` with the scratch ``Tt, tmp (4, 4)``, ``dT (3, 4, 4)``: no allocation."""
     n = arm.L0.shape[0]
     al = q[arm.base_idx[0]] if arm.base_idx[0] >= 0 else 0.0
     be = q[arm.base_idx[1]] if arm.base_idx[1] >= 0 else 0.0
     z = q[arm.base_idx[2]] if arm.base_idx[2] >= 0 else 0.0
     ca, sa, cb, sb = math.cos(al), math.sin(al), math.cos(be), math.sin(be)
-    P[0] = 0.0
+    for i in range(4):
+        for j in range(4):
+            P[0, i, j] = 0.0
     P[0, 0, 0] = cb
     P[0, 0, 2] = sb
     P[0, 1, 0] = sa * sb
@@ -393,14 +422,7 @@ def base_frames(q, arm, P, La, aa, ba):
     P[0, 2, 2] = ca * cb
     P[0, 2, 3] = z
     P[0, 3, 3] = 1.0
-    for k in range(n):
-        l1, l2, l3 = q[3 * k], q[3 * k + 1], q[3 * k + 2]
-        La[k] = arm.L0[k] + (l1 + l2 + l3) / 3.0
-        aa[k] = (l2 + l3 - 2.0 * l1) / (3.0 * arm.r[k])
-        ba[k] = (l3 - l2) / (SQRT3 * arm.r[k])
-    Tt = np.empty((4, 4))
-    dT = np.empty((3, 4, 4))
-    tmp = np.empty((4, 4))
+    curve_parameters(q, arm.L0, arm.r, La, aa, ba)
     for k in range(1, n):
         section(La[k - 1], aa[k - 1], ba[k - 1], 1.0, arm.r[k - 1], arm.model, arm.coef, Tt, dT, False)
         mm4(P[k - 1], Tt, tmp)
@@ -448,6 +470,16 @@ def point_tangent(arm, P, La, aa, ba, i, xi):
         P[i, 1, 0] * t0 + P[i, 1, 1] * t1 + P[i, 1, 2] * t2,
         P[i, 2, 0] * t0 + P[i, 2, 1] * t1 + P[i, 2, 2] * t2,
     )
+
+
+@nrt_free
+def positions_into(q, s, arm, out, K):
+    """:func:`positions` in the buffers of ``K`` (:data:`KinWork`: ``P, La, aa, ba``, and ``Tl,
+    dTl, tmp`` for the chain): no allocation."""
+    P, La, aa, ba = K.P, K.La, K.aa, K.ba
+    base_frames_into(q, arm, P, La, aa, ba, K.Tl, K.dTl, K.tmp)
+    for m in range(s.shape[0]):
+        out[m, 0], out[m, 1], out[m, 2] = point(arm, P, La, aa, ba, s[m])
 
 
 @njit(cache=True)

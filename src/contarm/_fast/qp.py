@@ -26,6 +26,8 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from ._jit import nrt_kept
+
 
 def daqp_address() -> int:
     """The address of daqp's ``daqp_quadprog`` (the ``qp`` extra, imported here)."""
@@ -164,3 +166,13 @@ def qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_s
             nsat += 1
         x[j] = min(max(x[j], lo[j]), hi[j])
     return x, nsat
+
+
+@nrt_kept
+def qp_law_into(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST, out):
+    """:func:`qp_law` into ``out (dof,)``, returning the joints at bounds (callable from the
+    ``nrt_free`` step: the QP's own arrays are allocated and freed here)."""
+    x, nsat = qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST)
+    for j in range(out.shape[0]):
+        out[j] = x[j]
+    return nsat

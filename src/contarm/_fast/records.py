@@ -148,20 +148,28 @@ class Outputs(structref.StructRefProxy):
     """What :class:`contarm.Controller` reads back after a compiled step, preallocated once:
     ``qd (dof,)`` joint velocities; ``sat (dof,)`` bool, the joints held at a limit; ``info (4,)``
     ``[detections, active tasks, saturated joints, tip residual (m/s)]``; per detection (the first
-    ``info[0]`` rows of capacity ``cap``) ``s (cap,)``, ``d (cap,)``, ``u (cap, 3)``, ``weight (cap,)``."""
+    ``info[0]`` rows of capacity ``cap``) ``s (cap,)``, ``d (cap,)``, ``u (cap, 3)``, ``weight (cap,)``;
+    and the step's scratch: the buffers ``fb, ib, bb`` (:mod:`.scratch`) of the dimensions
+    ``dims = [nb, ns, cap]`` (with the controller's joints, sections and attractors)."""
 
 
-structref.define_proxy(Outputs, OutputsType, ["qd", "sat", "info", "s", "d", "u", "weight"])
+structref.define_proxy(Outputs, OutputsType, ["qd", "sat", "info", "s", "d", "u", "weight", "fb", "ib", "bb", "dims"])
 
 
 @njit(cache=True)
-def _make_outputs(qd, sat, info, s, d, u, weight):
-    return Outputs(qd, sat, info, s, d, u, weight)
+def _make_outputs(qd, sat, info, s, d, u, weight, fb, ib, bb, dims):
+    return Outputs(qd, sat, info, s, d, u, weight, fb, ib, bb, dims)
 
 
-def make_outputs(dof: int, cap: int):
-    """An :class:`Outputs` for ``dof`` joints and up to ``cap`` detections, and its arrays (the
+def make_outputs(dof: int, n: int, nb: int, ns: int, cap: int, na: int):
+    """An :class:`Outputs` for ``dof`` joints and up to ``cap`` detections (``n`` sections, ``nb``
+    bands of ``ns`` sensors to group, 0 for none, ``na`` attractors), and its result arrays (the
     structref holds references to them: Python reads the results from the arrays directly)."""
+    from .scratch import sizes
+
     arrays = (np.zeros(dof), np.zeros(dof, dtype=np.bool_), np.zeros(4), np.zeros(cap), np.zeros(cap),
               np.zeros((cap, 3)), np.zeros(cap))  # fmt: skip
-    return _make_outputs(*arrays), arrays
+    nf, ni, nbo = sizes(dof, n, nb, ns, cap, na)
+    scratch = (np.zeros(nf), np.zeros(ni, dtype=np.int64), np.zeros(nbo, dtype=np.bool_),
+               np.array([nb, ns, cap], dtype=np.int64))  # fmt: skip
+    return _make_outputs(*arrays, *scratch), arrays

@@ -29,6 +29,31 @@ from ..sensing import Detections, alpha_n, alpha_o, band_arc_parameters
 IDEAL_CAPACITY = 64
 
 
+class _EntryPoint:
+    """A compiled kernel called through its compiled entry point once it has run: numba's
+    dispatcher types every argument on every call (~2-3 us here, most of it the two structrefs)
+    before it finds the same compiled function; the entry point unboxes the arguments directly.
+    Only for arguments whose types never change (the controller passes C-contiguous float64
+    arrays of checked shapes and its own records); any other call goes through the dispatcher."""
+
+    __slots__ = ("disp", "fn")
+
+    def __init__(self, disp) -> None:
+        self.disp, self.fn = disp, None
+
+    def __call__(self, *args):
+        if self.fn is not None:
+            return self.fn(*args)
+        out = self.disp(*args)
+        from numba import typeof
+
+        try:
+            self.fn = self.disp.overloads[tuple(typeof(a) for a in args)].entry_point
+        except (KeyError, ValueError, TypeError):  # (not found: stay with the dispatcher)
+            self.fn = self.disp
+        return out
+
+
 class Controller:
     """The reactive control law of :func:`contarm.plan` for one arm and its settings.
 
@@ -134,14 +159,16 @@ class Controller:
             self._outputs(cap)
             from .._fast.control import py_control_bands, py_control_ideal
 
-            self._k_bands, self._k_ideal = py_control_bands, py_control_ideal
+            self._k_bands, self._k_ideal = _EntryPoint(py_control_bands), _EntryPoint(py_control_ideal)
         self.backend = "numba" if self._fast is not None else "numpy"
         self._last: dict[str, Any] | None = {}  # None: the compiled step's results are in the buffers
 
     def _outputs(self, cap: int) -> None:
         from .._fast.records import make_outputs
 
-        self._O, arrays = make_outputs(self.dof, cap)
+        nb, ns = self.readings_shape if self.mode == "bands" else (0, 0)
+        na = len(self._fast.AT.centers)
+        self._O, arrays = make_outputs(self.dof, self.arm.n_sections, nb, ns, cap, na)
         self._qd, self._sat, self._info, self._s, self._d, self._u, self._w = arrays
         self._cap = cap
 
