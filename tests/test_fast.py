@@ -428,6 +428,7 @@ c = varying.obstacles[0].centerline
 varying.obstacles = [Tube(c, np.linspace(0.065, 0.055, len(c)))]
 scenes.append(varying)
 kinds = set()
+step_allocs, step_calls, lean_modes = [0], [0], set()
 def run(sc):
     fast = Planner(sc, backend="numba").fast
     q, t, goal = sc.arm.start.copy(), 0.0, np.asarray(sc.targets[0], float)
@@ -442,19 +443,29 @@ def run(sc):
     Planner(short, backend="numba").run()
     ctl = contarm.Controller.from_scenario(sc)  # a real arm's step, from readings or detections
     src = contarm.SimulatedSensors.from_scenario(sc)
+    lean = sc.controller["law"] != "qp" and not sc.attractors  # (the qp law and attractors allocate)
+    qd_out = np.empty(sc.arm.dof)
     for k in range(3):
-        ctl.step(q, src.read(q, t + k * 0.02), goal, t + k * 0.02)
+        r = src.read(q, t + k * 0.02)
+        a0 = rtsys.get_allocation_stats().alloc
+        ctl.step(q, r, goal, t + k * 0.02, out=qd_out)
+        if lean:
+            step_allocs[0] += rtsys.get_allocation_stats().alloc - a0
+            step_calls[0] += 1
+            lean_modes.add(sc.sensing["mode"])
     for m in (o for o in sc.obstacles if type(o).__name__ == "Mesh"):  # the kernels called from Python
         m.distance(np.array([q[:3], goal]))
 for sc in scenes:  # compile (and load) first: what the compiler keeps is not a leak
     run(sc)
     kinds |= {type(o).__name__ for o in sc.obstacles} | {sc.sensing["mode"]}
 gc.collect()
+step_allocs[0] = step_calls[0] = 0
 s0 = rtsys.get_allocation_stats()
 for sc in scenes:
     run(sc)
 gc.collect()
 s1 = rtsys.get_allocation_stats()
+print(step_calls[0], step_allocs[0], len(lean_modes))
 print(sorted(kinds), s1.alloc - s0.alloc, s1.free - s0.free, s1.mi_alloc - s0.mi_alloc, s1.mi_free - s0.mi_free)
 """
 
@@ -464,7 +475,8 @@ def test_compiled_kernels_free_what_they_allocate(tmp_path):
     leak: over steps, clearances, the compiled per-target loop, ``Controller.step`` fed simulated
     readings and the mesh kernels called from Python, on scenes with every obstacle kind (a
     varying tube too) and both sensing modes, numba's runtime frees exactly as many blocks as it
-    allocates (its counters, NUMBA_NRT_STATS=1)."""
+    allocates (its counters, NUMBA_NRT_STATS=1); and a warm ``Controller.step`` (laws other than
+    qp, no attractors) allocates nothing at all."""
     import os
     import subprocess
     import sys
@@ -476,6 +488,8 @@ def test_compiled_kernels_free_what_they_allocate(tmp_path):
     out = subprocess.run([sys.executable, "-c", _NRT_BALANCE], cwd=root, env=env, capture_output=True,
                          text=True, timeout=900)  # fmt: skip
     assert out.returncode == 0, out.stderr[-2000:]
-    kinds, alloc, free, mi_alloc, mi_free = out.stdout.strip().rsplit(" ", 4)
+    calls, step_allocs, modes = map(int, out.stdout.strip().splitlines()[-2].split())
+    assert calls >= 6 and modes == 2 and step_allocs == 0, (calls, modes, step_allocs)  # a warm step allocates nothing
+    kinds, alloc, free, mi_alloc, mi_free = out.stdout.strip().splitlines()[-1].rsplit(" ", 4)
     assert all(k in kinds for k in ("Points", "Sphere", "Tube", "Mesh", "bands", "ideal")), kinds
     assert int(alloc) > 1000 and int(alloc) == int(free) and int(mi_alloc) == int(mi_free), out.stdout

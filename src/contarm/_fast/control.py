@@ -966,15 +966,16 @@ def _finite(q, goal):
 
 
 @njit(cache=True)
-def py_control_bands(q, t, goal, r, B, O):
-    """contarm.Controller.step with band readings ``r (nb, nsens)``: the bands' frames from ``q``,
-    :func:`group_into` (updates ``B.ST``), :func:`control_into`; results into ``O``
-    (:class:`.records.Outputs`, whose buffers are the step's scratch).  Returns 0, or 1 (nothing
-    done) when ``q`` or ``goal`` is not finite."""
+def py_control_bands(t, B, O):
+    """contarm.Controller.step with the band readings ``O.r_in (nb, nsens)`` at the pose
+    ``O.q_in`` toward ``O.goal_in``: the bands' frames, :func:`group_into` (updates ``B.ST``),
+    :func:`control_into`; results into ``O`` (:class:`.records.Outputs`, whose buffers are the
+    step's scratch).  Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+    q, goal = O.q_in, O.goal_in
     if not _finite(q, goal):
         return 1
-    _bands_into(q, t, goal, r, B.A, B.S, B.C, B.AT, B.ST, O.fb, O.ib, O.bb, O.dims, O.qd, O.sat, O.info, O.s, O.d,
-                O.u, O.weight)  # fmt: skip
+    _bands_into(q, t, goal, O.r_in, B.A, B.S, B.C, B.AT, B.ST, O.fb, O.ib, O.bb, O.dims, O.qd, O.sat, O.info, O.s,
+                O.d, O.u, O.weight)  # fmt: skip
     return 0
 
 
@@ -1012,13 +1013,15 @@ def _write_outputs(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, fb, ib
 
 
 @njit(cache=True)
-def py_control_ideal(q, t, goal, s, d, u, v, B, O):
-    """contarm.Controller.step with detections given (ideal mode): :func:`control_into`;
-    results into ``O``.  Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+def py_control_ideal(t, k, B, O):
+    """contarm.Controller.step with the ``k`` detections ``O.s_in, O.d_in, O.u_in, O.v_in`` given
+    (ideal mode) at the pose ``O.q_in`` toward ``O.goal_in``: :func:`control_into`; results into
+    ``O``.  Returns 0, or 1 (nothing done) when ``q`` or ``goal`` is not finite."""
+    q, goal = O.q_in, O.goal_in
     if not _finite(q, goal):
         return 1
-    _ideal_into(q, t, goal, s, d, u, v, B.A, B.S, B.C, B.AT, B.ST, O.fb, O.ib, O.bb, O.dims, O.qd, O.sat, O.info,
-                O.s, O.d, O.u, O.weight)  # fmt: skip
+    _ideal_into(q, t, goal, O.s_in[:k], O.d_in[:k], O.u_in[:k], O.v_in[:k], B.A, B.S, B.C, B.AT, B.ST, O.fb, O.ib,
+                O.bb, O.dims, O.qd, O.sat, O.info, O.s, O.d, O.u, O.weight)  # fmt: skip
     return 0
 
 

@@ -149,22 +149,28 @@ class Outputs(structref.StructRefProxy):
     ``qd (dof,)`` joint velocities; ``sat (dof,)`` bool, the joints held at a limit; ``info (4,)``
     ``[detections, active tasks, saturated joints, tip residual (m/s)]``; per detection (the first
     ``info[0]`` rows of capacity ``cap``) ``s (cap,)``, ``d (cap,)``, ``u (cap, 3)``, ``weight (cap,)``;
-    and the step's scratch: the buffers ``fb, ib, bb`` (:mod:`.scratch`) of the dimensions
-    ``dims = [nb, ns, cap]`` (with the controller's joints, sections and attractors)."""
+    the step's scratch: the buffers ``fb, ib, bb`` (:mod:`.scratch`) of the dimensions
+    ``dims = [nb, ns, cap]`` (with the controller's joints, sections and attractors); and the
+    step's inputs, which Python copies in (so that the call passes no array: numba would make a
+    record on its heap for each): ``q_in (dof,)``, ``goal_in (3,)``, band readings ``r_in (nb,
+    ns)``, ideal detections ``s_in, d_in (cap,)``, ``u_in, v_in (cap, 3)``."""
 
 
-structref.define_proxy(Outputs, OutputsType, ["qd", "sat", "info", "s", "d", "u", "weight", "fb", "ib", "bb", "dims"])
+_OUT_FIELDS = ["qd", "sat", "info", "s", "d", "u", "weight", "fb", "ib", "bb", "dims", "q_in", "goal_in", "r_in", "s_in",
+               "d_in", "u_in", "v_in"]  # fmt: skip
+structref.define_proxy(Outputs, OutputsType, _OUT_FIELDS)
 
 
 @njit(cache=True)
-def _make_outputs(qd, sat, info, s, d, u, weight, fb, ib, bb, dims):
-    return Outputs(qd, sat, info, s, d, u, weight, fb, ib, bb, dims)
+def _make_outputs(qd, sat, info, s, d, u, weight, fb, ib, bb, dims, q_in, goal_in, r_in, s_in, d_in, u_in, v_in):
+    return Outputs(qd, sat, info, s, d, u, weight, fb, ib, bb, dims, q_in, goal_in, r_in, s_in, d_in, u_in, v_in)
 
 
 def make_outputs(dof: int, n: int, nb: int, ns: int, cap: int, na: int):
     """An :class:`Outputs` for ``dof`` joints and up to ``cap`` detections (``n`` sections, ``nb``
     bands of ``ns`` sensors to group, 0 for none, ``na`` attractors), and its result arrays (the
-    structref holds references to them: Python reads the results from the arrays directly)."""
+    structref holds references to them: Python reads the results from the arrays directly, and
+    writes the inputs ``q_in, goal_in, r_in, s_in, d_in, u_in, v_in`` there)."""
     from .scratch import sizes
 
     arrays = (np.zeros(dof), np.zeros(dof, dtype=np.bool_), np.zeros(4), np.zeros(cap), np.zeros(cap),
@@ -172,4 +178,7 @@ def make_outputs(dof: int, n: int, nb: int, ns: int, cap: int, na: int):
     nf, ni, nbo = sizes(dof, n, nb, ns, cap, na)
     scratch = (np.zeros(nf), np.zeros(ni, dtype=np.int64), np.zeros(nbo, dtype=np.bool_),
                np.array([nb, ns, cap], dtype=np.int64))  # fmt: skip
-    return _make_outputs(*arrays, *scratch), arrays
+    kd = 0 if nb else cap  # (ideal detections)
+    inputs = (np.zeros(dof), np.zeros(3), np.full((nb, ns), np.inf), np.zeros(kd), np.zeros(kd), np.zeros((kd, 3)),
+              np.zeros((kd, 3)))  # fmt: skip
+    return _make_outputs(*arrays, *scratch, *inputs), arrays + inputs

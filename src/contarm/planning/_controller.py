@@ -33,8 +33,8 @@ class _EntryPoint:
     """A compiled kernel called through its compiled entry point once it has run: numba's
     dispatcher types every argument on every call (~2-3 us here, most of it the two structrefs)
     before it finds the same compiled function; the entry point unboxes the arguments directly.
-    Only for arguments whose types never change (the controller passes C-contiguous float64
-    arrays of checked shapes and its own records); any other call goes through the dispatcher."""
+    Only for arguments whose types never change (the controller passes a float, an int and its
+    own records); any other call goes through the dispatcher."""
 
     __slots__ = ("disp", "fn")
 
@@ -169,7 +169,8 @@ class Controller:
         nb, ns = self.readings_shape if self.mode == "bands" else (0, 0)
         na = len(self._fast.AT.centers)
         self._O, arrays = make_outputs(self.dof, self.arm.n_sections, nb, ns, cap, na)
-        self._qd, self._sat, self._info, self._s, self._d, self._u, self._w = arrays
+        self._qd, self._sat, self._info, self._s, self._d, self._u, self._w = arrays[:7]
+        self._q_in, self._goal_in, self._r_in, self._s_in, self._d_in, self._u_in, self._v_in = arrays[7:]
         self._cap = cap
 
     def reset(self) -> None:
@@ -216,8 +217,14 @@ class Controller:
             raise ValueError(f"Expected a finite t, got {t}")
         fast = self._fast is not None
         if self.mode == "bands" and fast:  # the hot path: the finiteness of q and target checked in the kernel
-            r = self._none_readings() if readings is None else self._readings(readings)
-            if self._k_bands(q, t, goal, r, self._fast.B, self._O):
+            # (the inputs are copied into the kernel's own buffers: the call passes no array)
+            if readings is None:
+                self._r_in[...] = np.inf
+            else:
+                self._r_in[...] = self._readings(readings)
+            self._q_in[...] = q
+            self._goal_in[...] = goal
+            if self._k_bands(t, self._fast.B, self._O):
                 self._not_finite(q, goal)
             self._last = None
             if out is not None:
@@ -235,9 +242,13 @@ class Controller:
         else:
             det = self._detections(readings)
             if fast:
-                if len(det) > self._cap:
-                    self._outputs(2 * len(det))
-                self._k_ideal(q, t, goal, det.s, det.distance, det.direction, det.velocity, self._fast.B, self._O)
+                k = len(det)
+                if k > self._cap:
+                    self._outputs(2 * k)
+                self._q_in[...] = q
+                self._goal_in[...] = goal
+                self._s_in[:k], self._d_in[:k], self._u_in[:k], self._v_in[:k] = det.s, det.distance, det.direction, det.velocity
+                self._k_ideal(t, k, self._fast.B, self._O)
                 self._last = None
                 if out is not None:
                     out[:] = self._qd
@@ -255,11 +266,6 @@ class Controller:
     @staticmethod
     def _not_finite(q, goal):
         raise ValueError(f"Expected finite q and target, got q={q.tolist()}, target={goal.tolist()}")
-
-    def _none_readings(self):
-        if not hasattr(self, "_inf"):
-            self._inf = np.full(self.readings_shape, np.inf)
-        return self._inf
 
     def _readings(self, readings):
         if readings is None:
