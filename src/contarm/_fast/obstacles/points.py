@@ -4,11 +4,8 @@ Record :class:`PointSets` (all sets of one world concatenated; set ``i`` is rows
 ``off[i]:off[i+1]`` of ``pts``):
 
 * ``pts (total, 3)``, ``off (nset+1,)``;
-* a uniform grid per set, for the band sensors (everything within ``range`` of a band):
-  ``g_origin (nset, 3)``, ``g_h (nset,)`` cell size, ``g_dims (nset, 3)``, ``g_cell_off (nset+1,)``
-  into ``g_start`` (per set ``ncells + 1`` cell starts into ``g_idx``), ``g_idx`` point indices
-  (into ``pts``) sorted by cell;
-* a static KD-tree per set, for the nearest point (distance, clearance, ideal sensing):
+* a static KD-tree per set, for the nearest point (distance, clearance, ideal sensing) and the
+  band sensors (a walk that drops what cannot lower a reading, :func:`read_sets`):
   ``kd_root (nset,)``, per node ``kd_lo, kd_hi (nnode, 3)`` bounding box, ``kd_left, kd_right``
   children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``);
   ``kd_stack (KD_STACK,)`` the search's scratch stack (the search runs without reference counting,
@@ -35,20 +32,9 @@ TWO_PI = 2.0 * math.pi
 
 PointSets = namedtuple(
     "PointSets",
-    "pts off g_origin g_h g_dims g_cell_off g_start g_idx kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop "
+    "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop "
     "kd_perm kd_stack",
 )
-
-
-def _build_grid(pts: np.ndarray, h: float):
-    lo = pts.min(axis=0) - 1e-9
-    dims = (np.floor((pts.max(axis=0) - lo) / h) + 1).astype(np.int64)
-    ijk = np.floor((pts - lo) / h).astype(np.int64)
-    cid = (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2]
-    order = np.argsort(cid, kind="stable")
-    ncell = int(np.prod(dims))
-    start = np.searchsorted(cid[order], np.arange(ncell + 1)).astype(np.int64)
-    return lo, dims, start, order.astype(np.int64)
 
 
 def _build_kdtree(pts: np.ndarray):
@@ -91,16 +77,6 @@ def pack_sets(sets, sensing_range: float) -> PointSets:
     ns = len(sets)
     off = np.concatenate([[0], np.cumsum([len(s) for s in sets])]).astype(i64)
     pts = np.ascontiguousarray(np.concatenate(sets), dtype=f64) if ns else np.zeros((0, 3))
-    g_origin, g_h, g_dims = np.zeros((ns, 3)), np.zeros(ns), np.zeros((ns, 3), dtype=i64)
-    starts, idxs, g_cell_off = [], [], [0]
-    for i, p in enumerate(sets):
-        ext = np.maximum(p.max(axis=0) - p.min(axis=0), 1e-3)
-        h = float(np.clip((np.prod(ext) * 8.0 / len(p)) ** (1.0 / 3.0), 0.002, max(sensing_range, 0.002)))
-        lo, dims, start, order = _build_grid(p, h)
-        g_origin[i], g_h[i], g_dims[i] = lo, h, dims
-        starts.append(start + off[i])  # positions in the concatenated g_idx
-        idxs.append(order + off[i])
-        g_cell_off.append(g_cell_off[-1] + len(start))
     kd = [_build_kdtree(p) for p in sets]
     root = np.concatenate([[0], np.cumsum([len(k[0]) for k in kd])]).astype(i64)
     if ns:
@@ -114,10 +90,8 @@ def pack_sets(sets, sensing_range: float) -> PointSets:
     else:
         kd_lo = kd_hi = np.zeros((0, 3))
         kd_left = kd_right = kd_start = kd_stop = kd_perm = np.zeros(0, dtype=i64)
-    cat = (lambda a: np.concatenate(a).astype(i64)) if ns else (lambda a: np.zeros(0, dtype=i64))
     return PointSets(
-        pts=pts, off=off, g_origin=g_origin, g_h=g_h, g_dims=g_dims, g_cell_off=np.array(g_cell_off, dtype=i64),
-        g_start=cat(starts), g_idx=cat(idxs), kd_root=root[:-1].copy() if ns else np.zeros(0, dtype=i64),
+        pts=pts, off=off, kd_root=root[:-1].copy() if ns else np.zeros(0, dtype=i64),
         kd_lo=np.ascontiguousarray(kd_lo, dtype=f64), kd_hi=np.ascontiguousarray(kd_hi, dtype=f64),
         kd_left=kd_left.astype(i64), kd_right=kd_right.astype(i64), kd_start=kd_start.astype(i64),
         kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64), kd_stack=np.zeros(KD_STACK, dtype=i64),
@@ -233,27 +207,68 @@ def read_bands(W, T, t, rng, psi, half, out):
 
 @nrt_free
 def read_sets(P, T, t, rng, psi, half, out):
-    """Lower the band readings ``out (nb, nsens)`` by every point of every set within ``rng`` of a
-    band centre ``T[b, :3, 3]`` (through the grids)."""
-    pts, origin, hh, dims, coff, start, idx = P.pts, P.g_origin, P.g_h, P.g_dims, P.g_cell_off, P.g_start, P.g_idx
+    """Lower the band readings ``out (nb, nsens)`` by every point of every set that can lower
+    them: a walk of each set's KD-tree per band, nearer child first, that drops a node when its
+    box is beyond the range or when no sensor whose field its bounding sphere meets reads more
+    than the box's distance (:func:`_may_lower`): exact, every point it skips would have left
+    the readings as they are."""
+    pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
+    stack = P.kd_stack
     r2 = rng * rng
     for b in range(T.shape[0]):
         p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
         for st in range(P.off.shape[0] - 1):
-            h = hh[st]
-            i_lo = max(int(math.floor((p0 - rng - origin[st, 0]) / h)), 0)
-            i_hi = min(int(math.floor((p0 + rng - origin[st, 0]) / h)), dims[st, 0] - 1)
-            j_lo = max(int(math.floor((p1 - rng - origin[st, 1]) / h)), 0)
-            j_hi = min(int(math.floor((p1 + rng - origin[st, 1]) / h)), dims[st, 1] - 1)
-            l_lo = max(int(math.floor((p2 - rng - origin[st, 2]) / h)), 0)
-            l_hi = min(int(math.floor((p2 + rng - origin[st, 2]) / h)), dims[st, 2] - 1)
-            for i in range(i_lo, i_hi + 1):
-                for j in range(j_lo, j_hi + 1):
-                    for l in range(l_lo, l_hi + 1):
-                        cell = (i * dims[st, 1] + j) * dims[st, 2] + l
-                        for pp in range(start[coff[st] + cell], start[coff[st] + cell + 1]):
-                            qi = idx[pp]
-                            see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
+            if P.off[st + 1] == P.off[st]:
+                continue
+            sp = 1
+            stack[0] = P.kd_root[st]
+            while sp > 0:
+                sp -= 1
+                nd = stack[sp]
+                lb2 = _box_d2(lo, hi, nd, p0, p1, p2)
+                if lb2 > r2 or not _may_lower(out, b, T, p0, p1, p2, lo, hi, nd, math.sqrt(lb2), psi, half):
+                    continue
+                if left[nd] < 0:
+                    for pp in range(P.kd_start[nd], P.kd_stop[nd]):
+                        qi = P.kd_perm[pp]
+                        see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
+                    continue
+                c0, c1 = left[nd], right[nd]
+                if _box_d2(lo, hi, c0, p0, p1, p2) <= _box_d2(lo, hi, c1, p0, p1, p2):
+                    stack[sp] = c1
+                    stack[sp + 1] = c0
+                else:
+                    stack[sp] = c0
+                    stack[sp + 1] = c1
+                sp += 2
+
+
+@nrt_free
+def _may_lower(out, b, T, p0, p1, p2, lo, hi, nd, lb, psi, half):
+    """Whether a point of KD node ``nd`` (box ``lo[nd], hi[nd]``, at distance ``>= lb`` from the
+    band centre ``p``) can lower a reading of band ``b``: some sensor reads more than ``lb`` and
+    its field (azimuths within ``half`` of ``psi[j]`` in the band's x-y plane) meets the box's
+    bounding sphere, whose projection on that plane is a disc of the same radius."""
+    c0 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - p0
+    c1 = 0.5 * (lo[nd, 1] + hi[nd, 1]) - p1
+    c2 = 0.5 * (lo[nd, 2] + hi[nd, 2]) - p2
+    e0, e1, e2 = hi[nd, 0] - lo[nd, 0], hi[nd, 1] - lo[nd, 1], hi[nd, 2] - lo[nd, 2]
+    rad = 0.5 * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    lx = c0 * T[b, 0, 0] + c1 * T[b, 1, 0] + c2 * T[b, 2, 0]
+    ly = c0 * T[b, 0, 1] + c1 * T[b, 1, 1] + c2 * T[b, 2, 1]
+    rho = math.sqrt(lx * lx + ly * ly)
+    ns = psi.shape[0]
+    if rho <= rad * (1.0 + 1e-9) + 1e-12:  # the disc holds the axis: every azimuth
+        for j in range(ns):
+            if out[b, j] > lb:
+                return True
+        return False
+    w = math.asin(min(rad / rho, 1.0)) + half + 1e-9
+    az = math.atan2(ly, lx)
+    for j in range(ns):
+        if out[b, j] > lb and abs((az - psi[j] + math.pi) % TWO_PI - math.pi) <= w:
+            return True
+    return False
 
 
 @nrt_free
