@@ -7,8 +7,10 @@ readable modules (``contarm.kinematics``, ``contarm.world``, ``contarm.sensing``
 
 Layout: :mod:`.kinematics` (the arm record and its kernels), :mod:`.obstacles` (the world record,
 one module per obstacle kind), :mod:`.records` (sensing, controller, attractors, run state),
-:mod:`.control` (sensing, clearance, the laws, the step and the per-target loop), :mod:`.warm`
-(the compile cache: is it warm, warming it in the background).
+:mod:`.laws` (the task-priority laws and the joint-limit saturation, allocation-free),
+:mod:`.scratch` (the control step's buffers, carved from three flat arrays), :mod:`.qp` (the qp
+law through daqp), :mod:`.control` (sensing, clearance, the step and the per-target loop),
+:mod:`.warm` (the compile cache: is it warm, warming it in the background).
 
 A trap when editing the kernels: numba's disk cache keys each function on its own file only, so
 after editing a kernel in one module (say ``obstacles/tube.py``) the cached callers in another
