@@ -11,13 +11,14 @@ The kernels take records (namedtuples, read by field name; see :mod:`.records`):
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
 from . import obstacles as ob_
 from ._jit import nrt_free, nrt_kept
-from .kinematics import base_frames, kinematics, kinematics_into, point, positions, positions_into
+from .kinematics import base_frames_into, kinematics, kinematics_into, point, positions, positions_into
 from .laws import PROMOTE_TOL, saturate_limits  # noqa: F401 (PROMOTE_TOL: a test reads it here)
 from .qp import damper_least, qp_law_into
 from .scratch import carve, sizes
@@ -188,24 +189,51 @@ def clearance(q, t, A, W, samples_per_section, hint):
     depend on ``samples_per_section`` (kept for the twin's signature); the warm start can change
     it only within ``ACC``.
     """
+    cap = 3 * (A.n * COARSE + 1) + 16
+    while True:
+        v, s, k, need = clearance_into(q, t, A, W, hint, new_clear_work(A.n, cap))
+        if need == 0:
+            return v, s, k
+        cap = 2 * need
+
+
+#: the buffers of :func:`clearance_into` for ``n`` sections and ``cap`` candidate intervals: the
+#: section frames ``P (n, 4, 4)``, ``La, aa, ba, Ls, kap (n,)``, ``Tt, tmp (4, 4)``, ``dT (3, 4,
+#: 4)``; the points ``X, N (cap, 3)``, ``D, f, sv (cap,)``, ``fo (cap,)`` int; the intervals
+#: ``ia, ib, fa, fb (cap,)``, ``xa, xb (cap, 3)``, ``isec (cap,)`` int, ``cb, cbo (cap,)``
+ClearWork = namedtuple("ClearWork", "P La aa ba Ls kap Tt dT tmp X N D f sv fo ia ib fa fb xa xb isec cb cbo")
+
+
+@njit(cache=True)
+def new_clear_work(n, cap):
+    return ClearWork(
+        np.empty((n, 4, 4)), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((4, 4)),
+        np.empty((3, 4, 4)), np.empty((4, 4)), np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap), np.empty(cap),
+        np.empty(cap), np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap),
+        np.empty((cap, 3)), np.empty((cap, 3)), np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap),
+    )  # fmt: skip
+
+
+@nrt_free
+def clearance_into(q, t, A, W, hint, CW):
+    """:func:`clearance` in the buffers of ``CW`` (:data:`ClearWork`): ``(value, s, obstacle,
+    need)``; ``need > 0`` when the candidate intervals outgrew the buffers (nothing is done then,
+    ``hint`` untouched: call again with ``need`` or more)."""
     nob = W.kind.shape[0]
     if nob == 0:
-        return np.inf, 0.0, -1
+        return np.inf, 0.0, -1, 0
     n = A.n
-    P = np.empty((n, 4, 4))
-    La, aa, ba = np.empty(n), np.empty(n), np.empty(n)
-    base_frames(q, A, P, La, aa, ba)
+    P, La, aa, ba = CW.P, CW.La, CW.aa, CW.ba
+    base_frames_into(q, A, P, La, aa, ba, CW.Tt, CW.dT, CW.tmp)
     exact = A.model == 0
-    Ls = np.empty(n)  # arc length per unit s, a bound on |dx/ds|
-    kap = np.empty(n)  # curvature (exact model), -1: unknown
+    Ls = CW.Ls  # arc length per unit s, a bound on |dx/ds|
+    kap = CW.kap  # curvature (exact model), -1: unknown
     for i in range(n):
         Ls[i] = La[i] if exact else A.seg_len_max
         kap[i] = math.sqrt(aa[i] * aa[i] + ba[i] * ba[i]) / La[i] if exact else -1.0
     m0 = n * COARSE + 1
-    cap = 3 * m0 + 16
-    X, N = np.empty((cap, 3)), np.empty((cap, 3))
-    D, f, sv = np.empty(cap), np.empty(cap), np.empty(cap)
-    fo = np.empty(cap, dtype=np.int64)
+    cap = CW.f.shape[0]
+    X, N, D, f, sv, fo = CW.X, CW.N, CW.D, CW.f, CW.sv, CW.fo
     best_v, best_s, best_k = np.inf, 0.0, 0
     # warm start
     if hint[0] >= 0.0:
@@ -225,31 +253,20 @@ def clearance(q, t, A, W, samples_per_section, hint):
             best_v, best_s, best_k = f[j], sv[j], fo[j]
     # live intervals [a, b]: end values fa, fb, end points xa, xb, section; the candidates of
     # each round are made behind the live ones (at most two per live one), then pruned down
-    ia, ib, fa, fb = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
-    xa, xb = np.empty((cap, 3)), np.empty((cap, 3))
-    isec = np.empty(cap, dtype=np.int64)
-    cb, cbo = np.empty(cap), np.empty(cap)
+    ia, ib, fa, fb, xa, xb, isec, cb, cbo = CW.ia, CW.ib, CW.fa, CW.fb, CW.xa, CW.xb, CW.isec, CW.cb, CW.cbo
     thr = best_v - ACC
     c = 0
     for j in range(m0 - 1):
         i = j // COARSE
         if 0.5 * (f[j] + f[j + 1] - Ls[i] / COARSE) < thr:
             ia[c], ib[c], fa[c], fb[c], isec[c] = sv[j], sv[j + 1], f[j], f[j + 1], i
-            xa[c], xb[c] = X[j], X[j + 1]
+            _row3(xa, c, X, j)
+            _row3(xb, c, X, j + 1)
             c += 1
     nl = _prune(W, t, ia, ib, fa, fb, xa, xb, isec, 0, c, Ls, kap, thr, cb, cbo)
     while nl > 0:
-        if 3 * nl > cap:  # grow every buffer
-            cap = 6 * nl
-            X, N = np.empty((cap, 3)), np.empty((cap, 3))
-            D, f, sv, cb, cbo = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
-            fo = np.empty(cap, dtype=np.int64)
-            ia2, ib2, fa2, fb2 = np.empty(cap), np.empty(cap), np.empty(cap), np.empty(cap)
-            xa2, xb2 = np.empty((cap, 3)), np.empty((cap, 3))
-            isec2 = np.empty(cap, dtype=np.int64)
-            ia2[:nl], ib2[:nl], fa2[:nl], fb2[:nl] = ia[:nl], ib[:nl], fa[:nl], fb[:nl]
-            xa2[:nl], xb2[:nl], isec2[:nl] = xa[:nl], xb[:nl], isec[:nl]
-            ia, ib, fa, fb, xa, xb, isec = ia2, ib2, fa2, fb2, xa2, xb2, isec2
+        if 3 * nl > cap:  # the buffers are too small: the caller makes larger ones and starts again
+            return 0.0, 0.0, 0, 3 * nl
         for r in range(nl):
             sv[r] = 0.5 * (ia[r] + ib[r])
         _eval_batch(A, W, t, P, La, aa, ba, sv, nl, X, D, N, f, fo)
@@ -263,14 +280,24 @@ def clearance(q, t, A, W, samples_per_section, hint):
             i = isec[r]
             h = 0.5 * Ls[i] * (ib[r] - ia[r])
             if 0.5 * (fa[r] + f[r] - h) < thr:
-                ia[c], ib[c], fa[c], fb[c], xa[c], xb[c], isec[c] = ia[r], sv[r], fa[r], f[r], xa[r], X[r], i
+                ia[c], ib[c], fa[c], fb[c], isec[c] = ia[r], sv[r], fa[r], f[r], i
+                _row3(xa, c, xa, r)
+                _row3(xb, c, X, r)
                 c += 1
             if 0.5 * (f[r] + fb[r] - h) < thr:
-                ia[c], ib[c], fa[c], fb[c], xa[c], xb[c], isec[c] = sv[r], ib[r], f[r], fb[r], X[r], xb[r], i
+                ia[c], ib[c], fa[c], fb[c], isec[c] = sv[r], ib[r], f[r], fb[r], i
+                _row3(xa, c, X, r)
+                _row3(xb, c, xb, r)
                 c += 1
         nl = _prune(W, t, ia, ib, fa, fb, xa, xb, isec, base, c, Ls, kap, thr, cb, cbo)
     hint[0] = best_s
-    return best_v - A.body_radius, best_s, best_k
+    return best_v - A.body_radius, best_s, best_k, 0
+
+
+@nrt_free
+def _row3(dst, i, src, j):
+    """``dst[i] = src[j]`` for rows of 3 (a row assignment would copy through a temporary)."""
+    dst[i, 0], dst[i, 1], dst[i, 2] = src[j, 0], src[j, 1], src[j, 2]
 
 
 @njit(cache=True)
@@ -573,6 +600,35 @@ def step(q, t, goal, A, W, S, C, AT, ST):
     return qn, n_active, nsat
 
 
+@nrt_free
+def step_bands_into(q, t, goal, A, W, S, C, AT, ST, fb, ib, bb, nb, ns, cap, rb, wb, xb, qn_out, tip_out):
+    """:func:`step` with band sensing, in the buffers ``fb, ib, bb`` (:mod:`.scratch`, of
+    ``(dof, A.n, nb, ns, cap = nb ns, attractors)``), ``rb (nb, ns)`` the readings, ``wb (cap,)``,
+    ``xb (dof,)`` scratch: writes the new pose ``qn_out (dof,)`` (not ``q``'s array) and its tip
+    ``tip_out (3,)``; returns ``(n_active, n_saturated)``.  No allocation (but the qp law's and
+    the attractors')."""
+    dof = q.shape[0]
+    SW = carve(fb, ib, bb, dof, A.n, nb, ns, cap, AT.centers.shape[0])[0]
+    k = 0
+    if C.avoidance and W.kind.shape[0] > 0:
+        kinematics_into(q, S.band_s, A, SW.Tbands, SW.J, False, SW.K)
+        for b in range(nb):
+            for j in range(ns):
+                rb[b, j] = np.inf
+        ob_.read_bands(W, SW.Tbands, t, S.rng, S.psi, 0.5 * S.fov, rb)
+        k = group_into(SW.Tbands, t, rb, S, ST, SW.s_o, SW.d_o, SW.u_o, SW.gvel, SW.b_o, SW.members, SW.new_n,
+                       SW.new_u, SW.new_d, SW.new_v)  # fmt: skip
+    n_active, nsat, _res = control_into(q, t, goal, SW.s_o[:k], SW.d_o[:k], SW.u_o[:k], SW.gvel[:k], SW.b_o[:k], A,
+                                        W, S, C, AT, ST, fb, ib, bb, nb, ns, cap, qn_out, wb[:k], xb, True)  # fmt: skip
+    for j in range(dof):
+        qn_out[j] = min(max(q[j] + qn_out[j] * C.dt, A.lower[j]), A.upper[j])
+    SW.fm[0] = float(A.n)
+    positions_into(qn_out, SW.fm, A, SW.nm, SW.K)
+    for a_ in range(3):
+        tip_out[a_] = SW.nm[0, a_]
+    return n_active, nsat
+
+
 @njit(cache=True)
 def control(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST):
     """The control law alone (contarm.Controller.step): detections ``s (k,), d (k,), u (k, 3)``
@@ -861,6 +917,14 @@ def run_inner(
     """
     tol, window, progress, max_steps = C.tolerance, hist.shape[0], C.stall_progress, C.max_steps
     Kq, Kt, Ktip, Kc, Ka, Ks = K
+    # band sensing steps in buffers made once per call (step_bands_into)
+    bands = S.mode == 0
+    nb, ns, dof = S.band_s.shape[0] if bands else 0, S.psi.shape[0] if bands else 0, q.shape[0]
+    nf, ni, nbo = sizes(dof, A.n, nb, ns, nb * ns, AT.centers.shape[0])
+    fb, ib, bb = np.empty(nf), np.empty(ni, dtype=np.int64), np.zeros(nbo, dtype=np.bool_)
+    rb, wb, xb = np.empty((nb, ns)), np.empty(nb * ns), np.empty(dof, dtype=np.bool_)
+    CW = new_clear_work(A.n, 3 * (A.n * COARSE + 1) + 16)  # (the recorded clearance's buffers)
+    q = q.copy()  # (q becomes a row of Kq below: the caller's array is not written)
     row = R[0]
     cap = Kq.shape[0]
     first = True
@@ -873,7 +937,7 @@ def run_inner(
                 best[1] = row
             if dist <= tol:
                 R[0] = row
-                return 1, q, t, has_detour, steps_k
+                return 1, q.copy(), t, has_detour, steps_k
             if has_detour:
                 gdist = math.sqrt((p0 - detour[0]) ** 2 + (p1 - detour[1]) ** 2 + (p2 - detour[2]) ** 2)
                 if gdist <= tol:
@@ -898,28 +962,35 @@ def run_inner(
                 stalled = False
             if stalled:
                 R[0] = row
-                return 2, q, t, has_detour, steps_k
+                return 2, q.copy(), t, has_detour, steps_k
         first = False
         if steps_k >= max_steps:
             R[0] = row
-            return 3, q, t, has_detour, steps_k
+            return 3, q.copy(), t, has_detour, steps_k
         if row + 1 >= cap or row + 1 >= limit:
             R[0] = row
-            return 4, q, t, has_detour, steps_k
+            return 4, q.copy(), t, has_detour, steps_k
         goal = detour if has_detour else target
-        qn, nact, nsat = step(q, t, goal, A, W, S, C, AT, ST)
-        tn = t + C.dt
         r1 = row + 1
-        Kq[r1] = qn
+        if bands:  # (in the buffers made above: no allocation)
+            nact, nsat = step_bands_into(q, t, goal, A, W, S, C, AT, ST, fb, ib, bb, nb, ns, nb * ns, rb, wb, xb, Kq[r1],
+                                         Ktip[r1])  # fmt: skip
+            qn = Kq[r1]
+        else:
+            qn, nact, nsat = step(q, t, goal, A, W, S, C, AT, ST)
+            Kq[r1] = qn
+            tp = _positions(qn, np.array([float(A.n)]), A)
+            Ktip[r1] = tp[0]
+        tn = t + C.dt
         Kt[r1] = tn
-        tp = _positions(qn, np.array([float(A.n)]), A)
-        Ktip[r1] = tp[0]
-        Kc[r1] = clearance(qn, tn, A, W, C.clearance_samples, ST.clear_s)[0]
+        Kc[r1], _s, _k, need = clearance_into(qn, tn, A, W, ST.clear_s, CW)
+        if need > 0:
+            Kc[r1] = clearance(qn, tn, A, W, C.clearance_samples, ST.clear_s)[0]
         Ka[r1] = nact
         Ks[r1] = nsat
         if Kc[r1] < guard and clearance(q, tn, A, W, C.clearance_samples, ST.clear_s)[0] > Kc[r1]:
             R[0] = row  # (standing still would keep more clearance than the step)
-            return 5, q, t, has_detour, steps_k
+            return 5, q.copy(), t, has_detour, steps_k
         q = qn
         t = tn
         steps_k += 1
