@@ -144,16 +144,20 @@ def nearest(W, st, x0, x1, x2):
                 if d < best or (d == best and qi < bi):
                     best, bi = d, qi
             continue
-        # visit the nearer child first (push it last)
-        a, b = left[nd], right[nd]
-        if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, b, x0, x1, x2):
-            stack[sp] = b
-            stack[sp + 1] = a
-        else:
-            stack[sp] = a
-            stack[sp + 1] = b
-        sp += 2
+        sp = _push_children(lo, hi, left[nd], right[nd], stack, sp, x0, x1, x2)
     return math.sqrt(best), bi
+
+
+@nrt_free
+def _push_children(lo, hi, a, b, stack, sp, x0, x1, x2):
+    """Push KD nodes ``a, b`` so that the nearer to ``x`` is popped first; returns the new top."""
+    if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, b, x0, x1, x2):
+        stack[sp] = b
+        stack[sp + 1] = a
+    else:
+        stack[sp] = a
+        stack[sp + 1] = b
+    return sp + 2
 
 
 @nrt_free
@@ -233,14 +237,7 @@ def read_sets(P, T, t, rng, psi, half, out):
                         qi = P.kd_perm[pp]
                         see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
                     continue
-                c0, c1 = left[nd], right[nd]
-                if _box_d2(lo, hi, c0, p0, p1, p2) <= _box_d2(lo, hi, c1, p0, p1, p2):
-                    stack[sp] = c1
-                    stack[sp + 1] = c0
-                else:
-                    stack[sp] = c0
-                    stack[sp + 1] = c1
-                sp += 2
+                sp = _push_children(lo, hi, left[nd], right[nd], stack, sp, p0, p1, p2)
 
 
 @nrt_free
