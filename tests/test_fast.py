@@ -317,6 +317,16 @@ def test_chunked_compiled_loop_gives_the_same_trajectory():
     assert [e["step"] for e in a.events] == [e["step"] for e in b.events]
 
 
+def _task_rows(rng, arm, q, k):
+    """Random task rows at pose ``q``: the tip's position Jacobian ``J_e``, ``k`` task points'
+    ``A (k, 3, dof)``, unit directions ``u`` and desired velocities ``pk`` along them."""
+    J6 = arm.jacobian6(q, np.concatenate([[3.0], rng.uniform(0, 3, k)]))
+    J_e, A = np.ascontiguousarray(J6[0, :3]), np.ascontiguousarray(J6[1:, :3])
+    u = rng.normal(size=(k, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return J_e, A, u, rng.uniform(0, 0.05, (k, 1)) * u
+
+
 def test_critical_row_promotion_equal():
     """The compiled solve_promoting (and its three-level solve) against contarm.planning's, on
     random rows where promotion happens and where it does not."""
@@ -330,11 +340,7 @@ def test_critical_row_promotion_equal():
     for _ in range(40):
         q = rng.uniform(arm.lower, arm.upper)
         k = int(rng.integers(1, 5))
-        J6 = arm.jacobian6(q, np.concatenate([[3.0], rng.uniform(0, 3, k)]))
-        J_e, A = np.ascontiguousarray(J6[0, :3]), np.ascontiguousarray(J6[1:, :3])
-        u = rng.normal(size=(k, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        pk = rng.uniform(0, 0.05, (k, 1)) * u
+        J_e, A, u, pk = _task_rows(rng, arm, q, k)
         weight = rng.choice([0.0, 0.4, 1.0], k)
         crit = rng.random(k) < 0.7
         winv = np.where(rng.random(12) < 0.5, 0.0, 1.0 / rng.uniform(1, 70, 12))
@@ -378,11 +384,7 @@ def test_compiled_laws_and_saturation_equal_the_numpy_twin():
     for trial in range(60):
         q = rng.uniform(arm.lower, arm.upper)
         k = int(rng.integers(0, 6))
-        J6 = arm.jacobian6(q, np.concatenate([[3.0], rng.uniform(0, 3, k)]))
-        J_e, A = np.ascontiguousarray(J6[0, :3]), np.ascontiguousarray(J6[1:, :3])
-        u = rng.normal(size=(k, 3))
-        u /= np.linalg.norm(u, axis=1, keepdims=True)
-        pk = rng.uniform(0, 0.05, (k, 1)) * u
+        J_e, A, u, pk = _task_rows(rng, arm, q, k)
         weight = rng.choice([0.0, 0.3, 1.0], k)
         crit = rng.random(k) < 0.6
         winv = 1.0 / rng.uniform(1, 70, arm.dof)
@@ -397,7 +399,8 @@ def test_compiled_laws_and_saturation_equal_the_numpy_twin():
         project = bool(trial % 2)
         fixed = np.zeros(arm.dof, dtype=bool)
 
-        def solve(v, w, shift, law=law, project=project):
+        def solve(v, w, shift, law=law, project=project, rows=(J_e, A, u, pk, weight, crit, lam)):
+            J_e, A, u, pk, weight, crit, lam = rows
             if law == 2:
                 return solve_promoting("distance", J_e, v, A, u, pk - shift, weight, crit, w, lam, project)
             return solve_tasks(names[law], J_e, v, A, u, pk - shift, weight, w, lam)

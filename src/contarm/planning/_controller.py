@@ -247,7 +247,8 @@ class Controller:
                     self._outputs(2 * k)
                 self._q_in[...] = q
                 self._goal_in[...] = goal
-                self._s_in[:k], self._d_in[:k], self._u_in[:k], self._v_in[:k] = det.s, det.distance, det.direction, det.velocity
+                self._s_in[:k], self._d_in[:k] = det.s, det.distance
+                self._u_in[:k], self._v_in[:k] = det.direction, det.velocity
                 self._k_ideal(t, k, self._fast.B, self._O)
                 self._last = None
                 if out is not None:

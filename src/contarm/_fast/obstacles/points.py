@@ -30,11 +30,7 @@ LEAF = 16
 KD_STACK = 128
 TWO_PI = 2.0 * math.pi
 
-PointSets = namedtuple(
-    "PointSets",
-    "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop "
-    "kd_perm kd_stack",
-)
+PointSets = namedtuple("PointSets", "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop kd_perm kd_stack")
 
 
 def _build_kdtree(pts: np.ndarray):
