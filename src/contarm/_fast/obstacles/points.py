@@ -144,7 +144,7 @@ def nearest(W, st, x0, x1, x2):
     return math.sqrt(best), bi
 
 
-@nrt_free
+@njit(cache=True, _nrt=False, inline="always")  # (nrt_free, inlined: it runs once per node visited)
 def _push_children(lo, hi, a, b, stack, sp, x0, x1, x2):
     """Push KD nodes ``a, b`` so that the nearer to ``x`` is popped first; returns the new top."""
     if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, b, x0, x1, x2):
