@@ -89,11 +89,11 @@ def compiled_loop(sc, mesh, poses, repeat):
           f"in-kernel calls, per pose over {len(poses)} poses)\n")  # fmt: skip
     print("| per step | us |")
     print("|---|---:|")
-    print(f"| band readings ({len(fb.S.band_s)} bands x {len(fb.S.psi)} sensors) | "
+    print(f"| band readings ({len(fb.S.band_s)} bands x {len(fb.S.psi)} sensors), at poses far apart | "
           f"{mmm(lambda: [band_readings(T, 0.0, fb.W, fb.S) for T in frames], rep, len(poses))} |")  # fmt: skip
     print(f"| whole-body clearance (compiled branch and bound, mesh segment bounds) | "
           f"{mmm(lambda: [fast_clearance(q, 0.0, fb.A, fb.W, 64, hint) for q in poses], rep, len(poses))} |")  # fmt: skip
-    print(f"| control step (sense + law; the clearance is not part of it) | "
+    print(f"| control step (sense + law; the clearance is not part of it), at poses far apart | "
           f"{mmm(lambda: [step(q, 0.0, goal, fb.A, fb.W, fb.S, fb.C, fb.AT, fb.ST) for q in poses], rep, len(poses))} |")  # fmt: skip
     walls = []
     for _ in range(rep):
@@ -103,6 +103,13 @@ def compiled_loop(sc, mesh, poses, repeat):
     print(f"| mesh-airway plan with this mesh, per step ({res.steps} steps, {res.reached}/{len(s2.targets)} "
           f"targets, recorded clearance included) | {min(walls):.0f} / {statistics.median(walls):.0f} / "
           f"{max(walls):.0f} |")  # fmt: skip
+    # along that plan, step after step: what the compiled loop pays (the band readings' candidate
+    # lists carried from one step to the next; each run starts from the end of the previous one)
+    traj = [arm.transform(q, fb.S.band_s) for q in res.q]
+    print(f"| band readings, step after step along that plan ({len(traj)} steps) | "
+          f"{mmm(lambda: [band_readings(T, 0.0, fb.W, fb.S) for T in traj], rep, len(traj))} |")  # fmt: skip
+    print(f"| control step, step after step along that plan | "
+          f"{mmm(lambda: [step(q, 0.0, goal, fb.A, fb.W, fb.S, fb.C, fb.AT, fb.ST) for q in res.q], rep, len(res.q))} |")  # fmt: skip
 
 
 def main() -> None:

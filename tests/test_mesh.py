@@ -638,3 +638,69 @@ def test_varying_tube_compiled_sensing_and_clearance_equal():
         np.testing.assert_allclose(d_nb, det.distance, atol=1e-12)
         np.testing.assert_allclose(u_nb, det.direction, atol=1e-9)
     assert seen > 5  # the poses did see the rings
+
+
+def _band_walk_frames(rng, centre, n, step, jumps):
+    """Band frames (8 bands) moving along a random walk of ``step`` metres, turning a little per
+    step, with ``jumps`` steps where every band jumps somewhere else near ``centre``."""
+    from scipy.spatial.transform import Rotation
+
+    p = centre + rng.normal(0, 0.02, (8, 3))
+    R = Rotation.random(8, random_state=int(rng.integers(1 << 30)))
+    jump_at = set(rng.choice(np.arange(1, n), jumps, replace=False).tolist())
+    frames = []
+    for k in range(n):
+        if k in jump_at:
+            p = centre + rng.normal(0, 0.02, (8, 3))
+            R = Rotation.random(8, random_state=int(rng.integers(1 << 30)))
+        else:
+            p = p + rng.normal(0, step, (8, 3))
+            R = Rotation.from_rotvec(rng.normal(0, 0.05, (8, 3))) * R
+        T = np.tile(np.eye(4), (8, 1, 1))
+        T[:, :3, :3], T[:, :3, 3] = R.as_matrix(), p
+        frames.append(T)
+    return frames
+
+
+@pytest.mark.parametrize("cap", [None, 150])
+def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
+    """The compiled band readings keep, per band, the mesh leaves near its centre (a Verlet list
+    with a skin) and read from it while the centre stays within the skin; they must give exactly
+    the readings of a walk of every mesh's whole tree, whatever the motion: small steps and
+    turns, jumps that outrun the lists, two meshes (one watertight, read 0 from inside), and a
+    list capacity small enough to overflow (``cap``: then the bands fall back to the walk)."""
+    pytest.importorskip("numba")
+    from contarm._fast.mesh import mesh_sector_distances
+    from contarm._fast.obstacles import mesh as mesh_kind
+    from contarm._fast.obstacles import pack_world
+    from contarm._fast.obstacles import read_bands
+
+    ball, tube = _sphere_mesh(3, 0.03, (0.0, 0.0, 0.4)), _open_mesh()
+    meshes = [Mesh(ball.vertices, ball.faces), Mesh(tube.vertices, tube.faces)]
+    W = pack_world(meshes, 0.05)
+    if cap is not None:
+        nb = W.mesh.cand_leaf.shape[0]
+        W = W._replace(mesh=W.mesh._replace(
+            cand_mesh=np.zeros((nb, cap), dtype=np.int64), cand_leaf=np.zeros((nb, cap), dtype=np.int64),
+            cand_d=np.zeros((nb, cap)), cand_seen=np.zeros(cap, dtype=np.int64)))  # fmt: skip
+    psi = 2 * np.pi * np.arange(8) / 8
+    rng = np.random.default_rng(11)
+    listed = fresh = overflowed = 0
+    for half in (np.pi / 8, 0.45 * np.pi):
+        for T in _band_walk_frames(rng, np.array([0.0, 0.0, 0.4]), 120, 0.001, 6):
+            got = np.full((8, 8), np.inf)
+            read_bands(W, T, 0.0, 0.05, psi, half, got)
+            ref = np.full((8, 8), np.inf)
+            p, R = np.ascontiguousarray(T[:, :3, 3]), np.ascontiguousarray(T[:, :3, :3])
+            for m in meshes:
+                mesh_sector_distances(m.packed, p, R, psi, half, 0.05, ref)
+            ref[meshes[0].distance(p)[0] < 0] = 0.0
+            np.testing.assert_array_equal(got, ref)
+            listed += int(np.sum(W.mesh.cand_reach[:8] > 0))
+            fresh += int(np.sum(np.all(W.mesh.cand_ref[:8] == p, axis=1)))
+            overflowed += int(np.sum(W.mesh.cand_reach[:8] == -np.inf))
+    assert np.isfinite(ref).any() and (ref == 0).any() and np.isinf(ref).any()
+    if cap is None:  # the lists were used, and made again now and then
+        assert listed > 1500 and 0 < fresh < listed and overflowed == 0
+    else:  # some bands near the surfaces outgrew the lists and walked the trees
+        assert overflowed > 100 and listed > 100 and mesh_kind.LIST_CAP > cap, (overflowed, listed)

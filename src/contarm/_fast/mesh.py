@@ -196,16 +196,12 @@ def mesh_distances(M, x, d_out, n_out):
 
 
 @nrt_free
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-@nrt_free
-def _half_plane_cut(L, phi):
+def _half_plane_cut(L, c, s):
     """Distance from the origin to the part of triangle ``L (3, 3)`` (band frame) on the
-    half-plane through the z-axis at azimuth ``phi``; ``inf`` where they do not meet."""
-    nx, ny = -math.sin(phi), math.cos(phi)
-    ux, uy = math.cos(phi), math.sin(phi)
+    half-plane through the z-axis at azimuth ``phi``, ``c, s = cos(phi), sin(phi)``; ``inf`` where
+    they do not meet."""
+    nx, ny = -s, c
+    ux, uy = c, s
     s0 = nx * L[0, 0] + ny * L[0, 1]  # signed distances of the vertices to the plane
     s1 = nx * L[1, 0] + ny * L[1, 1]
     s2 = nx * L[2, 0] + ny * L[2, 1]
@@ -254,68 +250,188 @@ def _half_plane_cut(L, phi):
 
 
 @nrt_free
-def _triangle_sectors(L, psi, half, n_sub, max_distance, row):
-    """Fold the wedge readings of one triangle ``L (3, 3)`` (band frame) into ``row (S,)``."""
-    q0, q1, q2, _ = closest_on_triangle(L.reshape(1, 3, 3), 0, 0.0, 0.0, 0.0)
+def _wedge_table(psi, half, n_sub, cut):
+    """``cut (S * n_sub, 5)``: for sub-wedge ``w`` of sensor ``j`` (row ``j * n_sub + w``) its
+    centre azimuth and the cosine and sine of its two bounding azimuths (no trigonometry per
+    triangle in :func:`_triangle_sectors`)."""
+    sub = 2 * half / n_sub
+    h = 0.5 * sub
+    for j in range(psi.shape[0]):
+        for w in range(n_sub):
+            cen = psi[j] - half + (w + 0.5) * sub
+            r = j * n_sub + w
+            cut[r, 0] = cen
+            cut[r, 1], cut[r, 2] = math.cos(cen - h), math.sin(cen - h)
+            cut[r, 3], cut[r, 4] = math.cos(cen + h), math.sin(cen + h)
+
+
+@nrt_free
+def _in_arc(xx, xy, vx, vy, yx, yy, tol):
+    """Whether direction ``v`` lies on the arc from ``x`` counter-clockwise to ``y`` (at most a
+    half turn): ``v`` is not clockwise of ``x`` nor counter-clockwise of ``y``, within ``tol``."""
+    return xx * vy - xy * vx >= -tol and vx * yy - vy * yx >= -tol
+
+
+@nrt_free
+def _triangle_sectors(L3, psi, half, n_sub, max_distance, row, cut):
+    """Fold the wedge readings of one triangle ``L3 (1, 3, 3)`` (band frame) into ``row (S,)``
+    (``cut``: :func:`_wedge_table`).
+
+    Seen along the band's axis the triangle covers an arc of directions: every direction when it
+    holds the axis, else the arc from its most clockwise vertex ``a`` to its most counter-clockwise
+    ``b`` (less than a half turn).  A sub-wedge (at most a half turn) it does not meet reads
+    nothing of it; one it meets reads the triangle's nearest point when that point is inside the
+    wedge, else the nearer of the triangle's cuts by the wedge's two bounding half-planes
+    (:func:`_half_plane_cut`).  Directions are compared by cross products, with a tolerance of
+    1e-12 of their length (no trigonometry)."""
+    q0, q1, q2, _ = closest_on_triangle(L3, 0, 0.0, 0.0, 0.0)  # (a reshape here costs ~40 ns)
     dq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
     if dq > max_distance:
         return
     S = psi.shape[0]
-    az0 = math.atan2(L[0, 1], L[0, 0])
-    r1 = _wrap(math.atan2(L[1, 1], L[1, 0]) - az0)
-    r2 = _wrap(math.atan2(L[2, 1], L[2, 0]) - az0)
-    lo_a, hi_a = min(0.0, r1, r2), max(0.0, r1, r2)
+    for j in range(S):
+        if dq < row[j]:
+            break
+    else:
+        return  # no sensor reads more than the triangle's distance: none can improve
+    L = L3[0]
     c0 = L[0, 0] * L[1, 1] - L[0, 1] * L[1, 0]
     c1 = L[1, 0] * L[2, 1] - L[1, 1] * L[2, 0]
     c2 = L[2, 0] * L[0, 1] - L[2, 1] * L[0, 0]
-    axis_in = (c0 >= 0 and c1 >= 0 and c2 >= 0) or (c0 <= 0 and c1 <= 0 and c2 <= 0) or (hi_a - lo_a >= math.pi)
-    mid = az0 + 0.5 * (lo_a + hi_a)
-    hw = math.pi if axis_in else 0.5 * (hi_a - lo_a)
-    qaz = math.atan2(q1, q0)
+    axis_in = (c0 >= 0 and c1 >= 0 and c2 >= 0) or (c0 <= 0 and c1 <= 0 and c2 <= 0)
+    ia = 0 if (c0 >= 0 and c2 <= 0) else (1 if (c0 <= 0 and c1 >= 0) else 2)
+    ib = 0 if (c0 <= 0 and c2 >= 0) else (1 if (c0 >= 0 and c1 <= 0) else 2)
+    ax, ay, bx, by = L[ia, 0], L[ia, 1], L[ib, 0], L[ib, 1]
+    ta = 1e-12 * (abs(ax) + abs(ay))
+    tb = 1e-12 * (abs(bx) + abs(by))
+    tq = 1e-12 * (abs(q0) + abs(q1))
     q_on_axis = math.hypot(q0, q1) <= 1e-15
-    sub = 2 * half / n_sub
-    h = 0.5 * sub
     for j in range(S):
         if dq >= row[j]:
             continue  # no point of this triangle can improve the reading
         for w in range(n_sub):
-            cen = psi[j] - half + (w + 0.5) * sub
-            if abs(_wrap(mid - cen)) > h + hw + 1e-12:
-                continue
-            if q_on_axis or abs(_wrap(qaz - cen)) <= h + 1e-12:
+            k = j * n_sub + w
+            e0x, e0y, e1x, e1y = cut[k, 1], cut[k, 2], cut[k, 3], cut[k, 4]
+            if not axis_in and not (
+                _in_arc(e0x, e0y, ax, ay, e1x, e1y, ta) or _in_arc(ax, ay, e0x, e0y, bx, by, max(ta, tb))
+            ):
+                continue  # the triangle's arc and the wedge's do not overlap
+            if q_on_axis or _in_arc(e0x, e0y, q0, q1, e1x, e1y, tq):
                 r = dq
             else:
-                r = min(_half_plane_cut(L, cen - h), _half_plane_cut(L, cen + h))
+                r = min(_half_plane_cut(L, e0x, e0y), _half_plane_cut(L, e1x, e1y))
             if r <= max_distance and r < row[j]:
                 row[j] = r
 
 
 @nrt_free
-def _disc_may_improve(X, Y, rad, dbox, row, ux, uy, ex, ey, ch):
+def _sector_rays(psi, half, rays):
+    """``rays (6, S)``: each sensor's centre line ``(cos, sin)`` and its two bounding rays, for
+    :func:`_disc_may_improve`."""
+    for j in range(psi.shape[0]):
+        rays[0, j], rays[1, j] = math.cos(psi[j]), math.sin(psi[j])
+        for e in range(2):
+            a = psi[j] + (half if e == 1 else -half)
+            rays[2 + 2 * e, j], rays[3 + 2 * e, j] = math.cos(a), math.sin(a)
+
+
+@nrt_free
+def _disc_may_improve(X, Y, rad, dbox, row, rays, ch):
     """Whether a box whose bounding sphere has its centre at ``(X, Y)`` in a band's frame (``z``
     aside) and radius ``rad`` can hold a point that improves a reading of that band: some sensor
     reading more than the box's distance ``dbox`` whose wedge meets the sphere's projection, a
     disc.  A disc that does not hold the axis meets a wedge when its centre is inside it or it
-    meets one of the wedge's two bounding rays.  ``ux, uy (S,)`` the sensors' centre lines,
-    ``ex, ey (S, 2)`` their bounding rays, ``ch`` the cosine of the half field (no trigonometry per
-    box: the test the kernel runs on every box it reaches)."""
+    meets one of the wedge's two bounding rays.  ``rays`` (:func:`_sector_rays`) the sensors'
+    centre lines and bounding rays, ``ch`` the cosine of the half field (no trigonometry per box:
+    the test the kernel runs on every box it reaches)."""
     rho = math.sqrt(X * X + Y * Y)
     for j in range(row.shape[0]):
         if row[j] <= dbox:
             continue
-        if rho <= rad or X * ux[j] + Y * uy[j] >= rho * ch - 1e-12:
+        if rho <= rad or X * rays[0, j] + Y * rays[1, j] >= rho * ch - 1e-12:
             return True
         for e in range(2):
-            t = X * ex[j, e] + Y * ey[j, e]
-            d = abs(X * ey[j, e] - Y * ex[j, e]) if t >= 0.0 else rho
+            ex, ey = rays[2 + 2 * e, j], rays[3 + 2 * e, j]
+            t = X * ex + Y * ey
+            d = abs(X * ey - Y * ex) if t >= 0.0 else rho
             if d <= rad:
                 return True
     return False
 
 
-@nrt_kept  # it allocates: explicit, whatever the caller
-def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
-    """Exact band readings against the mesh (see the module docstring), folded into ``out``.
+@nrt_free
+def _leaf_may_improve(M, jl, x0, x1, x2, R, b, ob, row, rays, ch, cut, n_sub):
+    """Whether leaf ``jl`` (``ob``: its oriented box's squared distance) may hold a point that
+    lowers a reading of band ``b``: first :func:`_disc_may_improve` on the box's bounding sphere,
+    then, exactly for the box, the arc of directions its eight corners span seen along the band's
+    axis against the sub-wedges (``cut``, :func:`_wedge_table`) of the sensors reading more than
+    ``sqrt(ob)``.  The box holds the leaf's triangles, so a wedge its arc misses sees none."""
+    g0, g1, g2 = M.obb_c[jl, 0] - x0, M.obb_c[jl, 1] - x1, M.obb_c[jl, 2] - x2
+    rad = math.sqrt(M.obb_ext[jl, 0] ** 2 + M.obb_ext[jl, 1] ** 2 + M.obb_ext[jl, 2] ** 2)
+    X = g0 * R[b, 0, 0] + g1 * R[b, 1, 0] + g2 * R[b, 2, 0]
+    Y = g0 * R[b, 0, 1] + g1 * R[b, 1, 1] + g2 * R[b, 2, 1]
+    dbox = math.sqrt(ob)
+    if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, dbox, row, rays, ch):
+        return False
+    # the box's corners in the band's plane: (X, Y) + sum over its axes of +-(dx, dy)
+    dx0 = dy0 = dx1 = dy1 = dx2 = dy2 = 0.0
+    for a in range(3):
+        ext = M.obb_ext[jl, a] * (1 + 1e-12) + 1e-12
+        u = ext * (M.obb_ax[jl, a, 0] * R[b, 0, 0] + M.obb_ax[jl, a, 1] * R[b, 1, 0] + M.obb_ax[jl, a, 2] * R[b, 2, 0])
+        v = ext * (M.obb_ax[jl, a, 0] * R[b, 0, 1] + M.obb_ax[jl, a, 1] * R[b, 1, 1] + M.obb_ax[jl, a, 2] * R[b, 2, 1])
+        if a == 0:
+            dx0, dy0 = u, v
+        elif a == 1:
+            dx1, dy1 = u, v
+        else:
+            dx2, dy2 = u, v
+    # the most clockwise corner a and the most counter-clockwise b; none when the corners'
+    # hull holds the axis (then every wedge may see the box)
+    ax = ay = bx = by = 0.0
+    for c in range(8):
+        px = X + (dx0 if c & 1 else -dx0) + (dx1 if c & 2 else -dx1) + (dx2 if c & 4 else -dx2)
+        py = Y + (dy0 if c & 1 else -dy0) + (dy1 if c & 2 else -dy1) + (dy2 if c & 4 else -dy2)
+        if c == 0:
+            ax, ay, bx, by = px, py, px, py
+        else:
+            if ax * py - ay * px < 0:
+                ax, ay = px, py
+            if bx * py - by * px > 0:
+                bx, by = px, py
+    for c in range(8):
+        px = X + (dx0 if c & 1 else -dx0) + (dx1 if c & 2 else -dx1) + (dx2 if c & 4 else -dx2)
+        py = Y + (dy0 if c & 1 else -dy0) + (dy1 if c & 2 else -dy1) + (dy2 if c & 4 else -dy2)
+        if ax * py - ay * px < 0 or bx * py - by * px > 0:
+            return True  # no corner is clockwise of all others: the hull surrounds the axis
+    if ax * by - ay * bx < 0:
+        return True  # the arc from a to b turns more than half a circle
+    ta = 1e-9 * (abs(ax) + abs(ay) + abs(bx) + abs(by))
+    for j in range(row.shape[0]):
+        if row[j] <= dbox:
+            continue
+        for w in range(n_sub):
+            k = j * n_sub + w
+            e0x, e0y, e1x, e1y = cut[k, 1], cut[k, 2], cut[k, 3], cut[k, 4]
+            if _in_arc(e0x, e0y, ax, ay, e1x, e1y, ta) or _in_arc(ax, ay, e0x, e0y, bx, by, ta):
+                return True
+    return False
+
+
+@nrt_free
+def _leaf_fold(tri, k0, k1, x0, x1, x2, R, b, psi, half, n_sub, max_distance, row, L, cut):
+    """Fold triangles ``k0:k1`` of ``tri`` (moved into band ``b``'s frame, through ``L (1, 3,
+    3)``) into the band's readings ``row``."""
+    for k in range(k0, k1):
+        for v in range(3):
+            e0, e1, e2 = tri[k, v, 0] - x0, tri[k, v, 1] - x1, tri[k, v, 2] - x2
+            for c in range(3):
+                L[0, v, c] = e0 * R[b, 0, c] + e1 * R[b, 1, c] + e2 * R[b, 2, c]
+        _triangle_sectors(L, psi, half, n_sub, max_distance, row, cut)
+
+
+@nrt_free
+def _walk_band(M, x0, x1, x2, R, b, psi, half, n_sub, max_distance, row, rays, ch, stack, L, cut):
+    """Band ``b``'s exact readings against mesh ``M`` through its BVH, folded into ``row``.
 
     Depth first, the nearer child first; a box is opened only while it is within range and some
     sensor reading more than its distance has a wedge meeting it (:func:`_disc_may_improve` on
@@ -323,70 +439,61 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
     tri, lo, hi, nleaf = M.tri, M.lo, M.hi, M.nleaf
     nt = tri.shape[0]
     first_leaf = nleaf - 1
-    n_sub = max(1, int(math.ceil(2 * half / math.pi - 1e-12)))
-    S = psi.shape[0]
-    ux, uy = np.empty(S), np.empty(S)
-    ex, ey = np.empty((S, 2)), np.empty((S, 2))
-    for j in range(S):
-        ux[j], uy[j] = math.cos(psi[j]), math.sin(psi[j])
-        for e in range(2):
-            a = psi[j] + (half if e == 1 else -half)
-            ex[j, e], ey[j, e] = math.cos(a), math.sin(a)
-    ch = math.cos(min(half, math.pi))
     md2 = max_distance * max_distance
-    stack = np.empty(128, dtype=np.int64)
-    L = np.empty((3, 3))
+    sp = 1
+    stack[0] = 0
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        dbox = _box_d2(lo, hi, nd, x0, x1, x2)
+        if dbox > md2:
+            continue
+        g0, g1, g2 = (
+            0.5 * (lo[nd, 0] + hi[nd, 0]) - x0,
+            0.5 * (lo[nd, 1] + hi[nd, 1]) - x1,
+            0.5 * (lo[nd, 2] + hi[nd, 2]) - x2,
+        )
+        rad = 0.5 * math.sqrt(
+            (hi[nd, 0] - lo[nd, 0]) ** 2 + (hi[nd, 1] - lo[nd, 1]) ** 2 + (hi[nd, 2] - lo[nd, 2]) ** 2
+        )
+        X = g0 * R[b, 0, 0] + g1 * R[b, 1, 0] + g2 * R[b, 2, 0]
+        Y = g0 * R[b, 0, 1] + g1 * R[b, 1, 1] + g2 * R[b, 2, 1]
+        if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, math.sqrt(dbox), row, rays, ch):
+            continue
+        if nd >= first_leaf:
+            jl = nd - first_leaf
+            # the leaf's oriented box: far tighter than its axis-aligned one, so test again
+            ob = _obb_d2(M, jl, x0, x1, x2)
+            if ob > md2 or not _leaf_may_improve(M, jl, x0, x1, x2, R, b, ob, row, rays, ch, cut, n_sub):
+                continue
+            _leaf_fold(
+                tri, jl * LEAF, min((jl + 1) * LEAF, nt), x0, x1, x2, R, b, psi, half, n_sub, max_distance, row, L, cut
+            )
+            continue
+        a, bb = 2 * nd + 1, 2 * nd + 2
+        da = _box_d2(lo, hi, a, x0, x1, x2)
+        db = _box_d2(lo, hi, bb, x0, x1, x2)
+        if da <= db:
+            stack[sp], stack[sp + 1] = bb, a
+        else:
+            stack[sp], stack[sp + 1] = a, bb
+        sp += 2
+
+
+@nrt_kept  # it allocates: explicit, whatever the caller
+def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
+    """Exact band readings against the mesh (see the module docstring), folded into ``out``:
+    :func:`_walk_band` for every band."""
+    n_sub = max(1, int(math.ceil(2 * half / math.pi - 1e-12)))
+    rays = np.empty((6, psi.shape[0]))
+    _sector_rays(psi, half, rays)
+    ch = math.cos(min(half, math.pi))
+    stack = np.empty(STACK, dtype=np.int64)
+    L = np.empty((1, 3, 3))
+    cut = np.empty((psi.shape[0] * n_sub, 5))
+    _wedge_table(psi, half, n_sub, cut)
     for b in range(p.shape[0]):
-        x0, x1, x2 = p[b, 0], p[b, 1], p[b, 2]
-        r00, r10, r20, r01, r11, r21 = R[b, 0, 0], R[b, 1, 0], R[b, 2, 0], R[b, 0, 1], R[b, 1, 1], R[b, 2, 1]
-        row = out[b]
-        sp = 1
-        stack[0] = 0
-        while sp > 0:
-            sp -= 1
-            nd = stack[sp]
-            dbox = _box_d2(lo, hi, nd, x0, x1, x2)
-            if dbox > md2:
-                continue
-            g0, g1, g2 = (
-                0.5 * (lo[nd, 0] + hi[nd, 0]) - x0,
-                0.5 * (lo[nd, 1] + hi[nd, 1]) - x1,
-                0.5 * (lo[nd, 2] + hi[nd, 2]) - x2,
-            )
-            rad = 0.5 * math.sqrt(
-                (hi[nd, 0] - lo[nd, 0]) ** 2 + (hi[nd, 1] - lo[nd, 1]) ** 2 + (hi[nd, 2] - lo[nd, 2]) ** 2
-            )
-            X = g0 * r00 + g1 * r10 + g2 * r20
-            Y = g0 * r01 + g1 * r11 + g2 * r21
-            if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, math.sqrt(dbox), row, ux, uy, ex, ey, ch):
-                continue
-            if nd >= first_leaf:
-                jl = nd - first_leaf
-                # the leaf's oriented box: far tighter than its axis-aligned one, so test again
-                ob = _obb_d2(M, jl, x0, x1, x2)
-                if ob > md2:
-                    continue
-                g0, g1, g2 = M.obb_c[jl, 0] - x0, M.obb_c[jl, 1] - x1, M.obb_c[jl, 2] - x2
-                rad = math.sqrt(M.obb_ext[jl, 0] ** 2 + M.obb_ext[jl, 1] ** 2 + M.obb_ext[jl, 2] ** 2)
-                X = g0 * r00 + g1 * r10 + g2 * r20
-                Y = g0 * r01 + g1 * r11 + g2 * r21
-                if not _disc_may_improve(X, Y, rad * (1 + 1e-12) + 1e-12, math.sqrt(ob), row, ux, uy, ex, ey, ch):
-                    continue
-                for k in range(jl * LEAF, min((jl + 1) * LEAF, nt)):
-                    for v in range(3):
-                        e0, e1, e2 = tri[k, v, 0] - x0, tri[k, v, 1] - x1, tri[k, v, 2] - x2
-                        for c in range(3):
-                            L[v, c] = e0 * R[b, 0, c] + e1 * R[b, 1, c] + e2 * R[b, 2, c]
-                    _triangle_sectors(L, psi, half, n_sub, max_distance, row)
-                continue
-            a, bb = 2 * nd + 1, 2 * nd + 2
-            da = _box_d2(lo, hi, a, x0, x1, x2)
-            db = _box_d2(lo, hi, bb, x0, x1, x2)
-            if da <= db:
-                stack[sp], stack[sp + 1] = bb, a
-            else:
-                stack[sp], stack[sp + 1] = a, bb
-            sp += 2
+        _walk_band(M, p[b, 0], p[b, 1], p[b, 2], R, b, psi, half, n_sub, max_distance, out[b], rays, ch, stack, L, cut)
 
 
 # ------------------------------------------------------------------ segments (the clearance's bound)

@@ -14,18 +14,52 @@ A mesh does not move (a scenario's ``transform`` is applied when it is loaded): 
 
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
 from .._jit import nrt_free, nrt_kept
-from ..mesh import STACK, PackedMesh, mesh_distance, mesh_distances, mesh_sector_distances, mesh_segment_bound
+from ..mesh import (
+    LEAF,
+    STACK,
+    PackedMesh,
+    _box_d2,
+    _leaf_fold,
+    _leaf_may_improve,
+    _obb_d2,
+    _sector_rays,
+    _walk_band,
+    _wedge_table,
+    mesh_distance,
+    mesh_distances,
+    mesh_segment_bound,
+)  # fmt: skip
 
 KIND = 3
 NAME = "mesh"
 
-Meshes = namedtuple("Meshes", "tri fn en vn lo hi obb_c obb_ax obb_ext t_off n_off l_off nleaf signed stack")
+Meshes = namedtuple(
+    "Meshes",
+    "tri fn en vn lo hi obb_c obb_ax obb_ext t_off n_off l_off nleaf signed stack "
+    "cand_skin cand_ref cand_reach cand_n cand_mesh cand_leaf cand_d cand_win cand_prev cand_seen cand_gen side_ref side_d",
+)
+
+#: Band readings keep, per band, the leaves of every mesh near its centre (a Verlet list): the
+#: leaves whose oriented box is within ``range + SKIN`` of the centre when the list was made, and
+#: ``reach``, the smallest distance of every box the list left out.  While the band's centre stays
+#: within ``reach - range`` of where the list was made, no leaf outside it can be within range
+#: (distances are 1-Lipschitz), so the readings need only the list, nearest first: exact, the
+#: same readings as the walk of the whole tree.  (m)
+SKIN = 0.005
+
+#: bands that keep a list (the schema allows 64 and the tip); later bands walk the trees
+LIST_BANDS = 65
+#: the leaves a list holds; a band with more walks the trees
+LIST_CAP = 2048
+#: sensors per band whose last reading's leaf is remembered (the schema allows 64)
+WIN = 64
 
 
 def pack(obstacles, sensing_range: float) -> Meshes:
@@ -46,6 +80,21 @@ def pack(obstacles, sensing_range: float) -> Meshes:
         **arrays, t_off=offsets("tri"), n_off=offsets("lo"), l_off=offsets("obb_c"),
         nleaf=np.array([m.nleaf for m in obstacles], dtype=i64),
         signed=np.array([m.signed for m in obstacles], dtype=np.bool_), stack=np.zeros(STACK, dtype=i64),
+        **new_lists(len(obstacles)),
+    )  # fmt: skip
+
+
+def new_lists(n_meshes: int) -> dict:
+    """The band readings' candidate lists (:data:`SKIN`), all stale; and, per mesh and band, the
+    last inside/outside test of a watertight mesh (``side_ref``, ``side_d``: the centre and its
+    signed distance; 0, stale).  Empty when the world has no mesh."""
+    nb, cap = (LIST_BANDS, LIST_CAP) if n_meshes else (0, 0)
+    return dict(
+        cand_skin=np.full(1, SKIN), cand_ref=np.zeros((nb, 3)), cand_reach=np.full(nb, -np.inf),
+        cand_n=np.zeros(nb, dtype=np.int64), cand_mesh=np.zeros((nb, cap), dtype=np.int64),
+        cand_leaf=np.zeros((nb, cap), dtype=np.int64), cand_d=np.zeros((nb, cap)), cand_win=np.full((nb, WIN), -1, dtype=np.int64),
+        cand_prev=np.zeros(WIN), cand_seen=np.zeros(cap, dtype=np.int64), cand_gen=np.zeros(1, dtype=np.int64),
+        side_ref=np.zeros((n_meshes, nb, 3)), side_d=np.zeros((n_meshes, nb)),
     )  # fmt: skip
 
 
@@ -68,31 +117,177 @@ def distance(W, i, x, t, d_out, n_out):
     mesh_distances(view(W, i), x, d_out, n_out)
 
 
+@nrt_free
+def _collect(W, i, x0, x1, x2, reach_max, b, n):
+    """Append to band ``b``'s list the leaves of mesh ``i`` whose oriented box is within
+    ``reach_max`` of ``x``; return the new count (-1 when the list is full) and the smallest
+    squared distance of the boxes and leaves left out."""
+    M = W.mesh
+    Mi = view(W, i)
+    lo, hi, first_leaf, l0 = Mi.lo, Mi.hi, Mi.nleaf - 1, M.l_off[i]
+    stack = M.stack
+    rm2 = reach_max * reach_max
+    out2 = np.inf
+    sp = 1
+    stack[0] = 0
+    while sp > 0:
+        sp -= 1
+        nd = stack[sp]
+        dbox = _box_d2(lo, hi, nd, x0, x1, x2)
+        if dbox > rm2:
+            out2 = min(out2, dbox)
+            continue
+        if nd >= first_leaf:
+            ob = _obb_d2(Mi, nd - first_leaf, x0, x1, x2)
+            if ob > rm2:
+                out2 = min(out2, ob)
+                continue
+            if n >= M.cand_leaf.shape[1]:
+                return -1, out2
+            M.cand_mesh[b, n], M.cand_leaf[b, n], M.cand_d[b, n] = i, l0 + nd - first_leaf, ob
+            n += 1
+            continue
+        a, c = 2 * nd + 1, 2 * nd + 2
+        if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, c, x0, x1, x2):
+            stack[sp], stack[sp + 1] = c, a
+        else:
+            stack[sp], stack[sp + 1] = a, c
+        sp += 2
+    return n, out2
+
+
+@nrt_free
+def _refresh_list(W, b, x0, x1, x2, rng):
+    """Make band ``b``'s list at ``x`` unless the one it has still covers the range there:
+    0 when the band has no usable list (it would hold more than :data:`LIST_CAP` leaves), 1 when
+    its list still covers the range, 2 when the list was made now."""
+    M = W.mesh
+    e0, e1, e2 = x0 - M.cand_ref[b, 0], x1 - M.cand_ref[b, 1], x2 - M.cand_ref[b, 2]
+    if math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + rng + 1e-9 < M.cand_reach[b]:
+        return 1
+    n, out2 = 0, np.inf
+    for i in range(M.nleaf.shape[0]):
+        n, o2 = _collect(W, i, x0, x1, x2, rng + M.cand_skin[0], b, n)
+        out2 = min(out2, o2)
+        if n < 0:
+            break
+    M.cand_ref[b, 0], M.cand_ref[b, 1], M.cand_ref[b, 2] = x0, x1, x2
+    if n < 0:
+        M.cand_reach[b] = -np.inf
+        return 0
+    M.cand_n[b] = n
+    M.cand_reach[b] = math.sqrt(out2)
+    return 2
+
+
+@nrt_free
+def _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut):
+    """Fold the triangles of entry ``e`` of band ``b``'s list into ``row``; remember it as the
+    source of every reading it lowered (the next step folds those first)."""
+    M = W.mesh
+    i, gl = M.cand_mesh[b, e], M.cand_leaf[b, e]
+    S = row.shape[0]
+    track = S <= M.cand_win.shape[1]
+    if track:
+        for j in range(S):
+            M.cand_prev[j] = row[j]
+    t0, jl = M.t_off[i], gl - M.l_off[i]
+    k1 = min(t0 + (jl + 1) * LEAF, M.t_off[i + 1])
+    _leaf_fold(M.tri, t0 + jl * LEAF, k1, x0, x1, x2, T, b, psi, half, n_sub, rng, row, L, cut)
+    if track:
+        for j in range(S):
+            if row[j] < M.cand_prev[j]:
+                M.cand_win[b, j] = e
+
+
+@nrt_free
+def _read_list(W, b, fresh, x0, x1, x2, T, psi, half, n_sub, rng, row, rays, ch, L, cut):
+    """Band ``b``'s readings from its list.  First the entries that gave the last readings
+    (``cand_win``; none for a ``fresh`` list): the readings start near their final values, so the
+    box tests prune most of the rest; then, once each, every other entry within range, in the
+    list's order (the tree's, nearer child first).  An entry farther from where the list was made
+    than the range plus how far the band has moved since is skipped without a box test."""
+    M = W.mesh
+    n = M.cand_n[b]
+    S = row.shape[0]
+    md2 = rng * rng
+    M.cand_gen[0] += 1
+    gen = M.cand_gen[0]
+    seen = M.cand_seen
+    nw = min(S, M.cand_win.shape[1])
+    if fresh:
+        M.cand_win[b, :] = -1
+    for j in range(nw):
+        e = M.cand_win[b, j]
+        if e < 0 or seen[e] == gen:
+            continue
+        seen[e] = gen
+        ob = _obb_d2(M, M.cand_leaf[b, e], x0, x1, x2)
+        if ob <= md2 and _leaf_may_improve(M, M.cand_leaf[b, e], x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
+            _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
+    e0, e1, e2 = x0 - M.cand_ref[b, 0], x1 - M.cand_ref[b, 1], x2 - M.cand_ref[b, 2]
+    lim = rng + math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + 1e-9
+    lim *= lim
+    for e in range(n):
+        if M.cand_d[b, e] > lim:
+            continue  # beyond range from here, by its distance from where the list was made
+        if seen[e] == gen:
+            continue
+        gl = M.cand_leaf[b, e]
+        ob = _obb_d2(M, gl, x0, x1, x2)
+        if ob > md2 or not _leaf_may_improve(M, gl, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
+            continue
+        _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
+
+
+@nrt_free
+def _inside(W, i, b, x0, x1, x2):
+    """Whether ``x`` (band ``b``'s centre) is inside watertight mesh ``i``: the last test's
+    answer while ``x`` stays nearer to where it was made than that point's distance to the
+    surface, a new query otherwise."""
+    M = W.mesh
+    if b < M.side_d.shape[1]:
+        e0, e1, e2 = x0 - M.side_ref[i, b, 0], x1 - M.side_ref[i, b, 1], x2 - M.side_ref[i, b, 2]
+        if math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + 1e-9 < abs(M.side_d[i, b]):
+            return M.side_d[i, b] < 0.0
+    d = mesh_distance(view(W, i), x0, x1, x2)[0]
+    if b < M.side_d.shape[1]:
+        M.side_ref[i, b, 0], M.side_ref[i, b, 1], M.side_ref[i, b, 2] = x0, x1, x2
+        M.side_d[i, b] = d
+    return d < 0.0
+
+
 @nrt_kept
 def read_bands(W, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by the exact readings of every mesh
     (:meth:`contarm.world.Mesh.sector_distances` with ``max_distance = rng``): the nearest point of
     the surface in each sensor's wedge; a whole band reads 0 when its centre is inside a watertight
-    mesh.  The kernel folds into ``out`` with ``min`` and prunes against it, which leaves the
-    minimum unchanged."""
-    nm = W.mesh.nleaf.shape[0]
+    mesh.  Each band reads from its candidate list (:data:`SKIN`), or walks every mesh's tree
+    when it has none; both fold into ``out`` with ``min`` and prune against it, which leaves the
+    minimum unchanged.  The lists live in the world record: one record is not for two threads."""
+    M = W.mesh
+    nm = M.nleaf.shape[0]
     if nm == 0:
         return
-    nb = T.shape[0]
-    p = np.empty((nb, 3))
-    R = np.empty((nb, 3, 3))
-    for b in range(nb):
-        for r in range(3):
-            p[b, r] = T[b, r, 3]
-            for c in range(3):
-                R[b, r, c] = T[b, r, c]
-    for i in range(nm):
-        M = view(W, i)
-        mesh_sector_distances(M, p, R, psi, half, rng, out)
-        if M.signed:
-            for b in range(nb):
-                if mesh_distance(M, p[b, 0], p[b, 1], p[b, 2])[0] < 0.0:
-                    out[b, :] = 0.0
+    n_sub = max(1, int(math.ceil(2 * half / math.pi - 1e-12)))
+    rays = np.empty((6, psi.shape[0]))
+    _sector_rays(psi, half, rays)
+    ch = math.cos(min(half, math.pi))
+    L = np.empty((1, 3, 3))
+    cut = np.empty((psi.shape[0] * n_sub, 5))
+    _wedge_table(psi, half, n_sub, cut)
+    for b in range(T.shape[0]):
+        x0, x1, x2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
+        row = out[b]
+        usable = _refresh_list(W, b, x0, x1, x2, rng) if b < M.cand_reach.shape[0] else 0
+        if usable:
+            _read_list(W, b, usable == 2, x0, x1, x2, T, psi, half, n_sub, rng, row, rays, ch, L, cut)
+        else:
+            for i in range(nm):
+                _walk_band(view(W, i), x0, x1, x2, T, b, psi, half, n_sub, rng, row, rays, ch, M.stack, L, cut)
+        for i in range(nm):
+            if M.signed[i] and _inside(W, i, b, x0, x1, x2):
+                row[:] = 0.0
 
 
 @nrt_free
