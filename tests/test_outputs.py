@@ -383,3 +383,23 @@ def test_folder_swap_with_and_without_renameat2(tmp_path, monkeypatch, exchange)
         (s.folder(out) / "summary.json").write_text("new\n")
     assert os.listdir(tmp_path) == ["o"] and os.listdir(out) == ["summary.json"]
     assert (out / "summary.json").read_text() == "new\n"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_after_the_command_returned_keeps_its_status(tmp_path, sig):
+    """Once the command has returned (outputs complete, its line written) the interpreter still
+    tears numba and OMPL down for a few tenths of a second; a signal landing then must not kill
+    the process with the default action (exit -2 / -15): the exit status stays the command's.
+    The signal is sent by the child to itself right after ``console`` returns (where it would land
+    by chance), and Python's own Ctrl-C handler is in place first, as in a terminal."""
+    code = (
+        "import os, signal, sys\n"
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+        "from contarm.cli import console\n"
+        "rc = console(['list'])\n"
+        f"os.kill(os.getpid(), {int(sig)})\n"
+        "sys.exit(rc)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr

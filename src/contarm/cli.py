@@ -800,5 +800,22 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGINT, old_int)
 
 
+def console(argv=None) -> int:
+    """The ``contarm`` command: :func:`main`, then SIGINT and SIGTERM ignored for what is left of
+    the process.  Once main has returned its outputs are complete and its one line written, but
+    the interpreter's shutdown (numba's and OMPL's teardown) takes a few tenths of a second, and
+    Python puts the default action back for a signal it handled: a Ctrl-C or a SIGTERM landing
+    then would kill the process (exit -2 / -15) instead of letting it exit with main's status.  An
+    ignored signal stays ignored through the shutdown."""
+    code = main(argv)
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+    return code
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(console())
