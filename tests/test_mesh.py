@@ -672,8 +672,7 @@ def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
     pytest.importorskip("numba")
     from contarm._fast.mesh import mesh_sector_distances
     from contarm._fast.obstacles import mesh as mesh_kind
-    from contarm._fast.obstacles import pack_world
-    from contarm._fast.obstacles import read_bands
+    from contarm._fast.obstacles import pack_world, read_bands
 
     ball, tube = _sphere_mesh(3, 0.03, (0.0, 0.0, 0.4)), _open_mesh()
     meshes = [Mesh(ball.vertices, ball.faces), Mesh(tube.vertices, tube.faces)]
