@@ -668,7 +668,8 @@ def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
     with a skin) and read from it while the centre stays within the skin; they must give exactly
     the readings of a walk of every mesh's whole tree, whatever the motion: small steps and
     turns, jumps that outrun the lists, two meshes (one watertight, read 0 from inside), and a
-    list capacity small enough to overflow (``cap``: then the bands fall back to the walk)."""
+    list capacity small enough to overflow (``cap``: then the bands fall back to the walk).  After a
+    jump a band walks the trees once, and makes a list only when the next call is near."""
     pytest.importorskip("numba")
     from contarm._fast.mesh import mesh_sector_distances
     from contarm._fast.obstacles import mesh as mesh_kind
@@ -684,7 +685,7 @@ def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
             cand_d=np.zeros((nb, cap)), cand_seen=np.zeros(cap, dtype=np.int64)))  # fmt: skip
     psi = 2 * np.pi * np.arange(8) / 8
     rng = np.random.default_rng(11)
-    listed = fresh = overflowed = 0
+    listed = fresh = overflowed = walked = 0
     for half in (np.pi / 8, 0.45 * np.pi):
         for T in _band_walk_frames(rng, np.array([0.0, 0.0, 0.4]), 120, 0.001, 6):
             got = np.full((8, 8), np.inf)
@@ -697,8 +698,10 @@ def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
             np.testing.assert_array_equal(got, ref)
             listed += int(np.sum(W.mesh.cand_reach[:8] > 0))
             fresh += int(np.sum(np.all(W.mesh.cand_ref[:8] == p, axis=1)))
-            overflowed += int(np.sum(W.mesh.cand_reach[:8] == -np.inf))
+            overflowed += int(np.sum(W.mesh.cand_n[:8] == -2))  # a list would not fit: the walk
+            walked += int(np.sum(W.mesh.cand_n[:8] == -1))  # after a jump: the walk, a list next time
     assert np.isfinite(ref).any() and (ref == 0).any() and np.isinf(ref).any()
+    assert walked >= 8  # the first call, and after the jumps
     if cap is None:  # the lists were used, and made again now and then
         assert listed > 1500 and 0 < fresh < listed and overflowed == 0
     else:  # some bands near the surfaces outgrew the lists and walked the trees

@@ -158,21 +158,38 @@ def _collect(W, i, x0, x1, x2, reach_max, b, n):
 
 @nrt_free
 def _refresh_list(W, b, x0, x1, x2, rng):
-    """Make band ``b``'s list at ``x`` unless the one it has still covers the range there:
-    0 when the band has no usable list (it would hold more than :data:`LIST_CAP` leaves), 1 when
-    its list still covers the range, 2 when the list was made now."""
+    """Whether band ``b`` reads from its list now: 1 when the list it has still covers the range
+    at ``x``, 2 when one was made now, 0 when the band walks the trees instead.
+
+    A list pays when the band moves little between calls.  So one is made only when the band is
+    within the skin of where it was last seen without a usable list (``cand_n``: -1): after a
+    jump (a pose far from the last, calls at scattered poses) the band walks the trees once and
+    remembers where.  A list that would hold more than the capacity is not kept (``cand_n`` -2:
+    the band walks until it has moved four skins away, then tries again)."""
     M = W.mesh
     e0, e1, e2 = x0 - M.cand_ref[b, 0], x1 - M.cand_ref[b, 1], x2 - M.cand_ref[b, 2]
-    if math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + rng + 1e-9 < M.cand_reach[b]:
+    d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    if d + rng + 1e-9 < M.cand_reach[b]:
         return 1
+    skin = M.cand_skin[0]
+    state = M.cand_n[b]
+    if (state == -2 and d <= 4 * skin) or (
+        state != -2 and not (state == -1 and d <= skin) and d > M.cand_reach[b] - rng + skin
+    ):
+        if state != -2:
+            M.cand_ref[b, 0], M.cand_ref[b, 1], M.cand_ref[b, 2] = x0, x1, x2
+            M.cand_n[b] = -1
+        M.cand_reach[b] = -np.inf
+        return 0
     n, out2 = 0, np.inf
     for i in range(M.nleaf.shape[0]):
-        n, o2 = _collect(W, i, x0, x1, x2, rng + M.cand_skin[0], b, n)
+        n, o2 = _collect(W, i, x0, x1, x2, rng + skin, b, n)
         out2 = min(out2, o2)
         if n < 0:
             break
     M.cand_ref[b, 0], M.cand_ref[b, 1], M.cand_ref[b, 2] = x0, x1, x2
     if n < 0:
+        M.cand_n[b] = -2
         M.cand_reach[b] = -np.inf
         return 0
     M.cand_n[b] = n
