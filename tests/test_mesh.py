@@ -662,7 +662,7 @@ def _band_walk_frames(rng, centre, n, step, jumps):
     return frames
 
 
-@pytest.mark.parametrize("cap", [None, 150])
+@pytest.mark.parametrize("cap", [None, 30])
 def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
     """The compiled band readings keep, per band, the mesh leaves near its centre (a Verlet list
     with a skin) and read from it while the centre stays within the skin; they must give exactly
@@ -682,7 +682,7 @@ def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
         nb = W.mesh.cand_leaf.shape[0]
         W = W._replace(mesh=W.mesh._replace(
             cand_mesh=np.zeros((nb, cap), dtype=np.int64), cand_leaf=np.zeros((nb, cap), dtype=np.int64),
-            cand_d=np.zeros((nb, cap)), cand_seen=np.zeros(cap, dtype=np.int64)))  # fmt: skip
+            cand_d=np.zeros((nb, cap))))  # fmt: skip
     psi = 2 * np.pi * np.arange(8) / 8
     rng = np.random.default_rng(11)
     listed = fresh = overflowed = walked = 0

@@ -90,16 +90,18 @@ def build_bvh(tri: FloatArray):
     return order, np.concatenate(los[::-1]), np.concatenate(his[::-1]), nleaf
 
 
-def leaf_obbs(tri: FloatArray, nleaf: int):
-    """Oriented boxes of the leaves of triangles ``tri (nt, 3, 3)`` in BVH order (module docstring)."""
+def leaf_obbs(tri: FloatArray, nleaf: int, per: int = LEAF):
+    """Oriented boxes of the leaves of triangles ``tri (nt, 3, 3)`` in BVH order (module docstring);
+    ``per`` triangles a leaf (default :data:`LEAF`; the compiled band readings box groups of
+    leaves the same way)."""
     nt = len(tri)
-    used = -(-nt // LEAF)
+    used = -(-nt // per)
     # the last leaf padded with copies of its first triangle (no effect on its extents)
-    pts = np.concatenate([tri, np.repeat(tri[(used - 1) * LEAF][None], used * LEAF - nt, axis=0)])
-    pts = pts.reshape(used, LEAF * 3, 3)
+    pts = np.concatenate([tri, np.repeat(tri[(used - 1) * per][None], used * per - nt, axis=0)])
+    pts = pts.reshape(used, per * 3, 3)
     cen = pts.mean(axis=1)
     cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    nsum = np.concatenate([cr, np.zeros((used * LEAF - nt, 3))]).reshape(used, LEAF, 3).sum(axis=1)
+    nsum = np.concatenate([cr, np.zeros((used * per - nt, 3))]).reshape(used, per, 3).sum(axis=1)
     # the normal: the area-weighted mean, or any axis when the faces cancel out (a folded leaf)
     bad = np.linalg.norm(nsum, axis=1) < 1e-300
     nsum[bad] = [0.0, 0.0, 1.0]
@@ -109,7 +111,7 @@ def leaf_obbs(tri: FloatArray, nleaf: int):
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     w = np.cross(n, u)
     ax = np.stack([u, w, n], axis=1)  # (used, 3, 3), rows
-    rel = [np.ascontiguousarray(pts[:, :, i]) - cen[:, i : i + 1] for i in range(3)]  # (used, 3 LEAF)
+    rel = [np.ascontiguousarray(pts[:, :, i]) - cen[:, i : i + 1] for i in range(3)]  # (used, 3 per)
     mid = np.empty((used, 3))
     ext = np.empty((used, 3))
     for j in range(3):

@@ -20,6 +20,7 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
+from ...world._mesh import leaf_obbs
 from .._jit import nrt_free, nrt_kept
 from ..mesh import (
     LEAF,
@@ -43,7 +44,9 @@ NAME = "mesh"
 Meshes = namedtuple(
     "Meshes",
     "tri fn en vn lo hi obb_c obb_ax obb_ext t_off n_off l_off nleaf signed stack "
-    "cand_skin cand_ref cand_reach cand_n cand_mesh cand_leaf cand_d cand_win cand_prev cand_seen cand_gen side_ref side_d",
+    "grp_c grp_ax grp_ext g_off gsize "
+    "cand_skin cand_ref cand_reach cand_n cand_mesh cand_leaf cand_d cand_win cand_winm cand_prev cand_seen cand_gen "
+    "side_ref side_d",
 )
 
 #: Band readings keep, per band, the leaves of every mesh near its centre (a Verlet list): the
@@ -53,6 +56,11 @@ Meshes = namedtuple(
 #: (distances are 1-Lipschitz), so the readings need only the list, nearest first: exact, the
 #: same readings as the walk of the whole tree.  (m)
 SKIN = 0.005
+
+#: leaves a list entry stands for (a group of the tree's leaves under one node, with its own
+#: oriented box): fewer entries to test, each group's leaves tested only when it passes
+GROUP = 4
+Boxes = namedtuple("Boxes", "obb_c obb_ax obb_ext")
 
 #: bands that keep a list (the schema allows 64 and the tip); later bands walk the trees
 LIST_BANDS = 65
@@ -76,15 +84,22 @@ def pack(obstacles, sensing_range: float) -> Meshes:
     def offsets(name):
         return np.concatenate([[0], np.cumsum([len(getattr(m, name)) for m in obstacles])]).astype(i64)
 
+    gs = [min(GROUP, m.nleaf) for m in obstacles]
+    boxes = [leaf_obbs(m.tri, m.nleaf // g, per=LEAF * g) for m, g in zip(obstacles, gs, strict=True)]
+    grp = [np.ascontiguousarray(np.concatenate([b[k] for b in boxes]) if boxes else np.zeros((0, *sh)))
+           for k, sh in enumerate(((3,), (3, 3), (3,)))]  # fmt: skip
     return Meshes(
         **arrays, t_off=offsets("tri"), n_off=offsets("lo"), l_off=offsets("obb_c"),
+        grp_c=grp[0], grp_ax=grp[1], grp_ext=grp[2],
+        g_off=np.concatenate([[0], np.cumsum([m.nleaf // g for m, g in zip(obstacles, gs, strict=True)])]).astype(i64),
+        gsize=np.array(gs, dtype=i64),
         nleaf=np.array([m.nleaf for m in obstacles], dtype=i64),
         signed=np.array([m.signed for m in obstacles], dtype=np.bool_), stack=np.zeros(STACK, dtype=i64),
-        **new_lists(len(obstacles)),
+        **new_lists(len(obstacles), sum(m.nleaf for m in obstacles)),
     )  # fmt: skip
 
 
-def new_lists(n_meshes: int) -> dict:
+def new_lists(n_meshes: int, n_leaves: int = 0) -> dict:
     """The band readings' candidate lists (:data:`SKIN`), all stale; and, per mesh and band, the
     last inside/outside test of a watertight mesh (``side_ref``, ``side_d``: the centre and its
     signed distance; 0, stale).  Empty when the world has no mesh."""
@@ -93,7 +108,7 @@ def new_lists(n_meshes: int) -> dict:
         cand_skin=np.full(1, SKIN), cand_ref=np.zeros((nb, 3)), cand_reach=np.full(nb, -np.inf),
         cand_n=np.zeros(nb, dtype=np.int64), cand_mesh=np.zeros((nb, cap), dtype=np.int64),
         cand_leaf=np.zeros((nb, cap), dtype=np.int64), cand_d=np.zeros((nb, cap)), cand_win=np.full((nb, WIN), -1, dtype=np.int64),
-        cand_prev=np.zeros(WIN), cand_seen=np.zeros(cap, dtype=np.int64), cand_gen=np.zeros(1, dtype=np.int64),
+        cand_prev=np.zeros(WIN), cand_seen=np.zeros(n_leaves, dtype=np.int64), cand_winm=np.zeros((nb, WIN), dtype=np.int64), cand_gen=np.zeros(1, dtype=np.int64),
         side_ref=np.zeros((n_meshes, nb, 3)), side_d=np.zeros((n_meshes, nb)),
     )  # fmt: skip
 
@@ -119,12 +134,14 @@ def distance(W, i, x, t, d_out, n_out):
 
 @nrt_free
 def _collect(W, i, x0, x1, x2, reach_max, b, n):
-    """Append to band ``b``'s list the leaves of mesh ``i`` whose oriented box is within
+    """Append to band ``b``'s list the leaf groups of mesh ``i`` whose oriented box is within
     ``reach_max`` of ``x``; return the new count (-1 when the list is full) and the smallest
-    squared distance of the boxes and leaves left out."""
+    squared distance of the boxes left out."""
     M = W.mesh
     Mi = view(W, i)
-    lo, hi, first_leaf, l0 = Mi.lo, Mi.hi, Mi.nleaf - 1, M.l_off[i]
+    G = Boxes(M.grp_c, M.grp_ax, M.grp_ext)
+    lo, hi, g0 = Mi.lo, Mi.hi, M.g_off[i]
+    first_group = Mi.nleaf // M.gsize[i] - 1
     stack = M.stack
     rm2 = reach_max * reach_max
     out2 = np.inf
@@ -137,14 +154,14 @@ def _collect(W, i, x0, x1, x2, reach_max, b, n):
         if dbox > rm2:
             out2 = min(out2, dbox)
             continue
-        if nd >= first_leaf:
-            ob = _obb_d2(Mi, nd - first_leaf, x0, x1, x2)
+        if nd >= first_group:
+            ob = _obb_d2(G, g0 + nd - first_group, x0, x1, x2)
             if ob > rm2:
                 out2 = min(out2, ob)
                 continue
             if n >= M.cand_leaf.shape[1]:
                 return -1, out2
-            M.cand_mesh[b, n], M.cand_leaf[b, n], M.cand_d[b, n] = i, l0 + nd - first_leaf, ob
+            M.cand_mesh[b, n], M.cand_leaf[b, n], M.cand_d[b, n] = i, g0 + nd - first_group, ob
             n += 1
             continue
         a, c = 2 * nd + 1, 2 * nd + 2
@@ -198,11 +215,10 @@ def _refresh_list(W, b, x0, x1, x2, rng):
 
 
 @nrt_free
-def _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut):
-    """Fold the triangles of entry ``e`` of band ``b``'s list into ``row``; remember it as the
-    source of every reading it lowered (the next step folds those first)."""
+def _fold_leaf(W, b, i, gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut):
+    """Fold the triangles of leaf ``gl`` (global index; mesh ``i``) into band ``b``'s ``row``;
+    remember it as the source of every reading it lowered (the next step folds those first)."""
     M = W.mesh
-    i, gl = M.cand_mesh[b, e], M.cand_leaf[b, e]
     S = row.shape[0]
     track = S <= M.cand_win.shape[1]
     if track:
@@ -214,47 +230,55 @@ def _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut):
     if track:
         for j in range(S):
             if row[j] < M.cand_prev[j]:
-                M.cand_win[b, j] = e
+                M.cand_win[b, j], M.cand_winm[b, j] = gl, i
 
 
 @nrt_free
 def _read_list(W, b, fresh, x0, x1, x2, T, psi, half, n_sub, rng, row, rays, ch, L, cut):
-    """Band ``b``'s readings from its list.  First the entries that gave the last readings
+    """Band ``b``'s readings from its list.  First the leaves that gave the last readings
     (``cand_win``; none for a ``fresh`` list): the readings start near their final values, so the
-    box tests prune most of the rest; then, once each, every other entry within range, in the
-    list's order (the tree's, nearer child first).  An entry farther from where the list was made
-    than the range plus how far the band has moved since is skipped without a box test."""
+    box tests prune most of the rest; then every group within range whose box can still lower a
+    reading, and in it every such leaf not folded yet, in the list's order (the tree's, nearer
+    child first).  A group farther from where the list was made than the range plus how far the
+    band has moved since is skipped without a box test."""
     M = W.mesh
+    G = Boxes(M.grp_c, M.grp_ax, M.grp_ext)
     n = M.cand_n[b]
-    S = row.shape[0]
     md2 = rng * rng
     M.cand_gen[0] += 1
     gen = M.cand_gen[0]
     seen = M.cand_seen
-    nw = min(S, M.cand_win.shape[1])
+    nw = min(row.shape[0], M.cand_win.shape[1])
     if fresh:
         M.cand_win[b, :] = -1
     for j in range(nw):
-        e = M.cand_win[b, j]
-        if e < 0 or seen[e] == gen:
+        gl = M.cand_win[b, j]
+        if gl < 0 or seen[gl] == gen:
             continue
-        seen[e] = gen
-        ob = _obb_d2(M, M.cand_leaf[b, e], x0, x1, x2)
-        if ob <= md2 and _leaf_may_improve(M, M.cand_leaf[b, e], x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
-            _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
+        seen[gl] = gen
+        ob = _obb_d2(M, gl, x0, x1, x2)
+        if ob <= md2 and _leaf_may_improve(M, gl, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
+            _fold_leaf(W, b, M.cand_winm[b, j], gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
     e0, e1, e2 = x0 - M.cand_ref[b, 0], x1 - M.cand_ref[b, 1], x2 - M.cand_ref[b, 2]
     lim = rng + math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + 1e-9
     lim *= lim
     for e in range(n):
         if M.cand_d[b, e] > lim:
             continue  # beyond range from here, by its distance from where the list was made
-        if seen[e] == gen:
+        gg = M.cand_leaf[b, e]
+        ob = _obb_d2(G, gg, x0, x1, x2)
+        if ob > md2 or not _leaf_may_improve(G, gg, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
             continue
-        gl = M.cand_leaf[b, e]
-        ob = _obb_d2(M, gl, x0, x1, x2)
-        if ob > md2 or not _leaf_may_improve(M, gl, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
-            continue
-        _fold_entry(W, b, e, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
+        i = M.cand_mesh[b, e]
+        gs = M.gsize[i]
+        first = M.l_off[i] + (gg - M.g_off[i]) * gs
+        for gl in range(first, first + gs):
+            if seen[gl] == gen:
+                continue
+            ob = _obb_d2(M, gl, x0, x1, x2)
+            if ob > md2 or not _leaf_may_improve(M, gl, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
+                continue
+            _fold_leaf(W, b, i, gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
 
 
 @nrt_free
