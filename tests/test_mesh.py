@@ -664,19 +664,25 @@ def _band_walk_frames(rng, centre, n, step, jumps):
 
 @pytest.mark.parametrize("cap", [None, 30])
 def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
-    """The compiled band readings keep, per band, the mesh leaves near its centre (a Verlet list
-    with a skin) and read from it while the centre stays within the skin; they must give exactly
-    the readings of a walk of every mesh's whole tree, whatever the motion: small steps and
-    turns, jumps that outrun the lists, two meshes (one watertight, read 0 from inside), and a
-    list capacity small enough to overflow (``cap``: then the bands fall back to the walk).  After a
-    jump a band walks the trees once, and makes a list only when the next call is near."""
+    """The compiled band readings keep, per band, the mesh leaf groups near its centre (a Verlet
+    list with a skin) and read from it while the centre stays within the skin; they must give
+    exactly the readings of a walk of every mesh's whole tree, whatever the motion: small steps and
+    turns, jumps that outrun the lists, three meshes (a watertight one, read 0 from inside; an open
+    one; a one-leaf tetrahedron), fields up to 0.9 pi (two sub-wedges), and a list capacity small
+    enough to overflow (``cap``: then the bands fall back to the walk).  After a jump a band walks
+    the trees once, and makes a list only when the next call is near.  Every tenth pose also
+    against the numpy twin (which shares no code with either)."""
     pytest.importorskip("numba")
     from contarm._fast.mesh import mesh_sector_distances
     from contarm._fast.obstacles import mesh as mesh_kind
     from contarm._fast.obstacles import pack_world, read_bands
 
     ball, tube = _sphere_mesh(3, 0.03, (0.0, 0.0, 0.4)), _open_mesh()
-    meshes = [Mesh(ball.vertices, ball.faces), Mesh(tube.vertices, tube.faces)]
+    tet = 0.015 * np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]]) + [0.0, 0.025, 0.41]  # one leaf
+    meshes = [Mesh(ball.vertices, ball.faces), Mesh(tube.vertices, tube.faces),
+              Mesh(tet, np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]]))]  # fmt: skip
+    assert meshes[2].signed
+    assert meshes[2].nleaf < mesh_kind.GROUP
     W = pack_world(meshes, 0.05)
     if cap is not None:
         nb = W.mesh.cand_leaf.shape[0]
@@ -685,24 +691,64 @@ def test_mesh_band_reading_lists_equal_the_tree_walk(cap):
             cand_d=np.zeros((nb, cap))))  # fmt: skip
     psi = 2 * np.pi * np.arange(8) / 8
     rng = np.random.default_rng(11)
+    twin = [Mesh(m.vertices, m.faces, compiled=False) for m in meshes]
     listed = fresh = overflowed = walked = 0
-    for half in (np.pi / 8, 0.45 * np.pi):
-        for T in _band_walk_frames(rng, np.array([0.0, 0.0, 0.4]), 120, 0.001, 6):
+    kinds = np.zeros(3, dtype=bool)  # seen: a reading, a band inside (0), a sensor seeing nothing
+    for half in (np.pi / 8, 0.45 * np.pi, 0.9 * np.pi):
+        for k, T in enumerate(_band_walk_frames(rng, np.array([0.0, 0.0, 0.4]), 100, 0.001, 5)):
             got = np.full((8, 8), np.inf)
             read_bands(W, T, 0.0, 0.05, psi, half, got)
             ref = np.full((8, 8), np.inf)
             p, R = np.ascontiguousarray(T[:, :3, 3]), np.ascontiguousarray(T[:, :3, :3])
             for m in meshes:
                 mesh_sector_distances(m.packed, p, R, psi, half, 0.05, ref)
-            ref[meshes[0].distance(p)[0] < 0] = 0.0
+            for m in meshes:
+                if m.signed:
+                    ref[m.distance(p)[0] < 0] = 0.0
             np.testing.assert_array_equal(got, ref)
+            kinds |= [bool(np.any(np.isfinite(ref) & (ref > 0))), bool(np.any(ref == 0)), bool(np.any(np.isinf(ref)))]
+            if k % 10 == 0:
+                tw = np.min([m.sector_distances(p, R, psi, half, max_distance=0.05) for m in twin], axis=0)
+                assert np.array_equal(np.isfinite(tw), np.isfinite(got))
+                np.testing.assert_allclose(got[np.isfinite(got)], tw[np.isfinite(tw)], rtol=0, atol=1e-15)
             listed += int(np.sum(W.mesh.cand_reach[:8] > 0))
             fresh += int(np.sum(np.all(W.mesh.cand_ref[:8] == p, axis=1)))
             overflowed += int(np.sum(W.mesh.cand_n[:8] == -2))  # a list would not fit: the walk
             walked += int(np.sum(W.mesh.cand_n[:8] == -1))  # after a jump: the walk, a list next time
-    assert np.isfinite(ref).any() and (ref == 0).any() and np.isinf(ref).any()
+    assert kinds.all()
     assert walked >= 8  # the first call, and after the jumps
     if cap is None:  # the lists were used, and made again now and then
         assert listed > 1500 and 0 < fresh < listed and overflowed == 0
     else:  # some bands near the surfaces outgrew the lists and walked the trees
         assert overflowed > 100 and listed > 100 and mesh_kind.LIST_CAP > cap, (overflowed, listed)
+
+
+def test_mesh_band_readings_beyond_the_lists_sizes():
+    """More bands than keep a list (they walk the trees) and more sensors than remember their
+    last leaf (none is remembered): the same readings as the walk, over a short walk of poses."""
+    pytest.importorskip("numba")
+    from contarm._fast.mesh import mesh_sector_distances
+    from contarm._fast.obstacles import mesh as mesh_kind
+    from contarm._fast.obstacles import pack_world, read_bands
+
+    ball = _sphere_mesh(2, 0.03, (0.0, 0.0, 0.4))
+    M = Mesh(ball.vertices, ball.faces)
+    W = pack_world([M], 0.05)
+    nb, S = mesh_kind.LIST_BANDS + 5, mesh_kind.WIN + 2
+    psi = 2 * np.pi * np.arange(S) / S
+    half = np.pi / S
+    rng = np.random.default_rng(3)
+    p = np.array([0.0, 0.0, 0.4]) + rng.normal(0, 0.03, (nb, 3))
+    for _ in range(6):
+        p = p + rng.normal(0, 0.001, (nb, 3))
+        T = np.tile(np.eye(4), (nb, 1, 1))
+        T[:, :3, 3] = p
+        got = np.full((nb, S), np.inf)
+        read_bands(W, T, 0.0, 0.05, psi, half, got)
+        ref = np.full((nb, S), np.inf)
+        mesh_sector_distances(
+            M.packed, np.ascontiguousarray(p), np.ascontiguousarray(T[:, :3, :3]), psi, half, 0.05, ref
+        )
+        ref[M.distance(p)[0] < 0] = 0.0
+        np.testing.assert_array_equal(got, ref)
+    assert np.isfinite(got).any()

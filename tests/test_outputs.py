@@ -403,3 +403,20 @@ def test_signal_after_the_command_returned_keeps_its_status(tmp_path, sig):
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert r.returncode == 0, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr
+
+
+def test_a_hanging_shutdown_still_ends():
+    """With the signals ignored after the command, a shutdown that hangs (a thread that never
+    ends) is ended by the alarm ``console`` sets (SIGALRM's default action), not left forever."""
+    code = (
+        "import threading, time\n"
+        "import contarm.cli as cli\n"
+        "cli.SHUTDOWN_GRACE = 1\n"
+        "rc = cli.console(['list'])\n"
+        "threading.Thread(target=time.sleep, args=(600,)).start()\n"  # not a daemon: joined at exit
+        "raise SystemExit(rc)\n"
+    )
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == -signal.SIGALRM, (r.returncode, r.stderr)
+    assert time.monotonic() - t0 < 60

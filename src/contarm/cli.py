@@ -806,7 +806,9 @@ def console(argv=None) -> int:
     the interpreter's shutdown (numba's and OMPL's teardown) takes a few tenths of a second, and
     Python puts the default action back for a signal it handled: a Ctrl-C or a SIGTERM landing
     then would kill the process (exit -2 / -15) instead of letting it exit with main's status.  An
-    ignored signal stays ignored through the shutdown."""
+    ignored signal stays ignored through the shutdown.  So that a shutdown that hangs can still
+    end, an alarm ends the process :data:`SHUTDOWN_GRACE` seconds later (SIGALRM's default
+    action)."""
     code = main(argv)
     import signal
     import threading
@@ -814,7 +816,14 @@ def console(argv=None) -> int:
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
+        if hasattr(signal, "alarm"):
+            signal.signal(signal.SIGALRM, signal.SIG_DFL)
+            signal.alarm(SHUTDOWN_GRACE)
     return code
+
+
+#: seconds the interpreter's shutdown may take after the command returned (it takes ~0.5 s)
+SHUTDOWN_GRACE = 10
 
 
 if __name__ == "__main__":

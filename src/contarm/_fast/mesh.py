@@ -251,8 +251,8 @@ def _half_plane_cut(L, c, s):
 
 @nrt_free
 def _wedge_table(psi, half, n_sub, cut):
-    """``cut (S * n_sub, 5)``: for sub-wedge ``w`` of sensor ``j`` (row ``j * n_sub + w``) its
-    centre azimuth and the cosine and sine of its two bounding azimuths (no trigonometry per
+    """``cut (S * n_sub, 4)``: for sub-wedge ``w`` of sensor ``j`` (row ``j * n_sub + w``) the
+    cosine and sine of its two bounding azimuths (no trigonometry per
     triangle in :func:`_triangle_sectors`)."""
     sub = 2 * half / n_sub
     h = 0.5 * sub
@@ -260,9 +260,8 @@ def _wedge_table(psi, half, n_sub, cut):
         for w in range(n_sub):
             cen = psi[j] - half + (w + 0.5) * sub
             r = j * n_sub + w
-            cut[r, 0] = cen
-            cut[r, 1], cut[r, 2] = math.cos(cen - h), math.sin(cen - h)
-            cut[r, 3], cut[r, 4] = math.cos(cen + h), math.sin(cen + h)
+            cut[r, 0], cut[r, 1] = math.cos(cen - h), math.sin(cen - h)
+            cut[r, 2], cut[r, 3] = math.cos(cen + h), math.sin(cen + h)
 
 
 @nrt_free
@@ -311,7 +310,7 @@ def _triangle_sectors(L3, psi, half, n_sub, max_distance, row, cut):
             continue  # no point of this triangle can improve the reading
         for w in range(n_sub):
             k = j * n_sub + w
-            e0x, e0y, e1x, e1y = cut[k, 1], cut[k, 2], cut[k, 3], cut[k, 4]
+            e0x, e0y, e1x, e1y = cut[k, 0], cut[k, 1], cut[k, 2], cut[k, 3]
             if not axis_in and not (
                 _in_arc(e0x, e0y, ax, ay, e1x, e1y, ta) or _in_arc(ax, ay, e0x, e0y, bx, by, max(ta, tb))
             ):
@@ -411,7 +410,7 @@ def _leaf_may_improve(M, jl, x0, x1, x2, R, b, ob, row, rays, ch, cut, n_sub):
             continue
         for w in range(n_sub):
             k = j * n_sub + w
-            e0x, e0y, e1x, e1y = cut[k, 1], cut[k, 2], cut[k, 3], cut[k, 4]
+            e0x, e0y, e1x, e1y = cut[k, 0], cut[k, 1], cut[k, 2], cut[k, 3]
             if _in_arc(e0x, e0y, ax, ay, e1x, e1y, ta) or _in_arc(ax, ay, e0x, e0y, bx, by, ta):
                 return True
     return False
@@ -490,7 +489,7 @@ def mesh_sector_distances(M, p, R, psi, half, max_distance, out):
     ch = math.cos(min(half, math.pi))
     stack = np.empty(STACK, dtype=np.int64)
     L = np.empty((1, 3, 3))
-    cut = np.empty((psi.shape[0] * n_sub, 5))
+    cut = np.empty((psi.shape[0] * n_sub, 4))
     _wedge_table(psi, half, n_sub, cut)
     for b in range(p.shape[0]):
         _walk_band(M, p[b, 0], p[b, 1], p[b, 2], R, b, psi, half, n_sub, max_distance, out[b], rays, ch, stack, L, cut)

@@ -27,7 +27,7 @@ Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`, :mod:`.mesh`) d
 The kernels take the whole world and work on batches of points (one call per batch). They are
 compiled without reference counting (``nrt_free``, :mod:`.._jit`): a function that takes a record
 of arrays counts a reference to each of its arrays on the way in and out (~2 µs a call for the
-world's 66).  A kind kernel may therefore not allocate: scratch space lives in its record (the
+world's 80-odd).  A kind kernel may therefore not allocate: scratch space lives in its record (the
 KD-tree's and the BVH's search stacks), and one that must allocate is ``nrt_kept`` (a mesh's band
 readings).  (The world stays a namedtuple: a structref would be one reference to count, but
 reading its fields needs reference counting.)

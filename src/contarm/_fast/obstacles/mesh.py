@@ -7,7 +7,16 @@ mesh ``i`` owns triangles ``t_off[i]:t_off[i+1]`` of ``tri (nt, 3, 3), fn (nt, 3
 (nt, 3, 3)``, nodes ``n_off[i]:n_off[i+1]`` of ``lo, hi (nn, 3)`` and leaves
 ``l_off[i]:l_off[i+1]`` of ``obb_c (nl, 3), obb_ax (nl, 3, 3), obb_ext (nl, 3)``; ``nleaf (n,)``,
 ``signed (n,)`` (watertight: negative inside); ``stack`` the BVH searches' scratch.  :func:`view` gives mesh ``i`` as the
-:class:`~contarm._fast.mesh.PackedMesh` the kernels take (views, no copies).
+:class:`~contarm._fast.mesh.PackedMesh` the kernels take (views, no copies).  Groups of
+``gsize[i]`` (:data:`GROUP`, fewer for a tree of fewer leaves) consecutive leaves, the leaves under
+one node: mesh ``i`` owns groups ``g_off[i]:g_off[i+1]`` of ``grp_c, grp_ax, grp_ext`` (their
+oriented boxes, as the leaves').  The band readings' state (:func:`new_lists`): per band
+(``LIST_BANDS`` rows) the candidate list ``cand_mesh, cand_leaf (group), cand_d (its squared box
+distance when made) (LIST_BANDS, LIST_CAP)``, ``cand_n`` (count; -1 walked, -2 overflowed),
+``cand_ref (3,)`` where it was made, ``cand_reach`` how far it covers; ``cand_win, cand_winm
+(LIST_BANDS, WIN)`` the leaf (and its mesh) that gave each sensor's last reading; scratch
+``cand_prev (WIN,)``, ``cand_seen (total leaves,)`` with its counter ``cand_gen (1,)``; per mesh
+and band the last inside test ``side_ref, side_d``; ``cand_skin (1,)`` the skin.
 
 A mesh does not move (a scenario's ``transform`` is applied when it is loaded): its velocity is 0.
 """
@@ -49,12 +58,12 @@ Meshes = namedtuple(
     "side_ref side_d",
 )
 
-#: Band readings keep, per band, the leaves of every mesh near its centre (a Verlet list): the
-#: leaves whose oriented box is within ``range + SKIN`` of the centre when the list was made, and
-#: ``reach``, the smallest distance of every box the list left out.  While the band's centre stays
-#: within ``reach - range`` of where the list was made, no leaf outside it can be within range
-#: (distances are 1-Lipschitz), so the readings need only the list, nearest first: exact, the
-#: same readings as the walk of the whole tree.  (m)
+#: Band readings keep, per band, the leaf groups of every mesh near its centre (a Verlet list):
+#: the groups whose oriented box is within ``range + SKIN`` of the centre when the list was made,
+#: and ``reach``, the smallest distance of every box the list left out.  While the band's centre
+#: stays within ``reach - range`` of where the list was made, no triangle outside it can be within
+#: range (distances are 1-Lipschitz), so the readings need only the list: exact, the same
+#: readings as the walk of the whole tree.  (m)
 SKIN = 0.005
 
 #: leaves a list entry stands for (a group of the tree's leaves under one node, with its own
@@ -64,7 +73,7 @@ Boxes = namedtuple("Boxes", "obb_c obb_ax obb_ext")
 
 #: bands that keep a list (the schema allows 64 and the tip); later bands walk the trees
 LIST_BANDS = 65
-#: the leaves a list holds; a band with more walks the trees
+#: the groups a list holds; a band with more walks the trees
 LIST_CAP = 2048
 #: sensors per band whose last reading's leaf is remembered (the schema allows 64)
 WIN = 64
@@ -135,7 +144,8 @@ def distance(W, i, x, t, d_out, n_out):
 @nrt_free
 def _collect(W, i, x0, x1, x2, reach_max, b, n):
     """Append to band ``b``'s list the leaf groups of mesh ``i`` whose oriented box is within
-    ``reach_max`` of ``x``; return the new count (-1 when the list is full) and the smallest
+    ``reach_max`` of ``x``; return the new count (-1 when the list is full: ``cand_mesh``,
+    ``cand_leaf`` and ``cand_d`` have the same capacity, :func:`new_lists`) and the smallest
     squared distance of the boxes left out."""
     M = W.mesh
     Mi = view(W, i)
@@ -184,6 +194,8 @@ def _refresh_list(W, b, x0, x1, x2, rng):
     remembers where.  A list that would hold more than the capacity is not kept (``cand_n`` -2:
     the band walks until it has moved four skins away, then tries again)."""
     M = W.mesh
+    if not rng < np.inf:
+        return 0  # an unbounded range: every leaf is a candidate
     e0, e1, e2 = x0 - M.cand_ref[b, 0], x1 - M.cand_ref[b, 1], x2 - M.cand_ref[b, 2]
     d = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
     if d + rng + 1e-9 < M.cand_reach[b]:
@@ -215,7 +227,7 @@ def _refresh_list(W, b, x0, x1, x2, rng):
 
 
 @nrt_free
-def _fold_leaf(W, b, i, gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut):
+def _fold_tracked(W, b, i, gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut):
     """Fold the triangles of leaf ``gl`` (global index; mesh ``i``) into band ``b``'s ``row``;
     remember it as the source of every reading it lowered (the next step folds those first)."""
     M = W.mesh
@@ -258,7 +270,7 @@ def _read_list(W, b, fresh, x0, x1, x2, T, psi, half, n_sub, rng, row, rays, ch,
         seen[gl] = gen
         ob = _obb_d2(M, gl, x0, x1, x2)
         if ob <= md2 and _leaf_may_improve(M, gl, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
-            _fold_leaf(W, b, M.cand_winm[b, j], gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
+            _fold_tracked(W, b, M.cand_winm[b, j], gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
     e0, e1, e2 = x0 - M.cand_ref[b, 0], x1 - M.cand_ref[b, 1], x2 - M.cand_ref[b, 2]
     lim = rng + math.sqrt(e0 * e0 + e1 * e1 + e2 * e2) + 1e-9
     lim *= lim
@@ -278,7 +290,7 @@ def _read_list(W, b, fresh, x0, x1, x2, T, psi, half, n_sub, rng, row, rays, ch,
             ob = _obb_d2(M, gl, x0, x1, x2)
             if ob > md2 or not _leaf_may_improve(M, gl, x0, x1, x2, T, b, ob, row, rays, ch, cut, n_sub):
                 continue
-            _fold_leaf(W, b, i, gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
+            _fold_tracked(W, b, i, gl, x0, x1, x2, T, psi, half, n_sub, rng, row, L, cut)
 
 
 @nrt_free
@@ -315,7 +327,7 @@ def read_bands(W, T, t, rng, psi, half, out):
     _sector_rays(psi, half, rays)
     ch = math.cos(min(half, math.pi))
     L = np.empty((1, 3, 3))
-    cut = np.empty((psi.shape[0] * n_sub, 5))
+    cut = np.empty((psi.shape[0] * n_sub, 4))
     _wedge_table(psi, half, n_sub, cut)
     for b in range(T.shape[0]):
         x0, x1, x2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
