@@ -113,6 +113,18 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
     return dd
 
 
+@njit(cache=True, inline="always")
+def _push_children(lo, hi, nd, x0, x1, x2, stack, sp):
+    """Push node ``nd``'s two children on the search stack at ``sp``, the one whose box is nearer
+    to ``x`` on top (popped first); the new stack size."""
+    a, b = 2 * nd + 1, 2 * nd + 2
+    if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, b, x0, x1, x2):
+        stack[sp], stack[sp + 1] = b, a
+    else:
+        stack[sp], stack[sp + 1] = a, b
+    return sp + 2
+
+
 @nrt_free
 def _obb_d2(M, j, x0, x1, x2):
     """Squared distance from ``x`` to leaf ``j``'s oriented box (inf for an empty leaf)."""
@@ -154,14 +166,7 @@ def mesh_nearest(M, x0, x1, x2):
                 if d < best or (d == best and k < bk):
                     best, bk, br, b0, b1, b2 = d, k, reg, q0, q1, q2
             continue
-        a, b = 2 * nd + 1, 2 * nd + 2
-        da = _box_d2(lo, hi, a, x0, x1, x2)
-        db = _box_d2(lo, hi, b, x0, x1, x2)
-        if da <= db:  # the nearer child on top
-            stack[sp], stack[sp + 1] = b, a
-        else:
-            stack[sp], stack[sp + 1] = a, b
-        sp += 2
+        sp = _push_children(lo, hi, nd, x0, x1, x2, stack, sp)
     return b0, b1, b2, best, bk, br
 
 
@@ -469,14 +474,7 @@ def _walk_band(M, x0, x1, x2, R, b, psi, half, n_sub, max_distance, row, rays, c
                 tri, jl * LEAF, min((jl + 1) * LEAF, nt), x0, x1, x2, R, b, psi, half, n_sub, max_distance, row, L, cut
             )
             continue
-        a, bb = 2 * nd + 1, 2 * nd + 2
-        da = _box_d2(lo, hi, a, x0, x1, x2)
-        db = _box_d2(lo, hi, bb, x0, x1, x2)
-        if da <= db:
-            stack[sp], stack[sp + 1] = bb, a
-        else:
-            stack[sp], stack[sp + 1] = a, bb
-        sp += 2
+        sp = _push_children(lo, hi, nd, x0, x1, x2, stack, sp)
 
 
 @nrt_kept  # it allocates: explicit, whatever the caller
@@ -604,12 +602,7 @@ def mesh_segment_nearest(M, a0, a1, a2, b0, b1, b2):
             if best == 0.0:
                 break
             continue
-        a, b = 2 * nd + 1, 2 * nd + 2
-        if _box_d2(lo, hi, a, m0, m1, m2) <= _box_d2(lo, hi, b, m0, m1, m2):
-            stack[sp], stack[sp + 1] = b, a
-        else:
-            stack[sp], stack[sp + 1] = a, b
-        sp += 2
+        sp = _push_children(lo, hi, nd, m0, m1, m2, stack, sp)
     return best, x0, x1, x2, bk
 
 

@@ -39,6 +39,7 @@ from ..mesh import (
     _leaf_fold,
     _leaf_may_improve,
     _obb_d2,
+    _push_children,
     _sector_rays,
     _walk_band,
     _wedge_table,
@@ -174,12 +175,7 @@ def _collect(W, i, x0, x1, x2, reach_max, b, n):
             M.cand_mesh[b, n], M.cand_leaf[b, n], M.cand_d[b, n] = i, g0 + nd - first_group, ob
             n += 1
             continue
-        a, c = 2 * nd + 1, 2 * nd + 2
-        if _box_d2(lo, hi, a, x0, x1, x2) <= _box_d2(lo, hi, c, x0, x1, x2):
-            stack[sp], stack[sp + 1] = c, a
-        else:
-            stack[sp], stack[sp + 1] = a, c
-        sp += 2
+        sp = _push_children(lo, hi, nd, x0, x1, x2, stack, sp)
     return n, out2
 
 
