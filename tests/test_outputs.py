@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -361,6 +362,42 @@ def test_animation_reports_its_frames(tmp_path, short):
     animate_result(res, sc, tmp_path / "a.gif", frames=4, progress=lambda i, n: seen.append((i, n)))
     assert seen and seen[-1] == (len(seen), len(seen)) and (tmp_path / "a.gif").stat().st_size > 0
     assert os.listdir(tmp_path) == ["a.gif"]
+
+
+def _arm_pixels(rgb):
+    """Where a frame shows the arm's colour (tab:purple, 148 103 189)."""
+    return np.abs(rgb.astype(int) - (148, 103, 189)).sum(axis=2) < 40
+
+
+@pytest.mark.parametrize("suffix", [".gif", ".mp4"])
+def test_animation_frames_show_the_arm_moving_over_a_kept_scene(tmp_path, suffix):
+    from contarm.scenarios import load_scenario
+    from contarm.viz import animate_result
+    from contarm.viz._plot import mp4_available
+
+    if suffix == ".mp4" and not mp4_available():
+        pytest.skip("imageio-ffmpeg is not installed")
+    sc = load_scenario("paper-tube")  # the arm bends through the whole tube
+    res = contarm.plan(sc)
+    animate_result(res, sc, tmp_path / f"a{suffix}", frames=6, fps=5)
+    if suffix == ".gif":
+        from PIL import Image, ImageSequence
+
+        with Image.open(tmp_path / "a.gif") as im:
+            frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)]
+    else:
+        import imageio_ffmpeg
+
+        reader = imageio_ffmpeg.read_frames(str(tmp_path / "a.mp4"))
+        meta = next(reader)
+        frames = [np.frombuffer(b, np.uint8).reshape(meta["size"][1], meta["size"][0], 3) for b in reader]
+    assert len(frames) == 6 and frames[0].shape == (480, 480, 3)
+    arm = [_arm_pixels(f) for f in frames]
+    assert all(a.sum() > 100 for a in arm)  # the arm is drawn in every frame
+    assert (arm[0] & ~arm[-1]).sum() > arm[0].sum() / 4  # it moves, and each frame shows one arm (no trail)
+    # what changes between frames lies around the arm, the tip path and the time: the scene is kept
+    diff = np.abs(frames[0].astype(int) - frames[-1].astype(int)).sum(axis=2) > 60
+    assert diff.mean() < 0.05
 
 
 def test_numba_backend_missing_is_bad_input(capsys, monkeypatch):

@@ -1,4 +1,5 @@
-"""Static pictures of a plan, in the spirit of the paper's Figs. 7-8 (matplotlib, imported lazily)."""
+"""Static pictures of a plan, in the spirit of the paper's Figs. 7-8, and its animation (matplotlib's
+object interface on the Agg canvas, imported lazily: no pyplot, no global figure state)."""
 
 from __future__ import annotations
 
@@ -74,18 +75,20 @@ def _legend_proxies(ax, obstacles) -> None:
 def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> Path:
     """Write a PNG: 3-D arm snapshots with obstacles, tip path and targets, and panels of
     tip error, clearance (with the r_s and r_c lines) and joints against their limits."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib import colormaps
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     arm, c = scenario.arm, scenario.controller
-    fig = plt.figure(figsize=(13, 7.5))
-    gs = fig.add_gridspec(3, 2, width_ratios=[1.35, 1])
+    fig = Figure(figsize=(13, 7.5))
+    FigureCanvasAgg(fig)
+    # fixed margins: tight_layout measured every text of the figure (a quarter of the drawing time)
+    gs = fig.add_gridspec(3, 2, width_ratios=[1.35, 1], left=0.01, right=0.985, bottom=0.07, top=0.93,
+                          wspace=0.12, hspace=0.22)  # fmt: skip
     ax = fig.add_subplot(gs[:, 0], projection="3d")
     K = len(result.t)
     idx = np.unique(np.linspace(0, K - 1, snapshots).astype(int))
-    cmap = plt.get_cmap("viridis")
+    cmap = colormaps["viridis"]
     s = np.linspace(0, arm.n_sections, 121)
     pts = [result.tip, np.asarray(scenario.targets)]
     for j, i in enumerate(idx):
@@ -139,49 +142,44 @@ def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> P
     a3.set_ylabel("joint / limits")
     a3.set_xlabel("t (s)")
     a3.legend(fontsize=5, ncol=4, loc="upper left")
-    fig.tight_layout()
     path = Path(path)
-    try:
-        with OutputSet() as out:
-            fig.savefig(out.file(path), dpi=dpi, format="png")
-    finally:
-        plt.close(fig)
+    with OutputSet() as out:
+        fig.savefig(out.file(path), dpi=dpi, format="png")
     return path
 
 
 def mp4_available() -> bool:
-    """Whether an ffmpeg is at hand for .mp4 animations (imageio-ffmpeg's, or one on the PATH)."""
-    import matplotlib
-
+    """Whether .mp4 animations can be written: imageio-ffmpeg, with its own ffmpeg or one on the PATH."""
     try:
         import imageio_ffmpeg
 
-        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        imageio_ffmpeg.get_ffmpeg_exe()
     except (ImportError, RuntimeError):
-        pass
-    from matplotlib.animation import writers
-
-    return writers.is_available("ffmpeg")
+        return False
+    return True
 
 
 def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi: int = 80, progress=None) -> Path:
     """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles.
 
-    The static obstacles are drawn once; each frame only moves the arm, the tip path and the
-    moving spheres; the 3-D axes are off (drawing them took ~70 ms a frame, the scene ~6 ms).
-    ``progress(frame, n_frames)`` is called after each frame when given."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.animation import FuncAnimation, PillowWriter
+    The static scene (obstacles, targets, legend) is drawn once and kept as a picture; each frame
+    restores it and draws only what moves on top: the moving spheres, the tip path, the arm and the
+    time (blitting; a whole redraw of the paper tube's 3-D scene took ~90 ms a frame). The 3-D axes
+    are off. The GIF's frames share one palette, made from the last frame (which holds the whole
+    tip path). ``progress(frame, n_frames)`` is called after each frame when given."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     path = Path(path)
+    mp4 = path.suffix.lower() == ".mp4"
+    if mp4 and not mp4_available():
+        raise RuntimeError("writing .mp4 needs ffmpeg (pip install imageio-ffmpeg)")
     arm = scenario.arm
     s = np.linspace(0, arm.n_sections, 81)
     K = len(result.t)
     idx = np.unique(np.linspace(0, K - 1, frames).astype(int))
-    fig = plt.figure(figsize=(6, 6))
+    fig = Figure(figsize=(6, 6), dpi=dpi)
+    canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
     tg = np.asarray(scenario.targets)
     bbs = [arm.position(result.q[i], s) for i in idx]
@@ -196,57 +194,75 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
     if any(getattr(ob, "kind", "") in ("mesh", "tube") for ob in scenario.obstacles):
         ax.legend(loc="upper left", fontsize=6)
     ax.scatter(tg[:, 0], tg[:, 1], tg[:, 2], color="tab:green", s=10, depthshade=False)
-    (tip_line,) = ax.plot([], [], [], color="k", lw=0.8)
-    (arm_line,) = ax.plot([], [], [], color="tab:purple", lw=4)
+    (tip_line,) = ax.plot([], [], [], color="k", lw=0.8, animated=True)
+    (arm_line,) = ax.plot([], [], [], color="tab:purple", lw=4, animated=True)
     _set_equal_3d(ax, allpts)
-    ax.set_axis_off()  # the 3-D axes (panes, ticks, labels) cost ~90 % of each frame's drawing
-    title = ax.set_title("")
-    shown = []
+    ax.set_axis_off()
+    title = fig.text(0.5, 0.95, "", ha="center", va="top", fontsize=12, animated=True)
+    canvas.draw()  # the static scene (animated artists are left out), and the projection they use
+    background = canvas.copy_from_bbox(fig.bbox)
+    w, h = canvas.get_width_height()
 
-    def draw(j):
+    def frame(j: int) -> np.ndarray:
         i = idx[j]
-        for a in shown:
-            a.remove()
-        shown.clear()
+        canvas.restore_region(background)
         if moving:
             before = set(ax.collections)
             _draw_obstacles(ax, moving, float(result.t[i]))
-            shown.extend(a for a in ax.collections if a not in before)
+            for a in [a for a in ax.collections if a not in before]:
+                a.do_3d_projection()
+                ax.draw_artist(a)
+                a.remove()
         tip_line.set_data_3d(result.tip[: i + 1, 0], result.tip[: i + 1, 1], result.tip[: i + 1, 2])
         b = bbs[j]
         arm_line.set_data_3d(b[:, 0], b[:, 1], b[:, 2])
         title.set_text(f"{result.scenario}  t = {result.t[i]:.2f} s")
-        return []
+        ax.draw_artist(tip_line)
+        ax.draw_artist(arm_line)
+        fig.draw_artist(title)
+        return np.asarray(canvas.buffer_rgba())[:h, :w, :3].copy()
 
-    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
-    cb = None if progress is None else (lambda i, n: progress(i + 1, n))
-    try:
-        with OutputSet() as out:
-            tmp = out.file(path)
-            if path.suffix.lower() == ".gif":
-                anim.save(tmp, writer=PillowWriter(fps=fps), dpi=dpi, progress_callback=cb)
-            else:
-                from matplotlib.animation import FFMpegWriter
+    n = len(idx)
+    with OutputSet() as out:
+        tmp = out.file(path)
+        if mp4:
+            import imageio_ffmpeg
 
-                if not mp4_available():
-                    raise RuntimeError("writing .mp4 needs ffmpeg (pip install imageio-ffmpeg)")
-                anim.save(tmp, writer=FFMpegWriter(fps=fps), dpi=dpi, progress_callback=cb)
-    finally:
-        plt.close(fig)
+            writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, macro_block_size=1,
+                                                 output_params=["-f", "mp4"])  # fmt: skip
+            writer.send(None)
+            try:
+                for j in range(n):
+                    writer.send(frame(j))
+                    if progress is not None:
+                        progress(j + 1, n)
+            finally:
+                writer.close()
+        else:
+            from PIL import Image
+
+            images = []
+            for j in range(n):
+                images.append(Image.fromarray(frame(j)))
+                if progress is not None:
+                    progress(j + 1, n)
+            palette = images[-1].quantize(colors=256)
+            gif = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+            gif[0].save(tmp, format="GIF", save_all=True, append_images=gif[1:], duration=round(1000 / fps), loop=0)
     return path
 
 
 def plot_gains(path, critical: float = 0.025, sensor_range: float = 0.05, collision: float = 0.005, gain: float = 2.0):
     """Paper Fig. 6: alpha_n (eq. 8) and alpha_o (eq. 9) against the obstacle distance."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from ..sensing import alpha_n, alpha_o
 
     d = np.linspace(0.0, 1.3 * sensor_range, 600)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
     ax.plot(d, alpha_n(d, critical, sensor_range), label="alpha_n (eq. 8)")
     ax.plot(d, alpha_o(d, critical, gain), label=f"alpha_o (eq. 9), k2 = {gain}")
     for x, name, col in (
@@ -261,9 +277,6 @@ def plot_gains(path, critical: float = 0.025, sensor_range: float = 0.05, collis
     ax.legend()
     fig.tight_layout()
     path = Path(path)
-    try:
-        with OutputSet() as out:
-            fig.savefig(out.file(path), dpi=110, format="png")
-    finally:
-        plt.close(fig)
+    with OutputSet() as out:
+        fig.savefig(out.file(path), dpi=110, format="png")
     return path
