@@ -22,8 +22,11 @@ import tracemalloc
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 import contarm
+from contarm._fast.control import band_readings, step_bands_into
+from contarm._fast.scratch import sizes
 from contarm.sensing import BandSensing
 from contarm.world import Mesh, clearance
 from contarm.world._files import read_mesh
@@ -68,13 +71,38 @@ def mmm(fn, repeat, per=1):
     return f"{min(ts):.0f} / {statistics.median(ts):.0f} / {max(ts):.0f}"
 
 
+@njit(cache=True)
+def loop_readings(Ts, W, S):
+    """The band readings of every frame set ``Ts[k]`` in order, in one compiled loop."""
+    acc = 0.0
+    for k in range(Ts.shape[0]):
+        acc += band_readings(Ts[k], 0.0, W, S)[0, 0]
+    return acc
+
+
+@njit(cache=True)
+def loop_steps(Q, goal, A, W, S, C, AT, ST):
+    """The control step of every pose ``Q[k]`` in order, as plan()'s compiled loop (run_inner)
+    runs it: step_bands_into in buffers made once, no Python between steps."""
+    nb, ns, dof = S.band_s.shape[0], S.psi.shape[0], Q.shape[1]
+    nf, ni, nbo = sizes(dof, A.n, nb, ns, nb * ns, AT.centers.shape[0])
+    fb, ib, bb = np.empty(nf), np.empty(ni, dtype=np.int64), np.zeros(nbo, dtype=np.bool_)
+    rb, wb, xb = np.empty((nb, ns)), np.empty(nb * ns), np.empty(dof, dtype=np.bool_)
+    qn, tip = np.empty(dof), np.empty(3)
+    acc = 0.0
+    for k in range(Q.shape[0]):
+        step_bands_into(Q[k], 0.0, goal, A, W, S, C, AT, ST, fb, ib, bb, nb, ns, nb * ns, rb, wb, xb, qn, tip)
+        acc += qn[0]
+    return acc
+
+
 def compiled_loop(sc, mesh, poses, repeat):
     """The mesh in the compiled per-step loop (contarm._fast): band readings, whole-body
     clearance and the whole step, per pose; then the mesh-airway plan with this mesh."""
     import copy
 
-    from contarm._fast.control import band_readings, step
     from contarm._fast.control import clearance as fast_clearance
+    from contarm._fast.control import step
     from contarm.planning import Planner
 
     s2 = copy.copy(sc)
@@ -108,8 +136,15 @@ def compiled_loop(sc, mesh, poses, repeat):
     traj = [arm.transform(q, fb.S.band_s) for q in res.q]
     print(f"| band readings, step after step along that plan ({len(traj)} steps) | "
           f"{mmm(lambda: [band_readings(T, 0.0, fb.W, fb.S) for T in traj], rep, len(traj))} |")  # fmt: skip
-    print(f"| control step, step after step along that plan | "
+    print(f"| control step, step after step along that plan (`step()` called from Python) | "
           f"{mmm(lambda: [step(q, 0.0, goal, fb.A, fb.W, fb.S, fb.C, fb.AT, fb.ST) for q in res.q], rep, len(res.q))} |")  # fmt: skip
+    Ts = np.ascontiguousarray(np.stack(traj))
+    Q = np.ascontiguousarray(res.q)
+    print(f"| band readings, step after step along that plan, in one compiled loop | "
+          f"{mmm(lambda: loop_readings(Ts, fb.W, fb.S), rep, len(Ts))} |")  # fmt: skip
+    print(f"| **control step as plan()'s compiled loop runs it** (sense + law + integration, no clearance), "
+          f"step after step along that plan | "
+          f"{mmm(lambda: loop_steps(Q, goal, fb.A, fb.W, fb.S, fb.C, fb.AT, fb.ST), rep, len(Q))} |")  # fmt: skip
 
 
 def main() -> None:
