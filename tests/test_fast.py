@@ -118,6 +118,46 @@ def test_clearance_band_and_ideal_sensing_equal():
     assert seen > 50  # the poses did see things
 
 
+@pytest.mark.parametrize(
+    "sensors,fov",
+    [(8, None), (6, 0.6), (5, 1.8 * np.pi), (3, 2 * np.pi), (12, 0.2), (70, None)],
+    ids=["tiled", "narrow", "wide", "whole-turn", "gaps", "more-than-the-ray-table"],
+)
+def test_cloud_band_readings_equal_the_numpy_twin(sensors, fov):
+    """The compiled walk of the point sets' KD-trees (wedge tests by the sensors' rays, no
+    trigonometry; 70 sensors take the trigonometric path) reads what the numpy twin reads
+    (``atan2``): dense clouds about random poses, points on the band axes and on the sectors'
+    boundaries of the straight pose, fields from 0.2 rad to a whole turn."""
+    from contarm._fast.obstacles import pack_world, read_bands
+    from contarm.sensing import BandSensing
+    from contarm.world._obstacles import Points
+
+    arm = contarm.example("paper-tube").arm
+    bs = BandSensing(arm, 7, sensors, 0.05, fov=fov)
+    half = 0.5 * bs.fov
+    rng = np.random.default_rng(sensors)
+    q0 = np.zeros(arm.dof)
+    T0 = arm.transform(q0, bs.s)
+    # on the straight pose's axes, and at the azimuths of the sectors' boundaries
+    ang = np.concatenate([bs.psi + half, bs.psi - half])
+    ring = np.stack([0.02 * np.cos(ang), 0.02 * np.sin(ang), np.zeros_like(ang)], axis=1)
+    axis = [T0[b, :3, 3] + np.array([0.0, 0.0, dz]) for b in range(len(bs.s)) for dz in (0.0, 0.01, -0.03)]
+    edges = [T0[b, :3, 3] + ring for b in range(len(bs.s))]
+    cloud = np.concatenate([np.asarray(axis), *edges, rng.uniform(-0.12, 0.12, (20_000, 3)) + [0, 0, 0.3]])
+    obs = [Points(cloud)]
+    W = pack_world(obs, 0.05)
+    seen = 0
+    for i in range(12):
+        q = q0 if i == 0 else rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
+        T = np.ascontiguousarray(arm.transform(q, bs.s))
+        r_np = bs.readings(arm, q, 0.0, obs, frames=T)
+        r_nb = np.full_like(r_np, np.inf)
+        read_bands(W, T, 0.0, 0.05, np.ascontiguousarray(bs.psi), half, r_nb)
+        np.testing.assert_array_equal(r_nb, r_np)
+        seen += np.isfinite(r_np).sum()
+    assert seen > 10 * len(bs.s)
+
+
 def test_sphere_sector_readings_exact():
     """Exact sphere readings against dense sampling of the surface (never above it, within 1 mm),
     and the closed form when the sphere sits on a sensor's centre line."""

@@ -27,6 +27,8 @@ import numpy as np
 from numba import njit
 
 from ._jit import nrt_free, nrt_kept
+from .wedges import disc_meets_wedges as _disc_may_improve
+from .wedges import sector_rays as _sector_rays
 
 
 class PackedMesh(NamedTuple):
@@ -326,41 +328,6 @@ def _triangle_sectors(L3, psi, half, n_sub, max_distance, row, cut):
                 r = min(_half_plane_cut(L, e0x, e0y), _half_plane_cut(L, e1x, e1y))
             if r <= max_distance and r < row[j]:
                 row[j] = r
-
-
-@nrt_free
-def _sector_rays(psi, half, rays):
-    """``rays (6, S)``: each sensor's centre line ``(cos, sin)`` and its two bounding rays, for
-    :func:`_disc_may_improve`."""
-    for j in range(psi.shape[0]):
-        rays[0, j], rays[1, j] = math.cos(psi[j]), math.sin(psi[j])
-        for e in range(2):
-            a = psi[j] + (half if e == 1 else -half)
-            rays[2 + 2 * e, j], rays[3 + 2 * e, j] = math.cos(a), math.sin(a)
-
-
-@nrt_free
-def _disc_may_improve(X, Y, rad, dbox, row, rays, ch):
-    """Whether a box whose bounding sphere has its centre at ``(X, Y)`` in a band's frame (``z``
-    aside) and radius ``rad`` can hold a point that improves a reading of that band: some sensor
-    reading more than the box's distance ``dbox`` whose wedge meets the sphere's projection, a
-    disc.  A disc that does not hold the axis meets a wedge when its centre is inside it or it
-    meets one of the wedge's two bounding rays.  ``rays`` (:func:`_sector_rays`) the sensors'
-    centre lines and bounding rays, ``ch`` the cosine of the half field (no trigonometry per box:
-    the test the kernel runs on every box it reaches)."""
-    rho = math.sqrt(X * X + Y * Y)
-    for j in range(row.shape[0]):
-        if row[j] <= dbox:
-            continue
-        if rho <= rad or X * rays[0, j] + Y * rays[1, j] >= rho * ch - 1e-12:
-            return True
-        for e in range(2):
-            ex, ey = rays[2 + 2 * e, j], rays[3 + 2 * e, j]
-            t = X * ex + Y * ey
-            d = abs(X * ey - Y * ex) if t >= 0.0 else rho
-            if d <= rad:
-                return True
-    return False
 
 
 @nrt_free

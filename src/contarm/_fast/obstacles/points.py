@@ -9,7 +9,11 @@ Record :class:`PointSets` (all sets of one world concatenated; set ``i`` is rows
   ``kd_root (nset,)``, per node ``kd_lo, kd_hi (nnode, 3)`` bounding box, ``kd_left, kd_right``
   children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``);
   ``kd_stack (KD_STACK,)`` the search's scratch stack (the search runs without reference counting,
-  :mod:`.._jit`, so it may not allocate one; a world is used by one thread at a time).
+  :mod:`.._jit`, so it may not allocate one; a world is used by one thread at a time);
+* ``kd_rays (6, MAX_SENSORS)`` the sensors' centre lines and bounding rays in a band's plane
+  (:func:`..wedges.sector_rays`) for the band walk's wedge tests without trigonometry, made for the
+  sensor angles and half field kept in ``kd_rays_for (MAX_SENSORS + 2,)`` (``[half, count,
+  psi...]``; NaN: none yet) and remade when a call's differ.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 from numba import njit
 
 from .._jit import nrt_free
+from ..wedges import MAX_SENSORS, disc_meets_wedges, sector_rays
 
 KIND = 0
 NAME = "points"
@@ -30,7 +35,9 @@ LEAF = 16
 KD_STACK = 128
 TWO_PI = 2.0 * math.pi
 
-PointSets = namedtuple("PointSets", "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop kd_perm kd_stack")
+PointSets = namedtuple(
+    "PointSets", "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop kd_perm kd_stack kd_rays kd_rays_for"
+)
 
 
 def _build_kdtree(pts: np.ndarray):
@@ -91,6 +98,7 @@ def pack_sets(sets, sensing_range: float) -> PointSets:
         kd_lo=np.ascontiguousarray(kd_lo, dtype=f64), kd_hi=np.ascontiguousarray(kd_hi, dtype=f64),
         kd_left=kd_left.astype(i64), kd_right=kd_right.astype(i64), kd_start=kd_start.astype(i64),
         kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64), kd_stack=np.zeros(KD_STACK, dtype=i64),
+        kd_rays=np.zeros((6, MAX_SENSORS)), kd_rays_for=np.full(MAX_SENSORS + 2, np.nan),
     )  # fmt: skip
 
 
@@ -200,6 +208,52 @@ def see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half):
 
 
 @nrt_free
+def see_rays(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half, rays, cth):
+    """:func:`see` with the sensors' centre lines ``rays`` (:func:`..wedges.sector_rays`) and
+    ``cth`` the cosine of ``half + 1e-12`` (``-2``: a field of a whole turn): a point is in a
+    sensor's field when its direction's projection on the centre line is at least ``cth`` of its
+    length, the same test as :func:`see`'s angle to rounding (no trigonometry).  A point on a
+    band's axis goes to :func:`see` (its azimuth is ``atan2``'s)."""
+    v0, v1, v2 = x0 - p0, x1 - p1, x2 - p2
+    dd = v0 * v0 + v1 * v1 + v2 * v2
+    if dd > r2:
+        return
+    lx = v0 * T[b, 0, 0] + v1 * T[b, 1, 0] + v2 * T[b, 2, 0]
+    ly = v0 * T[b, 0, 1] + v1 * T[b, 1, 1] + v2 * T[b, 2, 1]
+    rho2 = lx * lx + ly * ly
+    if not rho2 > 0.0:
+        see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half)
+        return
+    dist = math.sqrt(dd)
+    rc = math.sqrt(rho2) * cth
+    for j in range(psi.shape[0]):
+        if dist < out[b, j] and lx * rays[0, j] + ly * rays[1, j] >= rc:
+            out[b, j] = dist
+
+
+@nrt_free
+def _rays_for(P, psi, half):
+    """Whether ``P.kd_rays`` holds the rays of ``psi, half`` (made now when it did not); False
+    when there are more sensors than it holds."""
+    ns = psi.shape[0]
+    if ns > MAX_SENSORS:
+        return False
+    key = P.kd_rays_for
+    same = key[0] == half and key[1] == ns
+    if same:
+        for j in range(ns):
+            if key[2 + j] != psi[j]:
+                same = False
+                break
+    if not same:
+        sector_rays(psi, half, P.kd_rays)
+        key[0], key[1] = half, ns
+        for j in range(ns):
+            key[2 + j] = psi[j]
+    return True
+
+
+@nrt_free
 def read_bands(W, T, t, rng, psi, half, out):
     """The band readings of the point clouds (:func:`read_sets`)."""
     read_sets(W.points, T, t, rng, psi, half, out)
@@ -215,6 +269,10 @@ def read_sets(P, T, t, rng, psi, half, out):
     pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
     stack = P.kd_stack
     r2 = rng * rng
+    fast = _rays_for(P, psi, half)  # the wedge tests by the rays (no trigonometry per node or point)
+    rays = P.kd_rays
+    ch = math.cos(min(half, math.pi))
+    cth = math.cos(half + 1e-12) if half + 1e-12 < math.pi else -2.0
     for b in range(T.shape[0]):
         p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
         for st in range(P.off.shape[0] - 1):
@@ -226,14 +284,38 @@ def read_sets(P, T, t, rng, psi, half, out):
                 sp -= 1
                 nd = stack[sp]
                 lb2 = _box_d2(lo, hi, nd, p0, p1, p2)
-                if lb2 > r2 or not _may_lower(out, b, T, p0, p1, p2, lo, hi, nd, math.sqrt(lb2), psi, half):
+                if lb2 > r2:
+                    continue
+                if fast:
+                    if not _box_meets_wedges(out, b, T, p0, p1, p2, lo, hi, nd, math.sqrt(lb2), rays, ch):
+                        continue
+                elif not _may_lower(out, b, T, p0, p1, p2, lo, hi, nd, math.sqrt(lb2), psi, half):
                     continue
                 if left[nd] < 0:
                     for pp in range(P.kd_start[nd], P.kd_stop[nd]):
                         qi = P.kd_perm[pp]
-                        see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
+                        if fast:
+                            see_rays(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half, rays,
+                                     cth)  # fmt: skip
+                        else:
+                            see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
                     continue
                 sp = _push_children(lo, hi, left[nd], right[nd], stack, sp, p0, p1, p2)
+
+
+@nrt_free
+def _box_meets_wedges(out, b, T, p0, p1, p2, lo, hi, nd, lb, rays, ch):
+    """:func:`_may_lower` by the wedges' rays (:func:`..wedges.disc_meets_wedges` on the box's
+    bounding sphere, its radius widened by a relative 1e-12: a prune never drops a point the exact
+    test would keep)."""
+    c0 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - p0
+    c1 = 0.5 * (lo[nd, 1] + hi[nd, 1]) - p1
+    c2 = 0.5 * (lo[nd, 2] + hi[nd, 2]) - p2
+    e0, e1, e2 = hi[nd, 0] - lo[nd, 0], hi[nd, 1] - lo[nd, 1], hi[nd, 2] - lo[nd, 2]
+    rad = 0.5 * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    lx = c0 * T[b, 0, 0] + c1 * T[b, 1, 0] + c2 * T[b, 2, 0]
+    ly = c0 * T[b, 0, 1] + c1 * T[b, 1, 1] + c2 * T[b, 2, 1]
+    return disc_meets_wedges(lx, ly, rad * (1.0 + 1e-12) + 1e-12, lb, out[b], rays, ch)
 
 
 @nrt_free
