@@ -120,9 +120,11 @@ def test_clearance_band_and_ideal_sensing_equal():
 
 @pytest.mark.parametrize(
     "sensors,fov",
-    [(8, None), (6, 0.6), (5, 1.8 * np.pi), (3, 2 * np.pi), (12, 0.2), (70, None)],
-    ids=["tiled", "narrow", "wide", "whole-turn", "gaps", "more-than-the-ray-table"],
-)
+    [(8, None), (6, 0.6), (5, 1.8 * np.pi), (3, 2 * np.pi), (12, 0.2), (64, None), (70, None), (4, 1e-7),
+     (1, 2 * np.pi - 1e-5), (2, 6.28318)],
+    ids=["tiled", "narrow", "wide", "whole-turn", "gaps", "as-many-as-the-ray-table", "more-than-the-ray-table",
+         "hair-thin", "one-nearly-whole-turn", "two-nearly-whole-turns"],
+)  # fmt: skip
 def test_cloud_band_readings_equal_the_numpy_twin(sensors, fov):
     """The compiled walk of the point sets' KD-trees (wedge tests by the sensors' rays, no
     trigonometry; 70 sensors take the trigonometric path) reads what the numpy twin reads
@@ -139,11 +141,15 @@ def test_cloud_band_readings_equal_the_numpy_twin(sensors, fov):
     q0 = np.zeros(arm.dof)
     T0 = arm.transform(q0, bs.s)
     # on the straight pose's axes, and at the azimuths of the sectors' boundaries
-    ang = np.concatenate([bs.psi + half, bs.psi - half])
+    eps = np.array([0.0, 0.9e-12, -0.9e-12, 1.1e-12, -1.1e-12, 3e-12, 1e-9])  # at and about the 1e-12 rad slack
+    ang = np.concatenate([bs.psi + half + e for e in eps] + [bs.psi - half - e for e in eps])
     ring = np.stack([0.02 * np.cos(ang), 0.02 * np.sin(ang), np.zeros_like(ang)], axis=1)
     axis = [T0[b, :3, 3] + np.array([0.0, 0.0, dz]) for b in range(len(bs.s)) for dz in (0.0, 0.01, -0.03)]
     edges = [T0[b, :3, 3] + ring for b in range(len(bs.s))]
     cloud = np.concatenate([np.asarray(axis), *edges, rng.uniform(-0.12, 0.12, (20_000, 3)) + [0, 0, 0.3]])
+    if fov is not None and fov < 1e-3:  # a hair-thin field sees little of a random cloud: a dense line too
+        line = np.linspace(-0.04, 0.04, 4001)
+        cloud = np.concatenate([cloud, *[T0[b, :3, 3] + np.outer(line, T0[b, :3, 0]) + [0, 0.0, 1e-3] for b in (2, 5)]])
     obs = [Points(cloud)]
     W = pack_world(obs, 0.05)
     seen = 0
@@ -155,7 +161,30 @@ def test_cloud_band_readings_equal_the_numpy_twin(sensors, fov):
         read_bands(W, T, 0.0, 0.05, np.ascontiguousarray(bs.psi), half, r_nb)
         np.testing.assert_array_equal(r_nb, r_np)
         seen += np.isfinite(r_np).sum()
-    assert seen > 10 * len(bs.s)
+    assert seen > 2 * len(bs.s)  # the poses saw things
+
+
+def test_cloud_band_readings_with_sensor_layouts_alternating_on_one_world():
+    """The rays the point sets' record keeps are remade when a call's sensors differ from the last
+    call's (count, angles, field), and kept when they are the same."""
+    from contarm._fast.obstacles import pack_world, read_bands
+    from contarm.sensing import BandSensing
+    from contarm.world._obstacles import Points
+
+    arm = contarm.example("paper-tube").arm
+    rng = np.random.default_rng(7)
+    obs = [Points(rng.uniform(-0.1, 0.1, (20_000, 3)) + [0, 0, 0.3])]
+    W = pack_world(obs, 0.05)
+    layouts = [BandSensing(arm, 7, 8, 0.05), BandSensing(arm, 7, 8, 0.05, fov=0.3), BandSensing(arm, 7, 5, 0.05),
+               BandSensing(arm, 7, 64, 0.05), BandSensing(arm, 7, 65, 0.05)]  # fmt: skip
+    for i in range(25):
+        bs = layouts[int(rng.integers(len(layouts)))] if i % 3 else layouts[i % len(layouts)]
+        q = rng.uniform(arm.lower, arm.upper) * np.r_[np.ones(9), 0.3, 0.3, 0.5]
+        T = np.ascontiguousarray(arm.transform(q, bs.s))
+        r_np = bs.readings(arm, q, 0.0, obs, frames=T)
+        r_nb = np.full_like(r_np, np.inf)
+        read_bands(W, T, 0.0, 0.05, np.ascontiguousarray(bs.psi), 0.5 * bs.fov, r_nb)
+        np.testing.assert_array_equal(r_nb, r_np)
 
 
 def test_sphere_sector_readings_exact():

@@ -364,9 +364,22 @@ def test_animation_reports_its_frames(tmp_path, short):
     assert os.listdir(tmp_path) == ["a.gif"]
 
 
-def _arm_pixels(rgb):
-    """Where a frame shows the arm's colour (tab:purple, 148 103 189)."""
-    return np.abs(rgb.astype(int) - (148, 103, 189)).sum(axis=2) < 40
+def _frames(path):
+    """The RGB frames of a GIF (Pillow) or an MP4 (imageio-ffmpeg)."""
+    if path.suffix == ".gif":
+        from PIL import Image, ImageSequence
+
+        with Image.open(path) as im:
+            return [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)]
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    return [np.frombuffer(b, np.uint8).reshape(meta["size"][1], meta["size"][0], 3) for b in reader]
+
+
+def _near(rgb, colour, tol=40):
+    return np.abs(rgb.astype(int) - colour).sum(axis=2) < tol
 
 
 @pytest.mark.parametrize("suffix", [".gif", ".mp4"])
@@ -380,24 +393,43 @@ def test_animation_frames_show_the_arm_moving_over_a_kept_scene(tmp_path, suffix
     sc = load_scenario("paper-tube")  # the arm bends through the whole tube
     res = contarm.plan(sc)
     animate_result(res, sc, tmp_path / f"a{suffix}", frames=6, fps=5)
-    if suffix == ".gif":
-        from PIL import Image, ImageSequence
-
-        with Image.open(tmp_path / "a.gif") as im:
-            frames = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(im)]
-    else:
-        import imageio_ffmpeg
-
-        reader = imageio_ffmpeg.read_frames(str(tmp_path / "a.mp4"))
-        meta = next(reader)
-        frames = [np.frombuffer(b, np.uint8).reshape(meta["size"][1], meta["size"][0], 3) for b in reader]
+    frames = _frames(tmp_path / f"a{suffix}")
     assert len(frames) == 6 and frames[0].shape == (480, 480, 3)
-    arm = [_arm_pixels(f) for f in frames]
+    arm = [_near(f, (148, 103, 189)) for f in frames]  # tab:purple
     assert all(a.sum() > 100 for a in arm)  # the arm is drawn in every frame
     assert (arm[0] & ~arm[-1]).sum() > arm[0].sum() / 4  # it moves, and each frame shows one arm (no trail)
+    rings = [_near(f, (31, 119, 180), 60).sum() for f in frames]  # tab:blue: the wall rings, static
+    assert min(rings) > 200 and max(rings) < 1.3 * min(rings)  # the scene is in every frame, as it was
     # what changes between frames lies around the arm, the tip path and the time: the scene is kept
     diff = np.abs(frames[0].astype(int) - frames[-1].astype(int)).sum(axis=2) > 60
     assert diff.mean() < 0.05
+
+
+def test_animation_moves_the_moving_spheres(tmp_path):
+    from contarm.scenarios import load_scenario
+    from contarm.viz import animate_result
+
+    sc = load_scenario("paper-dynamic")
+    res = contarm.plan(sc)
+    animate_result(res, sc, tmp_path / "d.gif", frames=5, fps=5)
+    frames = _frames(tmp_path / "d.gif")
+    red = [(f[..., 0].astype(int) - f[..., 1] > 50) & (f[..., 0].astype(int) - f[..., 2] > 50) for f in frames]
+    counts = [r.sum() for r in red]
+    assert min(counts) > 300  # every frame shows the spheres
+    assert max(counts) < 1.5 * min(counts)  # and only the spheres of its own time (no trail left behind)
+    assert (red[0] & ~red[-1]).sum() > min(counts) / 4  # they move
+
+
+def test_mp4_of_an_odd_frame_size(tmp_path):
+    from contarm.scenarios import load_scenario
+    from contarm.viz import animate_result
+    from contarm.viz._plot import mp4_available
+
+    if not mp4_available():
+        pytest.skip("imageio-ffmpeg is not installed")
+    sc = load_scenario("paper-tube")
+    animate_result(contarm.plan(sc), sc, tmp_path / "o.mp4", frames=3, dpi=80.5)  # 483 x 483 drawn
+    assert [f.shape for f in _frames(tmp_path / "o.mp4")] == [(482, 482, 3)] * 3
 
 
 def test_numba_backend_missing_is_bad_input(capsys, monkeypatch):

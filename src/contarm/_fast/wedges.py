@@ -33,8 +33,11 @@ def disc_meets_wedges(X, Y, rad, dbox, row, rays, ch):
     disc.  A disc that does not hold the axis meets a wedge when its centre is inside it or it
     meets one of the wedge's two bounding rays.  ``rays`` (:func:`sector_rays`) the sensors'
     centre lines and bounding rays, ``ch`` the cosine of the half field (no trigonometry per box:
-    the test the kernel runs on every box it reaches)."""
+    the test the kernel runs on every box it reaches).  The disc is widened by ``2e-12`` of its
+    centre's distance from the axis: the point tests accept directions up to 1e-12 rad beyond a
+    wedge's edge, and a prune must keep every box that may hold one."""
     rho = math.sqrt(X * X + Y * Y)
+    rad = rad + 2e-12 * rho
     for j in range(row.shape[0]):
         if row[j] <= dbox:
             continue

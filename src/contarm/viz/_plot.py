@@ -163,10 +163,13 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
     """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles.
 
     The static scene (obstacles, targets, legend) is drawn once and kept as a picture; each frame
-    restores it and draws only what moves on top: the moving spheres, the tip path, the arm and the
-    time (blitting; a whole redraw of the paper tube's 3-D scene took ~90 ms a frame). The 3-D axes
-    are off. The GIF's frames share one palette, made from the last frame (which holds the whole
-    tip path). ``progress(frame, n_frames)`` is called after each frame when given."""
+    restores it and draws only what moves on top, in this order: the moving spheres, the tip path,
+    the arm and the time (blitting; a whole redraw of the paper tube's 3-D scene took ~90 ms a
+    frame). So the arm is always drawn over the obstacles, even where one passes in front of it
+    (mplot3d does not sort lines and surfaces by depth either; the PNG draws the arm under them).
+    The 3-D axes are off. The GIF's frames share one palette, made from the last frame (which holds
+    the whole tip path) with white kept white. MP4 frames are cropped to even sizes (H.264 needs
+    them). ``progress(frame, n_frames)`` is called after each frame when given."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -202,6 +205,8 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
     canvas.draw()  # the static scene (animated artists are left out), and the projection they use
     background = canvas.copy_from_bbox(fig.bbox)
     w, h = canvas.get_width_height()
+    if mp4:  # yuv420p needs even sizes (a dpi of 80.5 makes 483 x 483)
+        w, h = w - w % 2, h - h % 2
 
     def frame(j: int) -> np.ndarray:
         i = idx[j]
@@ -228,8 +233,7 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
         if mp4:
             import imageio_ffmpeg
 
-            writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, macro_block_size=1,
-                                                 output_params=["-f", "mp4"])  # fmt: skip
+            writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, macro_block_size=1)
             writer.send(None)
             try:
                 for j in range(n):
@@ -246,7 +250,7 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
                 images.append(Image.fromarray(frame(j)))
                 if progress is not None:
                     progress(j + 1, n)
-            palette = images[-1].quantize(colors=256)
+            palette = images[-1].quantize(colors=256, method=Image.Quantize.FASTOCTREE)  # (keeps white white)
             gif = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
             gif[0].save(tmp, format="GIF", save_all=True, append_images=gif[1:], duration=round(1000 / fps), loop=0)
     return path

@@ -40,13 +40,13 @@ from ..mesh import (
     _leaf_may_improve,
     _obb_d2,
     _push_children,
-    _sector_rays,
     _walk_band,
     _wedge_table,
     mesh_distance,
     mesh_distances,
     mesh_segment_bound,
 )  # fmt: skip
+from ..wedges import sector_rays as _sector_rays
 
 KIND = 3
 NAME = "mesh"

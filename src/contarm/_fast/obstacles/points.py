@@ -34,6 +34,9 @@ LEAF = 16
 #: the KD-tree search stack: a median-split tree holds at most depth + 1 entries (depth ~ log2(n / LEAF))
 KD_STACK = 128
 TWO_PI = 2.0 * math.pi
+#: the band walk's points whose field membership by the rays is this close (relative to their
+#: distance from the axis) to the bound are decided by ``atan2`` instead (:func:`see_rays`)
+AMBIGUOUS = 1e-9
 
 PointSets = namedtuple(
     "PointSets", "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop kd_perm kd_stack kd_rays kd_rays_for"
@@ -212,8 +215,11 @@ def see_rays(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half, rays, cth):
     """:func:`see` with the sensors' centre lines ``rays`` (:func:`..wedges.sector_rays`) and
     ``cth`` the cosine of ``half + 1e-12`` (``-2``: a field of a whole turn): a point is in a
     sensor's field when its direction's projection on the centre line is at least ``cth`` of its
-    length, the same test as :func:`see`'s angle to rounding (no trigonometry).  A point on a
-    band's axis goes to :func:`see` (its azimuth is ``atan2``'s)."""
+    length (no trigonometry).  Where that decides nothing for certain -- the projection within
+    ``AMBIGUOUS`` of its length from the bound, where the cosine's rounding could decide otherwise
+    than :func:`see`'s angle (very narrow fields, fields of nearly a whole turn, points on a
+    field's edge) -- and for a point on the band's axis (whose azimuth is ``atan2``'s), the point
+    goes to :func:`see`: the two give the same readings."""
     v0, v1, v2 = x0 - p0, x1 - p1, x2 - p2
     dd = v0 * v0 + v1 * v1 + v2 * v2
     if dd > r2:
@@ -225,10 +231,18 @@ def see_rays(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half, rays, cth):
         see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half)
         return
     dist = math.sqrt(dd)
-    rc = math.sqrt(rho2) * cth
+    rho = math.sqrt(rho2)
+    rc = rho * cth
+    tol = AMBIGUOUS * rho
     for j in range(psi.shape[0]):
-        if dist < out[b, j] and lx * rays[0, j] + ly * rays[1, j] >= rc:
-            out[b, j] = dist
+        if dist < out[b, j]:
+            g = lx * rays[0, j] + ly * rays[1, j] - rc
+            if abs(g) <= tol and cth > -2.0:
+                # (the sensors decided before j are decided alike by see, which lowers by min)
+                see(out, b, T, p0, p1, p2, x0, x1, x2, r2, psi, half)
+                return
+            if g >= 0.0:
+                out[b, j] = dist
 
 
 @nrt_free
@@ -264,8 +278,9 @@ def read_sets(P, T, t, rng, psi, half, out):
     """Lower the band readings ``out (nb, nsens)`` by every point of every set that can lower
     them: a walk of each set's KD-tree per band, nearer child first, that drops a node when its
     box is beyond the range or when no sensor whose field its bounding sphere meets reads more
-    than the box's distance (:func:`_may_lower`): exact, every point it skips would have left
-    the readings as they are."""
+    than the box's distance (:func:`_box_meets_wedges` by the sensors' rays; :func:`_may_lower` with
+    ``atan2`` when there are more sensors than the rays' table holds): exact, every point it skips
+    would have left the readings as they are."""
     pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
     stack = P.kd_stack
     r2 = rng * rng
