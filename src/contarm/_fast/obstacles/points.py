@@ -318,18 +318,25 @@ def read_sets(P, T, t, rng, psi, half, out):
                 sp = _push_children(lo, hi, left[nd], right[nd], stack, sp, p0, p1, p2)
 
 
+@njit(cache=True, _nrt=False, inline="always")  # (nrt_free, inlined: it runs once per node visited)
+def _node_disc(T, b, p0, p1, p2, lo, hi, nd):
+    """KD node ``nd``'s bounding sphere (about its box) seen along band ``b``'s axis: its centre
+    ``(lx, ly)`` in the band's x-y plane, about the band centre ``p``, and its radius."""
+    c0 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - p0
+    c1 = 0.5 * (lo[nd, 1] + hi[nd, 1]) - p1
+    c2 = 0.5 * (lo[nd, 2] + hi[nd, 2]) - p2
+    e0, e1, e2 = hi[nd, 0] - lo[nd, 0], hi[nd, 1] - lo[nd, 1], hi[nd, 2] - lo[nd, 2]
+    lx = c0 * T[b, 0, 0] + c1 * T[b, 1, 0] + c2 * T[b, 2, 0]
+    ly = c0 * T[b, 0, 1] + c1 * T[b, 1, 1] + c2 * T[b, 2, 1]
+    return lx, ly, 0.5 * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+
+
 @nrt_free
 def _box_meets_wedges(out, b, T, p0, p1, p2, lo, hi, nd, lb, rays, ch):
     """:func:`_may_lower` by the wedges' rays (:func:`..wedges.disc_meets_wedges` on the box's
     bounding sphere, its radius widened by a relative 1e-12: a prune never drops a point the exact
     test would keep)."""
-    c0 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - p0
-    c1 = 0.5 * (lo[nd, 1] + hi[nd, 1]) - p1
-    c2 = 0.5 * (lo[nd, 2] + hi[nd, 2]) - p2
-    e0, e1, e2 = hi[nd, 0] - lo[nd, 0], hi[nd, 1] - lo[nd, 1], hi[nd, 2] - lo[nd, 2]
-    rad = 0.5 * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    lx = c0 * T[b, 0, 0] + c1 * T[b, 1, 0] + c2 * T[b, 2, 0]
-    ly = c0 * T[b, 0, 1] + c1 * T[b, 1, 1] + c2 * T[b, 2, 1]
+    lx, ly, rad = _node_disc(T, b, p0, p1, p2, lo, hi, nd)
     return disc_meets_wedges(lx, ly, rad * (1.0 + 1e-12) + 1e-12, lb, out[b], rays, ch)
 
 
@@ -339,13 +346,7 @@ def _may_lower(out, b, T, p0, p1, p2, lo, hi, nd, lb, psi, half):
     band centre ``p``) can lower a reading of band ``b``: some sensor reads more than ``lb`` and
     its field (azimuths within ``half`` of ``psi[j]`` in the band's x-y plane) meets the box's
     bounding sphere, whose projection on that plane is a disc of the same radius."""
-    c0 = 0.5 * (lo[nd, 0] + hi[nd, 0]) - p0
-    c1 = 0.5 * (lo[nd, 1] + hi[nd, 1]) - p1
-    c2 = 0.5 * (lo[nd, 2] + hi[nd, 2]) - p2
-    e0, e1, e2 = hi[nd, 0] - lo[nd, 0], hi[nd, 1] - lo[nd, 1], hi[nd, 2] - lo[nd, 2]
-    rad = 0.5 * math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-    lx = c0 * T[b, 0, 0] + c1 * T[b, 1, 0] + c2 * T[b, 2, 0]
-    ly = c0 * T[b, 0, 1] + c1 * T[b, 1, 1] + c2 * T[b, 2, 1]
+    lx, ly, rad = _node_disc(T, b, p0, p1, p2, lo, hi, nd)
     rho = math.sqrt(lx * lx + ly * ly)
     ns = psi.shape[0]
     if rho <= rad * (1.0 + 1e-9) + 1e-12:  # the disc holds the axis: every azimuth
