@@ -1,8 +1,7 @@
 """Sensor wedges in a band's plane, without trigonometry per test: the sensors' centre lines and
 bounding rays (:func:`sector_rays`, once per reading), whether a disc meets a wedge that still
 reads more than a distance (:func:`disc_meets_wedges`, the prune of every band-reading walk: BVH
-boxes of meshes, KD-tree boxes of point sets) and whether a point lies in a wedge
-(:func:`in_wedge`)."""
+boxes of meshes, KD-tree boxes of point sets)."""
 
 from __future__ import annotations
 

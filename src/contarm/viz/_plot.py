@@ -168,7 +168,8 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
     frame). So the arm is always drawn over the obstacles, even where one passes in front of it
     (mplot3d does not sort lines and surfaces by depth either; the PNG draws the arm under them).
     The 3-D axes are off. The GIF's frames share one palette, made from the last frame (which holds
-    the whole tip path) with white kept white. MP4 frames are cropped to even sizes (H.264 needs
+    the whole tip path) by octree, which keeps the background near white (#fefefe; median cut made it
+    #fcfcfc). MP4 frames are cropped to even sizes (H.264 needs
     them). ``progress(frame, n_frames)`` is called after each frame when given."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -250,7 +251,7 @@ def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi:
                 images.append(Image.fromarray(frame(j)))
                 if progress is not None:
                     progress(j + 1, n)
-            palette = images[-1].quantize(colors=256, method=Image.Quantize.FASTOCTREE)  # (keeps white white)
+            palette = images[-1].quantize(colors=256, method=Image.Quantize.FASTOCTREE)  # (background #fefefe)
             gif = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
             gif[0].save(tmp, format="GIF", save_all=True, append_images=gif[1:], duration=round(1000 / fps), loop=0)
     return path
