@@ -565,3 +565,109 @@ def test_compiled_kernels_free_what_they_allocate(tmp_path):
     kinds, alloc, free, mi_alloc, mi_free = out.stdout.strip().splitlines()[-1].rsplit(" ", 4)
     assert all(k in kinds for k in ("Points", "Sphere", "Tube", "Mesh", "bands", "ideal")), kinds
     assert int(alloc) > 1000 and int(alloc) == int(free) and int(mi_alloc) == int(mi_free), out.stdout
+
+
+def _tubes_for_bounds():
+    s = np.linspace(0.0, 1.0, 40)
+    snake = np.column_stack([0.06 * np.sin(2 * np.pi * s), 0.03 * np.sin(4 * np.pi * s), 0.1 + 0.4 * s])
+    return {
+        "bend": Tube.bend(),
+        "narrow tight bend": Tube.bend(radius=0.03, bend_radius=0.08, bend_angle=2.0, arc_step=np.pi / 32),
+        "snake": Tube(snake, 0.04),
+    }
+
+
+def _chords_inside(tube, rng, n, longest):
+    """Chords of random direction and length up to ``longest`` about points near the centerline."""
+    c = tube.centerline
+    k = rng.integers(0, len(c) - 1, n)
+    w = rng.uniform(0, 1, n)[:, None]
+    mid = c[k] + w * (c[k + 1] - c[k]) + rng.normal(0, 0.35 * tube.radius, (n, 3))
+    d = rng.normal(size=(n, 3))
+    d *= rng.uniform(0.0, longest, n)[:, None] / np.linalg.norm(d, axis=1, keepdims=True)
+    return mid - 0.5 * d, mid + 0.5 * d
+
+
+@pytest.mark.parametrize("name", list(_tubes_for_bounds()))
+def test_tube_chord_bound_against_dense_sampling(name):
+    """The tube's bound over a straight segment (compiled chord_bounds, cut into pieces along the
+    centerline) is never above the smallest wall distance along the segment (2001 samples by the
+    numpy twin), and along a bend it is tight: short chords
+    deep inside are bounded within 0.05 mm (the clearance's slack) of their true minimum."""
+    from contarm._fast.obstacles import pack_world
+    from contarm._fast.obstacles import tube as tube_kind
+
+    tube = _tubes_for_bounds()[name]
+    W = pack_world([tube], 0.05)
+    rng = np.random.default_rng(3)
+    a, b = _chords_inside(tube, rng, 300, 0.03)
+    cb = np.empty(len(a))
+    tube_kind.chord_bounds(W, 0, a, b, 0.0, cb)
+    w = np.linspace(0.0, 1.0, 2001)
+    bounded, tight, short = 0, 0, 0
+    for j in range(len(a)):
+        x = a[j] + w[:, None] * (b[j] - a[j])
+        f = tube.distance(x)[0]
+        assert cb[j] <= f.min() + 1e-12, (name, j, cb[j], f.min())
+        if cb[j] > -np.inf:
+            bounded += 1
+            if np.linalg.norm(b[j] - a[j]) <= 0.005 and f.min() > 0.3 * tube.radius:
+                short += 1
+                tight += f.min() - cb[j] <= 5e-5
+    assert bounded > 200, bounded  # (chords through the wall or beyond an end have none)
+    assert short > 10 and tight == short, (short, tight)
+
+
+@pytest.mark.parametrize("name", list(_tubes_for_bounds()))
+def test_tube_nearest_segment_is_the_brute_force_one(name):
+    """The nearest-segment search (the hint and its neighbours, then the groups whose capsule could
+    hold a nearer one) finds the brute-force nearest segment, the first of equally near ones, from
+    any hint: points inside, on the centerline, outside, far away and on a vertex."""
+    from contarm._fast.obstacles import pack_world
+    from contarm._fast.obstacles import tube as tube_kind
+
+    tube = _tubes_for_bounds()[name]
+    W = pack_world([tube], 0.05)
+    U = W.tube
+    rng = np.random.default_rng(4)
+    c = tube.centerline
+    pts = np.concatenate([
+        c[rng.integers(0, len(c), 50)] + rng.normal(0, tube.radius, (50, 3)),
+        c[rng.integers(0, len(c), 20)],
+        c[rng.integers(0, len(c), 20)] + rng.normal(0, 1.0, (20, 3)),
+    ])  # fmt: skip
+    nseg = len(U.a)
+    for x in pts:
+        r = x - U.a
+        raw = (r * U.seg).sum(axis=1) / U.len2
+        w = np.clip(raw, 0.0, 1.0)
+        e = r - w[:, None] * U.seg
+        d2 = (e * e).sum(axis=1)
+        k_ref = int(np.argmin(d2))  # (the first of equally near ones)
+        for hint in (0, nseg - 1, int(rng.integers(0, nseg))):
+            best, k, braw = tube_kind.nearest_segment(W, 0, x[0], x[1], x[2], hint)
+            assert k == k_ref and best == d2[k_ref] and braw == raw[k_ref], (name, x, hint)
+
+
+def test_cloud_distance_within_reach():
+    """A point set's distances up to a reach (ideal sensing's first pass): exact within the reach,
+    inf beyond it, also for a reach equal to a distance."""
+    from contarm._fast.obstacles import distance_within, pack_world
+
+    rng = np.random.default_rng(6)
+    cloud = Points(rng.uniform(-0.1, 0.1, (5000, 3)))
+    ball = Sphere(0.02, center=[0.3, 0.0, 0.0])
+    W = pack_world([ball, cloud], 0.05)
+    x = rng.uniform(-0.3, 0.3, (400, 3))
+    d_ref, n_ref = cloud.distance(x)
+    for reach in (0.0, 0.01, 0.05, float(np.median(d_ref)), 1.0):
+        d, n = np.empty(len(x)), np.empty((len(x), 3))
+        distance_within(W, 1, x, 0.0, reach, d, n)
+        inside = d_ref <= reach
+        np.testing.assert_array_equal(d[inside], d_ref[inside])
+        np.testing.assert_allclose(n[inside], n_ref[inside], atol=1e-15)
+        assert np.all(np.isinf(d[~inside]) | (d[~inside] > reach))
+        # a sphere (not a point set) answers exactly whatever the reach
+        ds, ns = np.empty(len(x)), np.empty((len(x), 3))
+        distance_within(W, 0, x, 0.0, reach, ds, ns)
+        np.testing.assert_allclose(ds, ball.distance(x)[0], rtol=0, atol=1e-12)

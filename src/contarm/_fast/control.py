@@ -483,14 +483,17 @@ def ideal_detections(q, t, A, W, S):
     vel = np.empty(3)
     window = max(1, int(round(S.merge / (A.seg_len_max / sps))))
     keep = np.zeros(m, dtype=np.bool_)
+    reach = rng + ds_len
     for ob in range(W.kind.shape[0]):
-        ob_.distance(W, ob, x, t, f, nn)
+        # (a sample beyond reach is kept by no test below, whatever its distance beyond, and its
+        # neighbours' tests read it only as larger than theirs: a point set's search may stop there)
+        ob_.distance_within(W, ob, x, t, reach, f, nn)
         cnt = 0
         for i in range(m):
             keep[i] = False
             left = f[i - 1] if i > 0 else np.inf
             right = f[i + 1] if i < m - 1 else np.inf
-            if f[i] < left and f[i] <= right and f[i] <= rng + ds_len:
+            if f[i] < left and f[i] <= right and f[i] <= reach:
                 ok = True
                 if window > 1:
                     j0 = max(0, i - window)

@@ -19,6 +19,8 @@ Every kind module (:mod:`.points`, :mod:`.sphere`, :mod:`.tube`, :mod:`.mesh`) d
 * ``read_bands(rec, T, t, rng, psi, half, out)``: lowers the band readings ``out (nb, nsens)``
   by what the sensors of the bands with frames ``T (nb, 4, 4)`` see of every obstacle of the kind;
 * ``velocity(rec, i, t, out)``: the obstacle's velocity ``(3,)``;
+* (point sets only, :func:`distance_within`) ``distance_within(rec, i, x, t, cap, d_out, n_out)``:
+  :func:`distance` where a point farther than ``cap`` may get any distance above it;
 * ``chord_bounds(rec, i, XA, XB, t, out)``: ``out[j]`` a lower bound of the distance over the
   straight segment from ``XA[j]`` to ``XB[j]`` (``(k, 3)`` each), or ``-inf`` when the kind has
   none (always a safe answer): the clearance prunes with it (a short arc of the arm lies within
@@ -91,6 +93,18 @@ def distance(W, ob, x, t, d_out, n_out):
         tube.distance(W, i, x, t, d_out, n_out)
     elif k == mesh.KIND:
         mesh.distance(W, i, x, t, d_out, n_out)
+
+
+@nrt_free
+def distance_within(W, ob, x, t, cap, d_out, n_out):
+    """:func:`distance` where only the distances up to ``cap`` matter: a point farther than ``cap``
+    may get any distance above it (``inf`` from a point set, whose search then stops at the cap;
+    the other kinds answer exactly) and any direction."""
+    k, i = W.kind[ob], W.index[ob]
+    if k == points.KIND:
+        points.distance_within(W, i, x, t, cap, d_out, n_out)
+    else:
+        distance(W, ob, x, t, d_out, n_out)
 
 
 @nrt_free

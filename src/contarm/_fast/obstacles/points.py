@@ -7,9 +7,12 @@ Record :class:`PointSets` (all sets of one world concatenated; set ``i`` is rows
 * a static KD-tree per set, for the nearest point (distance, clearance, ideal sensing) and the
   band sensors (a walk that drops what cannot lower a reading, :func:`read_sets`):
   ``kd_root (nset,)``, per node ``kd_lo, kd_hi (nnode, 3)`` bounding box, ``kd_left, kd_right``
-  children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``);
+  children (-1 at leaves), ``kd_start, kd_stop`` into ``kd_perm`` (point indices into ``pts``) and
+  ``kd_pts (total, 3)`` (``pts[kd_perm]``: a leaf's points side by side in memory; read through
+  ``kd_perm`` they came from all over ``pts``, a cache miss each);
   ``kd_stack (KD_STACK,)`` the search's scratch stack (the search runs without reference counting,
-  :mod:`.._jit`, so it may not allocate one; a world is used by one thread at a time);
+  :mod:`.._jit`, so it may not allocate one; a world is used by one thread at a time) and
+  ``kd_stack_d (KD_STACK,)`` the squared box distances of its nodes (:func:`nearest2`);
 * ``kd_rays (6, MAX_SENSORS)`` the sensors' centre lines and bounding rays in a band's plane
   (:func:`..wedges.sector_rays`) for the band walk's wedge tests without trigonometry, made for the
   sensor angles and half field kept in ``kd_rays_for (MAX_SENSORS + 2,)`` (``[half, count,
@@ -39,7 +42,8 @@ TWO_PI = 2.0 * math.pi
 AMBIGUOUS = 1e-9
 
 PointSets = namedtuple(
-    "PointSets", "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop kd_perm kd_stack kd_rays kd_rays_for"
+    "PointSets",
+    "pts off kd_root kd_lo kd_hi kd_left kd_right kd_start kd_stop kd_perm kd_pts kd_stack kd_stack_d kd_rays kd_rays_for",
 )
 
 
@@ -100,8 +104,10 @@ def pack_sets(sets, sensing_range: float) -> PointSets:
         pts=pts, off=off, kd_root=root[:-1].copy() if ns else np.zeros(0, dtype=i64),
         kd_lo=np.ascontiguousarray(kd_lo, dtype=f64), kd_hi=np.ascontiguousarray(kd_hi, dtype=f64),
         kd_left=kd_left.astype(i64), kd_right=kd_right.astype(i64), kd_start=kd_start.astype(i64),
-        kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64), kd_stack=np.zeros(KD_STACK, dtype=i64),
+        kd_stop=kd_stop.astype(i64), kd_perm=kd_perm.astype(i64),
+        kd_pts=np.ascontiguousarray(pts[kd_perm]), kd_stack=np.zeros(KD_STACK, dtype=i64),
         kd_rays=np.zeros((6, MAX_SENSORS)), kd_rays_for=np.full(MAX_SENSORS + 2, np.nan),
+        kd_stack_d=np.zeros(KD_STACK),
     )  # fmt: skip
 
 
@@ -129,30 +135,61 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
 
 
 @nrt_free
-def nearest(W, st, x0, x1, x2):
-    """Nearest point of cloud ``st`` to ``x`` through its KD-tree: (distance, point index into
-    ``W.points.pts``); equally near points go to the lowest index."""
+def nearest2(W, st, x0, x1, x2, cap2=np.inf):
+    """Nearest point of cloud ``st`` to ``x`` through its KD-tree: (squared distance, point index
+    into ``W.points.pts``); equally near points go to the lowest index.  With ``cap2``, only points
+    at a squared distance ``<= cap2`` are looked for: ``(inf, -1)`` when there is none (then the
+    walk drops every node beyond the cap at once)."""
     P = W.points
-    pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
-    stack = P.kd_stack
+    pts, lo, hi, left, right = P.kd_pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
+    stack, stack_d = P.kd_stack, P.kd_stack_d
+    r = P.kd_root[st]
+    best, bi = cap2, -1
+    d0 = _box_d2(lo, hi, r, x0, x1, x2)
+    if d0 > best:
+        return np.inf, -1
     sp = 1
-    stack[0] = P.kd_root[st]
-    best, bi = np.inf, -1
+    stack[0] = r
+    stack_d[0] = d0
     while sp > 0:
         sp -= 1
-        nd = stack[sp]
-        if _box_d2(lo, hi, nd, x0, x1, x2) > best:
+        if stack_d[sp] > best:  # the node's box distance, kept when it was pushed
             continue
+        nd = stack[sp]
         if left[nd] < 0:
             for pp in range(P.kd_start[nd], P.kd_stop[nd]):
                 qi = P.kd_perm[pp]
-                e0, e1, e2 = x0 - pts[qi, 0], x1 - pts[qi, 1], x2 - pts[qi, 2]
+                e0, e1, e2 = x0 - pts[pp, 0], x1 - pts[pp, 1], x2 - pts[pp, 2]
                 d = e0 * e0 + e1 * e1 + e2 * e2
                 if d < best or (d == best and qi < bi):
                     best, bi = d, qi
             continue
-        sp = _push_children(lo, hi, left[nd], right[nd], stack, sp, x0, x1, x2)
-    return math.sqrt(best), bi
+        a, b = left[nd], right[nd]
+        da, db = _box_d2(lo, hi, a, x0, x1, x2), _box_d2(lo, hi, b, x0, x1, x2)
+        if da <= db:  # the nearer child on top
+            if db <= best:
+                stack[sp], stack_d[sp] = b, db
+                sp += 1
+            if da <= best:
+                stack[sp], stack_d[sp] = a, da
+                sp += 1
+        else:
+            if da <= best:
+                stack[sp], stack_d[sp] = a, da
+                sp += 1
+            if db <= best:
+                stack[sp], stack_d[sp] = b, db
+                sp += 1
+    if bi < 0:
+        return np.inf, -1
+    return best, bi
+
+
+@nrt_free
+def nearest(W, st, x0, x1, x2):
+    """:func:`nearest2` with the distance: (distance, point index)."""
+    d2, bi = nearest2(W, st, x0, x1, x2)
+    return math.sqrt(d2), bi
 
 
 @njit(cache=True, _nrt=False, inline="always")  # (nrt_free, inlined: it runs once per node visited)
@@ -176,6 +213,25 @@ def distance(W, i, x, t, d_out, n_out):
         d, q = nearest(W, i, x[p, 0], x[p, 1], x[p, 2])
         d_out[p] = d
         if d > 0:
+            for k in range(3):
+                n_out[p, k] = (x[p, k] - pts[q, k]) / d
+        else:
+            n_out[p, 0], n_out[p, 1], n_out[p, 2] = 0.0, 0.0, 1.0
+
+
+@nrt_free
+def distance_within(W, i, x, t, cap, d_out, n_out):
+    """:func:`distance` up to ``cap``: a point with no point of the set within ``cap`` gets ``inf``
+    (and the direction ``(0, 0, 1)``); the others their exact distance and direction."""
+    P = W.points
+    pts = P.pts
+    c = cap * (1.0 + 1e-12)  # (every point within cap is looked for, whatever sqrt's rounding)
+    cap2 = c * c
+    for p in range(x.shape[0]):
+        d2, q = nearest2(W, i, x[p, 0], x[p, 1], x[p, 2], cap2)
+        d = math.sqrt(d2)
+        d_out[p] = d
+        if 0 < d < np.inf:
             for k in range(3):
                 n_out[p, k] = (x[p, k] - pts[q, k]) / d
         else:
@@ -281,20 +337,19 @@ def read_sets(P, T, t, rng, psi, half, out):
     than the box's distance (:func:`_box_meets_wedges` by the sensors' rays; :func:`_may_lower` with
     ``atan2`` when there are more sensors than the rays' table holds): exact, every point it skips
     would have left the readings as they are."""
-    pts, lo, hi, left, right = P.pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
-    stack = P.kd_stack
-    r2 = rng * rng
+    pts, lo, hi, left, right = P.kd_pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
+    start, stop, root, off, stack, rays = P.kd_start, P.kd_stop, P.kd_root, P.off, P.kd_stack, P.kd_rays
     fast = _rays_for(P, psi, half)  # the wedge tests by the rays (no trigonometry per node or point)
-    rays = P.kd_rays
+    r2 = rng * rng
     ch = math.cos(min(half, math.pi))
     cth = math.cos(half + 1e-12) if half + 1e-12 < math.pi else -2.0
     for b in range(T.shape[0]):
         p0, p1, p2 = T[b, 0, 3], T[b, 1, 3], T[b, 2, 3]
-        for st in range(P.off.shape[0] - 1):
-            if P.off[st + 1] == P.off[st]:
+        for st in range(off.shape[0] - 1):
+            if off[st + 1] == off[st]:
                 continue
             sp = 1
-            stack[0] = P.kd_root[st]
+            stack[0] = root[st]
             while sp > 0:
                 sp -= 1
                 nd = stack[sp]
@@ -307,13 +362,12 @@ def read_sets(P, T, t, rng, psi, half, out):
                 elif not _may_lower(out, b, T, p0, p1, p2, lo, hi, nd, math.sqrt(lb2), psi, half):
                     continue
                 if left[nd] < 0:
-                    for pp in range(P.kd_start[nd], P.kd_stop[nd]):
-                        qi = P.kd_perm[pp]
+                    for pp in range(start[nd], stop[nd]):
                         if fast:
-                            see_rays(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half, rays,
+                            see_rays(out, b, T, p0, p1, p2, pts[pp, 0], pts[pp, 1], pts[pp, 2], r2, psi, half, rays,
                                      cth)  # fmt: skip
                         else:
-                            see(out, b, T, p0, p1, p2, pts[qi, 0], pts[qi, 1], pts[qi, 2], r2, psi, half)
+                            see(out, b, T, p0, p1, p2, pts[pp, 0], pts[pp, 1], pts[pp, 2], r2, psi, half)
                     continue
                 sp = _push_children(lo, hi, left[nd], right[nd], stack, sp, p0, p1, p2)
 

@@ -8,9 +8,12 @@ Record :class:`Tubes` (tube ``i`` owns segments ``off[i]:off[i+1]``):
   largest radius of a tube of varying radius);
 * tubes of varying radius: ``r0, slope (nseg,)`` the radius at each segment's start and its rate
   of change along the segment, ``varying (n,)`` whether a tube's radius varies;
-* groups of ``GROUP`` consecutive segments with bounding spheres, to prune the nearest-segment
-  search: centres ``gc (ng, 3)``, radii ``gr (ng,)``, first segments ``gk (ng+1,)`` (one past the
-  last at the end), per-tube group offsets ``goff (n+1,)``;
+* groups of ``GROUP`` consecutive segments, to prune the nearest-segment searches: bounding
+  spheres, centres ``gc (ng, 3)`` and radii ``gr (ng,)`` (tubes of varying radius), and bounding
+  capsules (:func:`nearest_segment`: along a bend a capsule holds its group within the group's
+  sagitta, a sphere only within half its length) from ``ga (ng, 3)`` along ``gv (ng, 3)``
+  (squared length ``gl2 (ng,)``) with radius ``gcr (ng,)``; first segments ``gk (ng+1,)`` (one
+  past the last at the end), per-tube group offsets ``goff (n+1,)``;
 * ``rings``: the wall-ring points the sensors see, a :class:`.points.PointSets` (set ``i`` is
   tube ``i``'s rings).
 """
@@ -30,7 +33,18 @@ KIND = 2
 NAME = "tube"
 GROUP = 8
 
-Tubes = namedtuple("Tubes", "a seg len2 tan perp off radius r0 slope varying gc gr gk goff rings")
+Tubes = namedtuple("Tubes", "a seg len2 tan perp off radius r0 slope varying gc gr ga gv gl2 gcr gk goff rings")
+
+
+def _capsule(verts: np.ndarray):
+    """The capsule about a polyline of vertices ``verts (k, 3)``: the segment from the first vertex
+    to the last (start, vector, squared length) and a radius that holds every vertex (then the
+    whole polyline: the distance to a segment is convex), widened for rounding."""
+    a0, v = verts[0], verts[-1] - verts[0]
+    l2 = float(v @ v)
+    w = np.clip((verts - a0) @ v / l2, 0.0, 1.0) if l2 > 0 else np.zeros(len(verts))
+    r = float(np.max(np.linalg.norm(verts - a0 - w[:, None] * v, axis=1)))
+    return a0, v, l2, r * (1 + 1e-12) + 1e-12
 
 
 def pack(obstacles, sensing_range: float) -> Tubes:
@@ -40,7 +54,7 @@ def pack(obstacles, sensing_range: float) -> Tubes:
         return np.zeros((0, width)) if width else np.zeros(0)
 
     off = np.concatenate([[0], np.cumsum([len(t._seg) for t in obstacles])]).astype(np.int64)
-    gc, gr, gk = [], [], []
+    gc, gr, gk, caps = [], [], [], []
     for ti, tb in enumerate(obstacles):
         for g0 in range(0, len(tb._seg), GROUP):
             g1 = min(g0 + GROUP, len(tb._seg))
@@ -48,6 +62,7 @@ def pack(obstacles, sensing_range: float) -> Tubes:
             c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
             gc.append(c)
             gr.append(float(np.max(np.linalg.norm(pts - c, axis=1))) * (1 + 1e-12) + 1e-12)
+            caps.append(_capsule(np.concatenate([tb._a[g0:g1], tb._a[g1 - 1 : g1] + tb._seg[g1 - 1 : g1]])))
             gk.append(off[ti] + g0)
     return Tubes(
         a=cat([t._a for t in obstacles], 3),
@@ -62,6 +77,10 @@ def pack(obstacles, sensing_range: float) -> Tubes:
         varying=np.array([t.varying for t in obstacles], dtype=np.bool_),
         gc=np.array(gc, dtype=np.float64).reshape(-1, 3),
         gr=np.array(gr, dtype=np.float64),
+        ga=np.array([c[0] for c in caps], dtype=np.float64).reshape(-1, 3),
+        gv=np.array([c[1] for c in caps], dtype=np.float64).reshape(-1, 3),
+        gl2=np.array([c[2] for c in caps], dtype=np.float64),
+        gcr=np.array([c[3] for c in caps], dtype=np.float64),
         gk=np.array(gk + [int(off[-1])], dtype=np.int64),
         goff=np.concatenate([[0], np.cumsum([-(-len(t._seg) // GROUP) for t in obstacles])]).astype(np.int64),
         rings=points.pack_sets([t.rings for t in obstacles], sensing_range),
@@ -71,23 +90,28 @@ def pack(obstacles, sensing_range: float) -> Tubes:
 @nrt_free
 def nearest_segment(W, i, x0, x1, x2, hint):
     """The segment of tube ``i`` nearest to ``x``: ``(squared distance, segment, raw projection
-    parameter)``; the first of equally near ones.  Segment ``hint`` is tried first (points usually
-    come in order along the arm), then every group of segments whose bounding sphere could hold a
+    parameter)``; the first of equally near ones.  Segment ``hint`` and its neighbours are tried
+    first (points usually come in order along the arm), then every group of segments whose bounding capsule could hold a
     nearer one."""
     U = W.tube
-    a, seg, len2, gc, gr, gk = U.a, U.seg, U.len2, U.gc, U.gr, U.gk
+    a, seg, len2, ga, gv, gl2, gcr, gk = U.a, U.seg, U.len2, U.ga, U.gv, U.gl2, U.gcr, U.gk
     k0 = U.off[i]
     ga0, ga1 = U.goff[i], U.goff[i + 1]
     best, bk, braw = np.inf, k0, 0.0
+    sb = np.inf  # sqrt(best)
     for g in range(-1, ga1 - ga0):
-        if g < 0:
-            ka, kb = hint, hint + 1
+        if g < 0:  # the hint and its neighbours first: a near best prunes every group but one
+            ka, kb = max(hint - 1, k0), min(hint + 2, U.off[i + 1])
         else:
-            e0, e1, e2 = x0 - gc[ga0 + g, 0], x1 - gc[ga0 + g, 1], x2 - gc[ga0 + g, 2]
-            rb = gr[ga0 + g] + math.sqrt(best)
+            gg = ga0 + g
+            r0, r1, r2 = x0 - ga[gg, 0], x1 - ga[gg, 1], x2 - ga[gg, 2]
+            w = (r0 * gv[gg, 0] + r1 * gv[gg, 1] + r2 * gv[gg, 2]) / gl2[gg] if gl2[gg] > 0 else 0.0
+            w = min(max(w, 0.0), 1.0)
+            e0, e1, e2 = r0 - w * gv[gg, 0], r1 - w * gv[gg, 1], r2 - w * gv[gg, 2]
+            rb = gcr[gg] + sb
             if e0 * e0 + e1 * e1 + e2 * e2 > rb * rb:
                 continue
-            ka, kb = gk[ga0 + g], gk[ga0 + g + 1]
+            ka, kb = gk[gg], gk[gg + 1]
         for k in range(ka, kb):
             r0, r1, r2 = x0 - a[k, 0], x1 - a[k, 1], x2 - a[k, 2]
             raw = (r0 * seg[k, 0] + r1 * seg[k, 1] + r2 * seg[k, 2]) / len2[k]
@@ -96,6 +120,7 @@ def nearest_segment(W, i, x0, x1, x2, hint):
             d2 = e0 * e0 + e1 * e1 + e2 * e2
             if d2 < best or (d2 == best and k < bk):
                 best, bk, braw = d2, k, raw
+        sb = math.sqrt(best)
     return best, bk, braw
 
 
@@ -177,17 +202,40 @@ def _seg_dist(W, k, x0, x1, x2):
     return math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
 
 
+@njit(cache=True, _nrt=False, inline="always")  # (nrt_free, inlined: twice per chord)
+def _descend(W, i, x0, x1, x2, k):
+    """From segment ``k`` of tube ``i``, the neighbour nearer to ``x`` as long as there is one: the
+    segment nearest to ``x`` along the centerline from ``k`` (a local minimum; the chord bound is
+    valid with any segment, and tight with the nearest)."""
+    k0, k1 = W.tube.off[i], W.tube.off[i + 1]
+    d = _seg_dist(W, k, x0, x1, x2)
+    while k + 1 < k1:
+        e = _seg_dist(W, k + 1, x0, x1, x2)
+        if e >= d:
+            break
+        k, d = k + 1, e
+    while k - 1 >= k0:
+        e = _seg_dist(W, k - 1, x0, x1, x2)
+        if e >= d:
+            break
+        k, d = k - 1, e
+    return k
+
+
 @nrt_free
 def chord_bounds(W, i, XA, XB, t, out):
     """``out[j]``: a lower bound of the distance to the wall of tube ``i`` over the straight
     segment from ``XA[j]`` to ``XB[j]``, or -inf.
 
     Inside the tube and in front of both end planes the distance is ``R - min_k dist_k``
-    (``dist_k`` the distance to centerline segment ``k``), which is at least ``R - dist_k`` for
-    any one ``k``; ``dist_k`` is convex, so along a straight segment ``R - dist_k`` is concave and
-    smallest at an end.  With ``k`` the segment nearest to the middle of the segment, the bound is
-    ``min(R - dist_k(a), R - dist_k(b))`` when that is positive (then the whole segment is inside)
-    and both ends are in front of both end planes (linear along it)."""
+    (``dist_k`` the distance to centerline segment ``k``).  Cut the chord into pieces and give each
+    piece one centerline segment ``k``: on that piece the distance is at least ``R - dist_k``, and
+    ``dist_k`` is convex, so along the piece ``R - dist_k`` is concave and smallest at an end.  The
+    pieces: the centerline segments from the one nearest to the chord's start to the one nearest to
+    its end, each on the stretch of the chord between the projections of its two vertices (any cut
+    and any choice is a valid bound; this one follows the centerline, so that it stays tight along
+    a bend).  The bound is the smallest of the pieces' end values when positive (then the whole
+    segment is inside) and both ends are in front of both end planes (linear along it)."""
     U = W.tube
     if U.varying[i]:  # no bound for a varying radius (always safe)
         for j in range(XA.shape[0]):
@@ -214,10 +262,31 @@ def chord_bounds(W, i, XA, XB, t, out):
                 ok = False
         if not ok:
             continue
-        m0, m1, m2 = 0.5 * (XA[j, 0] + XB[j, 0]), 0.5 * (XA[j, 1] + XB[j, 1]), 0.5 * (XA[j, 2] + XB[j, 2])
-        k = nearest_segment(W, i, m0, m1, m2, hint)[1]
-        hint = k
-        lb = min(R - _seg_dist(W, k, XA[j, 0], XA[j, 1], XA[j, 2]), R - _seg_dist(W, k, XB[j, 0], XB[j, 1], XB[j, 2]))
+        A0, A1, A2 = XA[j, 0], XA[j, 1], XA[j, 2]
+        d0, d1, d2 = XB[j, 0] - A0, XB[j, 1] - A1, XB[j, 2] - A2
+        dd = d0 * d0 + d1 * d1 + d2 * d2
+        ka = _descend(W, i, A0, A1, A2, hint)
+        kb = _descend(W, i, XB[j, 0], XB[j, 1], XB[j, 2], ka)
+        hint = kb
+        step = 1 if kb >= ka else -1
+        worst = 0.0
+        u0 = 0.0
+        k = ka
+        while True:
+            if k == kb or dd == 0.0:
+                u1 = 1.0
+            else:  # the vertex between segment k and the next toward kb, projected on the chord
+                v = k + 1 if step > 0 else k
+                u1 = ((a[v, 0] - A0) * d0 + (a[v, 1] - A1) * d1 + (a[v, 2] - A2) * d2) / dd
+                u1 = min(max(u1, u0), 1.0)
+            da = _seg_dist(W, k, A0 + u0 * d0, A1 + u0 * d1, A2 + u0 * d2)
+            db = _seg_dist(W, k, A0 + u1 * d0, A1 + u1 * d1, A2 + u1 * d2)
+            worst = max(worst, da, db)
+            if k == kb or u1 >= 1.0:
+                break
+            u0 = u1
+            k += step
+        lb = R - worst
         if lb > 0.0:
             out[j] = lb
 
