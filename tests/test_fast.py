@@ -601,6 +601,7 @@ def test_tube_chord_bound_against_dense_sampling(name):
     W = pack_world([tube], 0.05)
     rng = np.random.default_rng(3)
     a, b = _chords_inside(tube, rng, 300, 0.03)
+    b[::7] = a[::7]  # (chords of zero length: a point)
     cb = np.empty(len(a))
     tube_kind.chord_bounds(W, 0, a, b, 0.0, cb)
     w = np.linspace(0.0, 1.0, 2001)
@@ -658,12 +659,14 @@ def test_cloud_distance_within_reach():
     cloud = Points(rng.uniform(-0.1, 0.1, (5000, 3)))
     ball = Sphere(0.02, center=[0.3, 0.0, 0.0])
     W = pack_world([ball, cloud], 0.05)
-    x = rng.uniform(-0.3, 0.3, (400, 3))
+    x = np.concatenate([rng.uniform(-0.3, 0.3, (400, 3)), cloud.points[:5]])  # (five on cloud points)
     d_ref, n_ref = cloud.distance(x)
-    for reach in (0.0, 0.01, 0.05, float(np.median(d_ref)), 1.0):
+    assert np.all(d_ref[-5:] == 0.0)
+    for reach in (0.0, 0.01, 0.05, float(np.sort(d_ref)[200]), 1.0):
         d, n = np.empty(len(x)), np.empty((len(x), 3))
         distance_within(W, 1, x, 0.0, reach, d, n)
         inside = d_ref <= reach
+        assert inside.sum() >= 5
         np.testing.assert_array_equal(d[inside], d_ref[inside])
         np.testing.assert_allclose(n[inside], n_ref[inside], atol=1e-15)
         assert np.all(np.isinf(d[~inside]) | (d[~inside] > reach))
@@ -671,3 +674,14 @@ def test_cloud_distance_within_reach():
         ds, ns = np.empty(len(x)), np.empty((len(x), 3))
         distance_within(W, 0, x, 0.0, reach, ds, ns)
         np.testing.assert_allclose(ds, ball.distance(x)[0], rtol=0, atol=1e-12)
+    # the search with a cap: a point exactly on the cap is found, none beyond it
+    from contarm._fast.obstacles.points import nearest2
+
+    p = cloud.points
+    for j in range(20):
+        y = x[j]
+        e = ((p - y) ** 2).sum(axis=1)
+        k = int(np.argmin(e))
+        assert nearest2(W, 0, y[0], y[1], y[2]) == (e[k], k)
+        assert nearest2(W, 0, y[0], y[1], y[2], e[k]) == (e[k], k)
+        assert nearest2(W, 0, y[0], y[1], y[2], np.nextafter(e[k], 0.0)) == (np.inf, -1)

@@ -161,7 +161,7 @@ def nearest2(W, st, x0, x1, x2, cap2=np.inf):
                 qi = P.kd_perm[pp]
                 e0, e1, e2 = x0 - pts[pp, 0], x1 - pts[pp, 1], x2 - pts[pp, 2]
                 d = e0 * e0 + e1 * e1 + e2 * e2
-                if d < best or (d == best and qi < bi):
+                if d < best or (d == best and (bi < 0 or qi < bi)):  # (bi < 0: a point on the cap)
                     best, bi = d, qi
             continue
         a, b = left[nd], right[nd]

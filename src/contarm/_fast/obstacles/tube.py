@@ -232,7 +232,9 @@ def chord_bounds(W, i, XA, XB, t, out):
     piece one centerline segment ``k``: on that piece the distance is at least ``R - dist_k``, and
     ``dist_k`` is convex, so along the piece ``R - dist_k`` is concave and smallest at an end.  The
     pieces: the centerline segments from the one nearest to the chord's start to the one nearest to
-    its end, each on the stretch of the chord between the projections of its two vertices (any cut
+    its end (each found by :func:`_descend` from the previous chord's end segment: a local minimum
+    along the centerline, which on a hairpin can stop on the wrong leg — a looser bound, never an
+    invalid one), each on the stretch of the chord between the projections of its two vertices (any cut
     and any choice is a valid bound; this one follows the centerline, so that it stays tight along
     a bend).  The bound is the smallest of the pieces' end values when positive (then the whole
     segment is inside) and both ends are in front of both end planes (linear along it)."""
@@ -280,7 +282,10 @@ def chord_bounds(W, i, XA, XB, t, out):
                 u1 = ((a[v, 0] - A0) * d0 + (a[v, 1] - A1) * d1 + (a[v, 2] - A2) * d2) / dd
                 u1 = min(max(u1, u0), 1.0)
             da = _seg_dist(W, k, A0 + u0 * d0, A1 + u0 * d1, A2 + u0 * d2)
-            db = _seg_dist(W, k, A0 + u1 * d0, A1 + u1 * d1, A2 + u1 * d2)
+            if u1 >= 1.0:
+                db = _seg_dist(W, k, XB[j, 0], XB[j, 1], XB[j, 2])
+            else:
+                db = _seg_dist(W, k, A0 + u1 * d0, A1 + u1 * d1, A2 + u1 * d2)
             worst = max(worst, da, db)
             if k == kb or u1 >= 1.0:
                 break
