@@ -38,7 +38,10 @@ def loop_clear_into(Q, T, B, hint, reps):
     for _ in range(reps):
         hint[0] = -1.0
         for k in range(Q.shape[0]):
-            acc += K.clearance_into(Q[k], T[k], B.A, B.W, hint, CW)[0]
+            v, _s, _k, need = K.clearance_into(Q[k], T[k], B.A, B.W, hint, CW)
+            if need > 0:  # (the buffers were too small: nothing was done, the time would be wrong)
+                raise ValueError("clearance buffers too small")
+            acc += v
     return acc
 
 

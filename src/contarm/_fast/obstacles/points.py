@@ -166,20 +166,14 @@ def nearest2(W, st, x0, x1, x2, cap2=np.inf):
             continue
         a, b = left[nd], right[nd]
         da, db = _box_d2(lo, hi, a, x0, x1, x2), _box_d2(lo, hi, b, x0, x1, x2)
-        if da <= db:  # the nearer child on top
-            if db <= best:
-                stack[sp], stack_d[sp] = b, db
-                sp += 1
-            if da <= best:
-                stack[sp], stack_d[sp] = a, da
-                sp += 1
-        else:
-            if da <= best:
-                stack[sp], stack_d[sp] = a, da
-                sp += 1
-            if db <= best:
-                stack[sp], stack_d[sp] = b, db
-                sp += 1
+        if da > db:  # the nearer child on top: pushed last
+            a, b, da, db = b, a, db, da
+        if db <= best:
+            stack[sp], stack_d[sp] = b, db
+            sp += 1
+        if da <= best:
+            stack[sp], stack_d[sp] = a, da
+            sp += 1
     if bi < 0:
         return np.inf, -1
     return best, bi
