@@ -176,7 +176,7 @@ def test_global_mode_is_deterministic_across_processes():
 
 
 # the trajectories of current main (reactive only), to 1e-9: steps and a checksum of q
-PAPER = {"paper-tube": 508, "paper-dynamic": 739}
+PAPER = {"paper-tube": 508, "paper-dynamic": 742}  # 739 before the step motion bound (session 10)
 
 
 @pytest.mark.parametrize("name", sorted(PAPER))

@@ -405,6 +405,46 @@ def test_max_joint_speed_bounds_every_step(backend):
     assert res.reached >= 1
 
 
+def _bench_scene(family, seed, variant, **controller):
+    import copy
+
+    from contarm.evaluation._bench import VARIANTS
+    from contarm.evaluation._families import generate
+
+    d = copy.deepcopy(generate(family, seed))
+    sens, ctrl, planning = VARIANTS[variant]
+    d["sensing"] = {**d.get("sensing", {}), **sens}
+    d["controller"] = {**d.get("controller", {}), **ctrl, **controller}
+    d["planning"] = {**d.get("planning", {}), **planning}
+    return d
+
+
+def test_the_motion_bound_removes_a_jump_into_a_sphere():
+    """Sphere scene 123 with ideal sensing (the reactive loop): with no bound on the step's motion a
+    damped inverse asks 5.7 rad/s of the base for a step, the tip jumps > 5 cm in 20 ms and the
+    body lands within r_s of a sphere; with the default bound (0.5 m/s, 1 cm per step) no section
+    end or midpoint moves farther than 1 cm in a step and the run succeeds, checked against the
+    spheres with a dense backbone."""
+    from contarm import _fast
+
+    if not _fast.available():
+        pytest.skip("numba not installed")
+    d = _bench_scene("spheres", 123, "ideal", max_point_speed=None)
+    free = contarm.plan(contarm.Scenario.from_dict(d))
+    assert free.collided and np.linalg.norm(np.diff(free.tip, axis=0), axis=1).max() > 0.05  # the premise
+    d["controller"].pop("max_point_speed")
+    sc = contarm.Scenario.from_dict(d)
+    assert sc.controller["max_point_speed"] == 0.5
+    res = contarm.plan(sc)
+    s = np.arange(1, 2 * sc.arm.n_sections + 1) / 2
+    P = np.stack([sc.arm.position(q, s) for q in res.q])
+    assert np.linalg.norm(np.diff(P, axis=0), axis=2).max() <= 0.5 * sc.controller["dt"] * (1 + 1e-9)
+    assert res.success, res.message
+    spheres = [o for o in d["obstacles"] if o["type"] == "sphere"]
+    assert len(spheres) == len(sc.obstacles)
+    assert _sphere_clearance(sc.arm, res.q, spheres) >= sc.controller["collision_distance"]
+
+
 def test_max_joint_speed_checked():
     d = example_dict("paper-tube")
     d["controller"] = {**d.get("controller", {}), "max_joint_speed": [0.1, 0.1]}

@@ -116,6 +116,13 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
         if law == "distance" and rng.random() < 0.3:
             controller["critical_rows"] = "tip-first"
             feats.add("tip-first")
+        # the step's motion bound (by the seed: the draws above stay those of the seeds before it)
+        if seed % 3 == 1:
+            controller["max_point_speed"] = 0.05  # 1 mm per step: binds whenever the arm moves
+            feats.add("max_point_speed binding")
+        elif seed % 3 == 2:
+            controller["max_point_speed"] = None
+            feats.add("no max_point_speed")
         d = {"name": f"twin-{seed}", "arm": arm_d, "sensing": sensing, "controller": controller,
              "obstacles": obstacles, "attractors": attractors, "targets": targets}  # fmt: skip
         try:
@@ -220,6 +227,11 @@ def _steps_equal(sc, twin_sc, seed):
         worst = max(worst, err)
         assert err < 1e-9, f"step {i}: the twins part by {err:.3g} (seed {seed})"
         assert (n_fast, sat_fast) == (n_np, sat_np), f"step {i}: active/saturated {n_fast, sat_fast} vs {n_np, sat_np}"
+        vp = sc.controller["max_point_speed"]
+        if vp is not None:  # no backbone point (section ends and midpoints) moved farther than the bound
+            s = np.arange(1, 2 * sc.arm.n_sections + 1) / 2
+            moved = np.linalg.norm(sc.arm.position(q_fast, s) - sc.arm.position(q, s), axis=1).max()
+            assert moved <= vp * dt * (1 + 1e-9), f"step {i}: a point moved {moved:.3g} m (bound {vp * dt:.3g})"
         q, t = q_fast, t + dt  # along the compiled trajectory
     assert worst < 1e-9
 
@@ -229,7 +241,7 @@ def test_the_random_scenes_cover_every_feature():
     for seed in SEEDS:
         seen |= random_scene(seed)[1]
     want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal", "secant rows"}
-    want |= {"max_joint_speed", "tip-first"}
+    want |= {"max_joint_speed", "tip-first", "max_point_speed binding", "no max_point_speed"}
     want |= {f"N={n}" for n in range(1, 6)}
     assert want <= seen, sorted(want - seen)
 
@@ -242,3 +254,41 @@ def test_the_comparison_can_fail():
     q = sc.arm.start.copy()
     goal = fast.tip(q) + [0.01, 0.0, 0.0]  # near: the tip speed is not at its cap
     assert np.max(np.abs(fast.step(q, 0.0, goal)[0] - other._advance(q, 0.0, goal)[0])) > 1e-9
+
+
+def test_the_motion_bound_shortens_a_step_along_its_direction():
+    """``max_point_speed``: a step that would move a backbone point farther than the bound is the
+    same step shortened (every joint velocity scaled by one factor in (0, 1)); the motion then
+    sits inside the bound, not far below it (each rescaling aims at MOTION_AIM of it), on both twins."""
+    checked = 0
+    for seed in range(1, 60, 3):  # the seeds whose scenes bind the bound (random_scene)
+        sc, _ = random_scene(seed)
+        vp, dt = sc.controller["max_point_speed"], sc.controller["dt"]
+        free = copy.deepcopy(sc)
+        free.controller["max_point_speed"] = None
+        q, goal = sc.arm.start.copy(), np.asarray(sc.targets[0])
+        s = np.arange(1, 2 * sc.arm.n_sections + 1) / 2
+        q_free = Planner(free, backend="numpy").step(q, 0.0, goal)[0]
+        moved_free = np.linalg.norm(sc.arm.position(q_free, s) - sc.arm.position(q, s), axis=1).max()
+        if moved_free <= vp * dt or np.any(q_free <= sc.arm.lower) or np.any(q_free >= sc.arm.upper):
+            continue  # the bound does not bind here, or the box clipped the free step
+        fast, twin = _pair(sc)
+        q_np = twin.step(q, 0.0, goal)[0]
+        q_fast = fast.step(q, 0.0, goal)[0]
+        np.testing.assert_allclose(q_fast, q_np, atol=1e-12, rtol=0)
+        f = (q_np - q) / (q_free - q)
+        moving = np.abs(q_free - q) > 1e-12
+        assert 0.0 < f[moving].min() and f[moving].max() < 1.0, seed
+        np.testing.assert_allclose(f[moving], f[moving][0], rtol=1e-6)  # one factor (q + dqd: q - q cancels digits)
+        moved = np.linalg.norm(sc.arm.position(q_np, s) - sc.arm.position(q, s), axis=1).max()
+        assert 0.5 * vp * dt < moved <= vp * dt, (seed, moved, vp * dt)  # shortened, not stopped
+        checked += 1
+    assert checked >= 3, checked
+
+
+def test_the_motion_constants_are_the_twins():
+    from contarm._fast import control as fc
+    from contarm.planning import _planner as pp
+
+    assert (fc.MOTION_POINTS, fc.MOTION_ITERATIONS, fc.MOTION_AIM) == (
+        pp.MOTION_POINTS, pp.MOTION_ITERATIONS, pp.MOTION_AIM)  # fmt: skip

@@ -669,12 +669,54 @@ def control_into(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST, fb, i
     if W is not None:  # (numba prunes this when W is None: a standalone controller has no world)
         if secant and S.mode == 1 and S.second_order and (C.law == 2 or C.law == 3) and ko + kt > 0:
             nsat = _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat)
+    if C.max_point_speed < np.inf:
+        _limit_motion(q, A, C, SW)
     for j in range(dof):
         qd_out[j] = SW.qd[j]
         fixed_out[j] = SW.L.fixed[j]
     for i in range(ds_.shape[0]):
         w_out[i] = SW.wdet[i]
     return n_active, nsat, _residual(SW.Je, SW.qd, SW.ve_d)
+
+
+#: contarm.planning._planner.MOTION_POINTS, MOTION_ITERATIONS, MOTION_AIM (a test holds them equal)
+MOTION_POINTS = 2
+MOTION_ITERATIONS = 8
+MOTION_AIM = 0.98
+
+
+@nrt_free
+def _limit_motion(q, A, C, SW):
+    """contarm.planning.Planner._limit_motion on ``SW.qd``, in place: the step moves no backbone
+    point (section ends and midpoints) farther than ``C.max_point_speed dt``, every joint velocity
+    scaled by one factor (0: the step is not taken, when none is found)."""
+    n, dof, dt = A.n, q.shape[0], C.dt
+    m = MOTION_POINTS * n
+    s, p0, p1, q1, qd = SW.s_m[:m], SW.pm0[:m], SW.pm1[:m], SW.q1, SW.qd
+    for i in range(m):
+        s[i] = (i + 1) / MOTION_POINTS
+    positions_into(q, s, A, p0, SW.K)
+    lim = C.max_point_speed * dt
+    f = 1.0
+    found = False
+    for _ in range(MOTION_ITERATIONS):
+        for j in range(dof):
+            q1[j] = min(max(q[j] + (f * qd[j]) * dt, A.lower[j]), A.upper[j])
+        positions_into(q1, s, A, p1, SW.K)
+        big = 0.0
+        for i in range(m):
+            dx, dy, dz = p1[i, 0] - p0[i, 0], p1[i, 1] - p0[i, 1], p1[i, 2] - p0[i, 2]
+            big = max(big, dx * dx + dy * dy + dz * dz)
+        moved = math.sqrt(big)
+        if moved <= lim:
+            found = True
+            break
+        f *= MOTION_AIM * lim / moved
+    if not found:
+        f = 0.0
+    if f != 1.0:
+        for j in range(dof):
+            qd[j] = qd[j] * f
 
 
 @nrt_free

@@ -10,6 +10,7 @@ so one compiled specialisation serves all of them).
   obstacle_velocity, tip_gain, max_tip_speed, dt``; ``winv (dof,)`` the diagonal of W^-1;
   ``damping, clearance_samples, avoidance, tolerance, stall_progress, max_steps``; the tip's
   velocity damper ``damper_gain`` (xi, m/s), ``damper_start`` (d_i), ``tip_damper_stop`` (d_s);
+  ``max_point_speed`` (m/s, inf: none; the step's motion, control._limit_motion);
 * :class:`Attractors` -- ``centers (na, 3), radius, gain, max_speed (na,)``;
 * :class:`State` -- what a run carries from step to step: the band sensors' previous detections
   (``meta (2,) [valid, t], prev_p (nb, 3), prev_n (nb,), prev_u (nb, nsens, 3), prev_d, prev_v
@@ -28,7 +29,7 @@ Controller = namedtuple(
     "Controller",
     "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
     "tolerance stall_progress max_steps damper_gain damper_start tip_damper_stop damper_stop qp_tip_weight "
-    "qp_attractor_weight qp_fn vmax promote",
+    "qp_attractor_weight qp_fn vmax promote max_point_speed",
 )
 Attractors = namedtuple("Attractors", "centers radius gain max_speed")
 State = namedtuple("State", "meta prev_p prev_n prev_u prev_d prev_v clear_s counters")
@@ -80,6 +81,7 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> 
         promote=0
         if c["law"] != "distance"
         else {"tip-first": 0, "promote": 1, "project": 2}[c.get("critical_rows", "promote")],
+        max_point_speed=np.inf if c.get("max_point_speed") is None else float(c["max_point_speed"]),
     )
 
 

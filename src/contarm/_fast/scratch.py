@@ -32,7 +32,7 @@ StepWork = namedtuple(
     "StepWork",
     "K Tbands s_o d_o u_o gvel b_o members new_n new_u new_d new_v att_s att_u att_sp body_s body_d body_u body_v "
     "body_o tip_d tip_u tip_v tip_o s_tasks T J Je Ak ve ve_d lo hi wdet qd u pk weight critical s_all q1 p0 p1 fm "
-    "nm L",
+    "nm s_m pm0 pm1 L",
 )
 
 
@@ -51,6 +51,7 @@ def sizes(dof, n, nb, ns, cap, na):
     f += 3 + 3 + dof + dof + cap + dof  # ve, ve_d, lo, hi, wdet, qd
     f += 3 * rows + 3 * rows + rows  # u, pk, weight
     f += cap + dof + 3 * cap + 3 * cap + 1 + 3  # secant pass
+    f += 2 * n + 6 * n + 6 * n  # the step's motion (control._limit_motion: 2 points per section)
     f += 3 * K * dof + K * K + 2 * K + 3 * dof + 9 + dof * dof + dof * K + 7 * dof + 3 + 3 * K  # laws
     i = cap + ns + nb + cap + cap
     b = rows + dof + K
@@ -139,6 +140,9 @@ def carve(fb, ib, bb, dof, n, nb, ns, cap, na):
     p1, o = _v2(fb, o, cap, 3)
     fm, o = _v1(fb, o, 1)
     nm, o = _v2(fb, o, 1, 3)
+    s_m, o = _v1(fb, o, 2 * n)
+    pm0, o = _v2(fb, o, 2 * n, 3)
+    pm1, o = _v2(fb, o, 2 * n, 3)
     X, o = _v2(fb, o, K, dof)
     D, o = _v2(fb, o, K, dof)
     MN, o = _v2(fb, o, K, dof)
@@ -172,7 +176,7 @@ def carve(fb, ib, bb, dof, n, nb, ns, cap, na):
     sw = StepWork(
         kin, Tbands, s_o, d_o, u_o, gvel, b_o, members, new_n, new_u, new_d, new_v, att_s, att_u, att_sp, body_s,
         body_d, body_u, body_v, body_o, tip_d, tip_u, tip_v, tip_o, s_tasks, T, J, Je, Ak, ve, ve_d, lo, hi, wdet, qd,
-        u, pk, weight, critical, s_all, q1, p0, p1, fm, nm, law,
+        u, pk, weight, critical, s_all, q1, p0, p1, fm, nm, s_m, pm0, pm1, law,
     )  # fmt: skip
     return sw, o, oi, ob
 

@@ -25,7 +25,7 @@ _REACTIVE = {"mode": "reactive"}
 #: variant name -> (sensing overrides, controller overrides[, planning overrides]).  The law and
 #: sensing variants run the reactive loop alone (``planning.mode: reactive``), so that they compare
 #: laws; ``hybrid`` is the default planner (distance law, global plans where a target is given up)
-#: and ``reactive`` the same law without them.
+#: and ``reactive`` the same law without them; ``hybrid-ideal`` the default planner with ideal sensing.
 VARIANTS: dict[str, tuple[dict, ...]] = {
     "paper": ({}, {"law": "paper"}, _REACTIVE),
     "distance": ({}, {"law": "distance"}, _REACTIVE),
@@ -36,6 +36,7 @@ VARIANTS: dict[str, tuple[dict, ...]] = {
     "no-recovery": ({}, {"law": "distance", "recovery": False}, _REACTIVE),
     "no-avoidance": ({}, {"avoidance": False}, _REACTIVE),
     "hybrid": ({}, {"law": "distance"}, {"mode": "hybrid", "time_limit": 60.0}),  # the check budget decides
+    "hybrid-ideal": ({"mode": "ideal"}, {"law": "distance"}, {"mode": "hybrid", "time_limit": 60.0}),
     "reactive": ({}, {"law": "distance"}, _REACTIVE),
     "qp": ({}, {"law": "qp"}, _REACTIVE),
     "qp-ideal": ({"mode": "ideal"}, {"law": "qp"}, _REACTIVE),

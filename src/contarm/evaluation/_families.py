@@ -72,13 +72,20 @@ def _base(name: str, targets) -> dict:
     return d
 
 
+#: the controller settings of the runs that define and accept the scenes (the obstacle-free runs,
+#: the global plans of the traps), pinned where a later default would change them: the step's
+#: motion bound (``max_point_speed``, session 10) binds in some obstacle-free runs and would move
+#: the spheres placed along them, so the families stay the scenes they were
+SCENE_RUNS = {"max_point_speed": None}
+
+
 def feasible(d: dict) -> tuple[bool, object]:
     """Whether the arm tracks every target with no obstacles; returns (ok, the obstacle-free result)."""
     from ..planning import plan
 
     free = copy.deepcopy(d)
     free["obstacles"] = []
-    free["controller"] = dict(free.get("controller", {}), recovery=False)
+    free["controller"] = dict(free.get("controller", {}), recovery=False, **SCENE_RUNS)
     free["planning"] = {"mode": "reactive"}  # the reactive law alone: the scenes do not depend on planning
     res = plan(Scenario.from_dict(free))
     return bool(res.reached == len(d["targets"])), res
@@ -267,6 +274,7 @@ def solved_globally(d: dict):
     from ..planning import plan
 
     g = copy.deepcopy(d)
+    g["controller"] = dict(g.get("controller", {}), **SCENE_RUNS)
     g["planning"] = dict(g.get("planning", {}), mode="global")
     return plan(Scenario.from_dict(g))
 
@@ -386,7 +394,7 @@ def near_accepted(d: dict) -> bool:
     from ..planning import plan
 
     blind = copy.deepcopy(d)
-    blind["controller"] = dict(blind.get("controller", {}), avoidance=False, recovery=False)
+    blind["controller"] = dict(blind.get("controller", {}), avoidance=False, recovery=False, **SCENE_RUNS)
     blind["planning"] = dict(blind.get("planning", {}), mode="reactive")
     res = plan(Scenario.from_dict(blind))
     return bool(res.reached == len(d["targets"]) and res.min_clearance >= R_S)

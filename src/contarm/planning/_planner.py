@@ -67,6 +67,9 @@ from ._qp import QP_OK, build_qp, solve_qp
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
 REWIND_MAX = 150  # rows a guard's plan may retrace to start where the margin was kept
+MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
+MOTION_ITERATIONS = 8  # rescalings of a step that moves a point too far (Planner._limit_motion)
+MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
 
 
 def joint_speed_limits(arm, setting) -> np.ndarray:
@@ -455,10 +458,40 @@ class Planner:
                 law, lam, J_e, v_e0, det_x, np.concatenate([A_det, A_det]), tip_x, att, A_att, qd_lo, qd_hi,
                 row_scale=np.sqrt(0.5),
             )  # fmt: skip
+        qd = self._limit_motion(q, qd)
         if law == "qp" and self._qp_failed:
             self.qp_failures += 1
         self.last["J_e"] = J_e
         return qd, nsat
+
+    def _limit_motion(self, q, qd):
+        """``controller.max_point_speed``: the step ``q + qdot dt`` may move no backbone point (the
+        section ends and midpoints, :data:`MOTION_POINTS` per section) farther than
+        ``max_point_speed dt`` from where it is; a step that would is shortened, every joint
+        velocity scaled by the same factor (the direction, hence the priorities, kept), the factor
+        found by at most :data:`MOTION_ITERATIONS` rescalings of the measured (not linearised)
+        motion, each aiming :data:`MOTION_AIM` of the bound (the motion grows less than linearly
+        with the factor, so a rescaling aimed at the bound itself would approach it from above
+        and end on a rounding's edge).  A damped inverse near a singular level can ask tens of rad/s for one step; to
+        first order it moves nothing, but the step it takes moves the tip by centimetres."""
+        vp = self.c["max_point_speed"]
+        if vp is None:
+            return qd
+        arm, dt = self.arm, self.c["dt"]
+        n = arm.n_sections
+        s = np.arange(1, MOTION_POINTS * n + 1) / MOTION_POINTS
+        p0 = arm.positions_unchecked(q, s)
+        lim = float(vp) * dt
+        f = 1.0
+        for _ in range(MOTION_ITERATIONS):
+            q1 = np.clip(q + (f * qd) * dt, self.lower, self.upper)
+            moved = float(np.sqrt(np.max(np.sum((arm.positions_unchecked(q1, s) - p0) ** 2, axis=1))))
+            if moved <= lim:
+                break
+            f *= MOTION_AIM * lim / moved
+        else:  # (not reached on the bench's scenes) no factor found: the step is not taken
+            f = 0.0
+        return qd * f if f != 1.0 else qd
 
     def _solve(self, law, lam, J_e, v_e, det, A_det, tip_det, att, A_att, qd_lo, qd_hi, row_scale=1.0):
         """Detections -> tasks -> ``(qdot, n_saturated)`` for one step (every law)."""

@@ -137,7 +137,10 @@ def _paper_dynamic_cached() -> dict:
         "attractors": [],
         "targets": np.round(targets, 12).tolist(),
     }
-    free = plan(Scenario.from_dict(base))
+    # the sphere paths come from this run: its settings are pinned (the step's motion bound, added
+    # after the paths were first computed, binds in it and would move them by a step)
+    pinned = {**base, "controller": {**base.get("controller", {}), "max_point_speed": None}}
+    free = plan(Scenario.from_dict(pinned))
     arm = Arm.paper()
     duration = free.t[-1]
     speed, radius = 0.1, 0.03

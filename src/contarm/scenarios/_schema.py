@@ -116,6 +116,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "qp_tip_weight": 1.0e4,  # mu: weight of the tip-task slack in the qp law (1/damping^2)
     "qp_attractor_weight": 100.0,  # mu_a: weight of the attractor terms in the qp law
     "max_joint_speed": None,  # m/s or rad/s: one bound for every joint, or one per joint (default: none)
+    "max_point_speed": 0.5,  # m/s: no backbone point moves faster in a step (the step is shortened); null: none
     "critical_rows": "promote",  # distance law: rows closer than r_c the tip task starves go above it | tip-first
 }
 
@@ -209,6 +210,7 @@ CONTROLLER_SCHEMA = {
         "max_joint_speed": {
             "oneOf": [{"type": "null"}, SPEED, _list(SPEED, 1, 3 * L["sections"] + 3)],
         },
+        "max_point_speed": {"oneOf": [{"type": "null"}, SPEED]},
         "critical_rows": {"enum": ["promote", "project", "tip-first"]},
     },
 }
