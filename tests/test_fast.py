@@ -245,13 +245,16 @@ def test_recovery_and_failure_paths_equal():
     d = contarm.scenarios.example_dict("paper-tube")
     d["obstacles"], d["targets"] = [], [[1.0, 0.0, 0.3]]
     d["planning"] = {"mode": "reactive"}  # the reactive loop's failure path
+    # (without the step's motion bound: it binds on 180 of the first 300 steps of this run pressed
+    # against its limits, and its measured factor lets the rounding below grow faster -- 1e-9 at
+    # step 281 instead of 335 -- until the two paths detect different stalls, a restart on one side
+    # only; the bound's twins are held step by step in tests/test_twins.py)
+    d["controller"] = {**d.get("controller", {}), "max_point_speed": None}
     sc = contarm.Scenario.from_dict(d)
     a, b = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")
     # a run pressed against its limits for hundreds of steps: the two paths part by rounding
-    # (1e-14 at step 233; the step's motion bound binds on 180 of the first 300 steps here, and
-    # its measured factor lets the parting grow: 1e-12 at step 260, 1e-9 at 281; 318 and 335
-    # with no bound), then a stall is detected a few steps apart; the outcome agrees
-    np.testing.assert_allclose(a.q[:250], b.q[:250], atol=1e-9)
+    # (2e-12 at step 318), then a stall is detected a few steps apart; the outcome agrees
+    np.testing.assert_allclose(a.q[:300], b.q[:300], atol=1e-9)
     assert not a.success and not b.success and a.restarts == b.restarts
     assert a.message.startswith("target 1 not reached") and b.message.startswith("target 1 not reached")
     assert abs(a.closest_distance - b.closest_distance) < 0.01
