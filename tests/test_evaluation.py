@@ -139,7 +139,9 @@ def test_bench_command_smoke_suite(tmp_path):
     smoke = SUITES["smoke"]["variants"]
     assert len(rows) == len(FAMILIES) * len(smoke)
     assert (
-        {r["variant"] for r in rows} == set(smoke) >= {"paper", "qp", "qp-ideal", "no-avoidance", "hybrid", "reactive"}
+        {r["variant"] for r in rows}
+        == set(smoke)
+        >= {"paper", "qp", "qp-ideal", "no-avoidance", "hybrid", "hybrid-ideal", "reactive"}
     )
     assert {r["family"] for r in rows} == set(FAMILIES) and {"traps", "near"} <= set(FAMILIES)
     summary = json.loads((out / "summary.json").read_text())

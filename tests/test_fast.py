@@ -245,10 +245,16 @@ def test_recovery_and_failure_paths_equal():
     d = contarm.scenarios.example_dict("paper-tube")
     d["obstacles"], d["targets"] = [], [[1.0, 0.0, 0.3]]
     d["planning"] = {"mode": "reactive"}  # the reactive loop's failure path
-    # (without the step's motion bound: it binds on 180 of the first 300 steps of this run pressed
-    # against its limits, and its measured factor lets the rounding below grow faster -- 1e-9 at
-    # step 281 instead of 335 -- until the two paths detect different stalls, a restart on one side
-    # only; the bound's twins are held step by step in tests/test_twins.py)
+    sc = contarm.Scenario.from_dict(d)
+    a, b = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")
+    # with the step's motion bound (the default): it binds on 180 of the first 300 steps of this run
+    # pressed against its limits, and its measured factor lets the rounding grow faster (1e-14 at
+    # step 233 as without it, 1e-9 at step 281 instead of 335), until the two paths may detect
+    # different stalls (a restart on one side only): the paths agree before that, both fail
+    np.testing.assert_allclose(a.q[:250], b.q[:250], atol=1e-9)
+    assert not a.success and not b.success
+    assert a.message.startswith("target 1 not reached") and b.message.startswith("target 1 not reached")
+    # without the bound the whole outcome agrees
     d["controller"] = {**d.get("controller", {}), "max_point_speed": None}
     sc = contarm.Scenario.from_dict(d)
     a, b = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")

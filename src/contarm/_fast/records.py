@@ -81,7 +81,7 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> 
         promote=0
         if c["law"] != "distance"
         else {"tip-first": 0, "promote": 1, "project": 2}[c.get("critical_rows", "promote")],
-        max_point_speed=np.inf if c.get("max_point_speed") is None else float(c["max_point_speed"]),
+        max_point_speed=np.inf if c["max_point_speed"] is None else float(c["max_point_speed"]),
     )
 
 

@@ -51,7 +51,7 @@ def sizes(dof, n, nb, ns, cap, na):
     f += 3 + 3 + dof + dof + cap + dof  # ve, ve_d, lo, hi, wdet, qd
     f += 3 * rows + 3 * rows + rows  # u, pk, weight
     f += cap + dof + 3 * cap + 3 * cap + 1 + 3  # secant pass
-    f += 2 * n + 6 * n + 6 * n  # the step's motion (control._limit_motion: 2 points per section)
+    f += 2 * n + 6 * n + 6 * n  # the step's motion (control._limit_motion: MOTION_POINTS = 2 per section)
     f += 3 * K * dof + K * K + 2 * K + 3 * dof + 9 + dof * dof + dof * K + 7 * dof + 3 + 3 * K  # laws
     i = cap + ns + nb + cap + cap
     b = rows + dof + K

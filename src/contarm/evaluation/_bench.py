@@ -43,7 +43,10 @@ VARIANTS: dict[str, tuple[dict, ...]] = {
 }
 
 SUITES = {
-    "smoke": {"seeds": 2, "variants": ("paper", "distance", "qp", "qp-ideal", "no-avoidance", "hybrid", "reactive")},
+    "smoke": {
+        "seeds": 2,
+        "variants": ("paper", "distance", "qp", "qp-ideal", "no-avoidance", "hybrid", "hybrid-ideal", "reactive"),
+    },
     "full": {"seeds": 200, "variants": tuple(VARIANTS)},
 }
 

@@ -68,7 +68,7 @@ BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
 REWIND_MAX = 150  # rows a guard's plan may retrace to start where the margin was kept
 MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
-MOTION_ITERATIONS = 8  # rescalings of a step that moves a point too far (Planner._limit_motion)
+MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_motion)
 MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
 
 
@@ -468,12 +468,13 @@ class Planner:
         """``controller.max_point_speed``: the step ``q + qdot dt`` may move no backbone point (the
         section ends and midpoints, :data:`MOTION_POINTS` per section) farther than
         ``max_point_speed dt`` from where it is; a step that would is shortened, every joint
-        velocity scaled by the same factor (the direction, hence the priorities, kept), the factor
-        found by at most :data:`MOTION_ITERATIONS` rescalings of the measured (not linearised)
-        motion, each aiming :data:`MOTION_AIM` of the bound (the motion grows less than linearly
-        with the factor, so a rescaling aimed at the bound itself would approach it from above
-        and end on a rounding's edge).  A damped inverse near a singular level can ask tens of rad/s for one step; to
-        first order it moves nothing, but the step it takes moves the tip by centimetres."""
+        velocity scaled by the same factor (the direction kept), the factor found within
+        :data:`MOTION_ITERATIONS` evaluations of the measured (not linearised) motion, each
+        rescaling aiming at :data:`MOTION_AIM` of the bound (the motion grows less than linearly
+        with the factor, so a rescaling aimed at the bound itself would approach it from above and
+        end on a rounding's edge; only the first test, of the step as the law gave it, can sit on
+        one).  A damped inverse near a singular level can ask tens of rad/s for one step; to first
+        order it moves nothing, but the step it takes moves the tip by centimetres."""
         vp = self.c["max_point_speed"]
         if vp is None:
             return qd
