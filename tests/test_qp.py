@@ -132,15 +132,20 @@ def test_damper_rates():
 
 
 # ------------------------------------------------------------------ the tip's damper
+@pytest.mark.parametrize("stop", [None, 0.005])
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_head_on_approach_comes_to_rest_at_the_collision_distance(backend):
-    """The goal lies beyond a plate, straight ahead of the tip: the tip slows and stops at r_s,
-    never below it (ideal sensing: the readings are the true distances)."""
+def test_head_on_approach_comes_to_rest_at_the_damper_stop(backend, stop):
+    """The goal lies beyond a plate, straight ahead of the tip: the tip slows and stops at the
+    tip damper's stop, never below it (ideal sensing: the readings are the true distances); by
+    default that stop is one step of the tip's own motion above r_s (r_s + max_tip_speed dt)."""
     d = _plate_dict(0.03, "distance", "ideal")
+    d["controller"] = {**d.get("controller", {}), "tip_damper_stop": stop}
     sc = Scenario.from_dict(d)
     p = Planner(sc, backend=backend)
     pts = np.asarray(d["obstacles"][0]["points"])
-    rs = sc.controller["collision_distance"]
+    c = sc.controller
+    rs = c["collision_distance"] + c["max_tip_speed"] * c["dt"] if stop is None else stop
+    assert rs > c["collision_distance"] or stop is not None
     q = sc.arm.start.copy()
     tip = sc.arm.position(q, 3.0)
     goal = np.array([tip[0], tip[1], 0.7])  # 17 cm beyond the plate
@@ -150,8 +155,8 @@ def test_head_on_approach_comes_to_rest_at_the_collision_distance(backend):
         tip = sc.arm.position(q, 3.0)
         dist.append(float(np.min(np.linalg.norm(pts - tip, axis=1))))
     dist = np.array(dist)
-    assert dist.min() >= rs - 2e-4  # no overshoot below r_s (0.2 mm: the tip is not the only point)
-    assert abs(dist[-1] - rs) < 1e-3  # at rest at r_s
+    assert dist.min() >= rs - 2e-4  # no overshoot below the stop (0.2 mm: the tip is not the only point)
+    assert abs(dist[-1] - rs) < 1e-3  # at rest at the stop
     assert np.all(np.diff(dist[:200]) <= 1e-6)  # a monotone approach
 
 

@@ -75,8 +75,9 @@ def _base(name: str, targets) -> dict:
 #: the controller settings of the runs that define and accept the scenes (the obstacle-free runs,
 #: the global plans of the traps), pinned where a later default would change them: the step's
 #: motion bound (``max_point_speed``, session 10) binds in some obstacle-free runs and would move
-#: the spheres placed along them, so the families stay the scenes they were
-SCENE_RUNS = {"max_point_speed": None}
+#: the spheres placed along them, and the tip damper's stop (r_s before session 10) acts in the
+#: traps' global plans' final approach: so the families stay the scenes they were
+SCENE_RUNS = {"max_point_speed": None, "tip_damper_stop": 0.005}  # (then collision_distance, R_S)
 
 
 def feasible(d: dict) -> tuple[bool, object]:

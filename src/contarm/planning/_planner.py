@@ -72,6 +72,15 @@ MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_
 MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
 
 
+def tip_damper_stop(c: dict) -> float:
+    """``controller.tip_damper_stop``, by default ``collision_distance + max_tip_speed dt``: where
+    the tip's velocity damper brings the tip to rest, one step of the tip's own motion above r_s
+    (a surface point that is not yet the nearest may approach the tip by that much in a step)."""
+    if c["tip_damper_stop"] is not None:
+        return float(c["tip_damper_stop"])
+    return float(c["collision_distance"]) + float(c["max_tip_speed"]) * float(c["dt"])
+
+
 def joint_speed_limits(arm, setting) -> np.ndarray:
     """``controller.max_joint_speed`` as one bound per joint (inf: none): ``None`` gives no bound
     beyond the joint box, one number bounds every joint (m/s or rad/s), a list one each."""
@@ -198,9 +207,9 @@ class Planner:
         # the velocity dampers (the tip under every law; every detection under the qp law)
         self.xi = float(c["damper_gain"])
         self.d_i = self.r0 if c["damper_start"] is None else float(c["damper_start"])
-        rc, rs = float(c["critical_distance"]), float(c["collision_distance"])
+        rc = float(c["critical_distance"])
         self.d_s_body = rc if c["damper_stop"] is None else float(c["damper_stop"])
-        self.d_s_tip = rs if c["tip_damper_stop"] is None else float(c["tip_damper_stop"])
+        self.d_s_tip = tip_damper_stop(c)
         self.qp_failures = 0
         self._qp_failed = False
         # ideal sensing's secant rows (docs/sensing.md) for the laws whose rows are distance rates

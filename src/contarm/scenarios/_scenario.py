@@ -318,7 +318,11 @@ class Scenario:
         d_i = sensing["range"] if controller["damper_start"] is None else controller["damper_start"]
         for key, default, what in (
             ("damper_stop", controller["critical_distance"], "critical_distance"),
-            ("tip_damper_stop", controller["collision_distance"], "collision_distance"),
+            (
+                "tip_damper_stop",
+                controller["collision_distance"] + controller["max_tip_speed"] * controller["dt"],
+                "collision_distance + max_tip_speed * dt",
+            ),
         ):
             d_s = default if controller[key] is None else controller[key]
             if d_i <= d_s:
