@@ -123,6 +123,9 @@ def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_the_pose_before(
     d["obstacles"] = [{"type": "points", "points": np.round(PLATE, 6).tolist()}]
     d["targets"] = [PLATE_TARGET]
     rs = d["controller"].get("collision_distance", contarm.scenarios.CONTROLLER_DEFAULTS["collision_distance"])
+    # the tip's stop at r_s (the default before session 10): with the default stop, one step above
+    # r_s, the reactive law keeps this plate's margin by itself and no step is refused
+    d["controller"] = {**d["controller"], "tip_damper_stop": rs}
     unguarded = copy.deepcopy(d)
     unguarded["planning"]["guard"] = False
     if backend == "numba":  # the premise: without the guard the body comes within r_s
@@ -138,6 +141,21 @@ def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_the_pose_before(
     assert res.clearance[guard["step"]] >= rs and res.q.shape[0] > guard["step"] + 1
     assert independent_clearance(sc.arm, res.q, PLATE) >= rs
     assert np.linalg.norm(res.tip[-1] - PLATE_TARGET) <= sc.controller["tolerance"]
+
+
+def test_with_the_default_tip_stop_the_plate_is_passed_reactively():
+    """The scene above with the default tip stop (r_s + max_tip_speed dt): the tip at rest keeps
+    its step of margin, the reactive law goes round the plate with no refused step and no plan."""
+    d = wall_scene("hybrid")
+    d["obstacles"] = [{"type": "points", "points": np.round(PLATE, 6).tolist()}]
+    d["targets"] = [PLATE_TARGET]
+    sc = Scenario.from_dict(d)
+    rs = sc.controller["collision_distance"]
+    res = contarm.plan(sc)
+    assert res.success and not res.collided, res.message
+    kinds = [e["kind"] for e in res.events]
+    assert "guard" not in kinds and "global-plan" not in kinds, kinds
+    assert independent_clearance(sc.arm, res.q, PLATE) >= rs
 
 
 def test_the_guard_rewinds_to_the_last_pose_that_kept_the_margin():
