@@ -24,6 +24,8 @@ from collections import namedtuple
 
 import numpy as np
 
+from ..scenarios._schema import tip_damper_stop
+
 Sensing = namedtuple("Sensing", "mode band_s psi fov rng estimate_velocity samples_per_section merge second_order")
 Controller = namedtuple(
     "Controller",
@@ -72,7 +74,7 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> 
         max_steps=int(c["max_steps_per_target"]),
         damper_gain=float(c["damper_gain"]),
         damper_start=float(rng) if c["damper_start"] is None else float(c["damper_start"]),
-        tip_damper_stop=_tip_damper_stop(c),
+        tip_damper_stop=tip_damper_stop(c),
         damper_stop=float(c["critical_distance"]) if c["damper_stop"] is None else float(c["damper_stop"]),
         qp_tip_weight=float(c["qp_tip_weight"]),
         qp_attractor_weight=float(c["qp_attractor_weight"]),
@@ -83,12 +85,6 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> 
         else {"tip-first": 0, "promote": 1, "project": 2}[c.get("critical_rows", "promote")],
         max_point_speed=np.inf if c["max_point_speed"] is None else float(c["max_point_speed"]),
     )
-
-
-def _tip_damper_stop(c: dict) -> float:
-    from ..planning._planner import tip_damper_stop
-
-    return tip_damper_stop(c)
 
 
 def _qp_address() -> int:

@@ -58,6 +58,7 @@ from typing import Any
 
 import numpy as np
 
+from ..scenarios._schema import tip_damper_stop
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
@@ -70,15 +71,6 @@ REWIND_MAX = 150  # rows a guard's plan may retrace to start where the margin wa
 MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
 MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_motion)
 MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
-
-
-def tip_damper_stop(c: dict) -> float:
-    """``controller.tip_damper_stop``, by default ``collision_distance + max_tip_speed dt``: where
-    the tip's velocity damper brings the tip to rest, one step of the tip's own motion above r_s
-    (a surface point that is not yet the nearest may approach the tip by that much in a step)."""
-    if c["tip_damper_stop"] is not None:
-        return float(c["tip_damper_stop"])
-    return float(c["collision_distance"]) + float(c["max_tip_speed"]) * float(c["dt"])
 
 
 def joint_speed_limits(arm, setting) -> np.ndarray:

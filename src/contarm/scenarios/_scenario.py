@@ -23,7 +23,7 @@ from .._input import MAX_SCENARIO_BYTES, InputError, load_yaml, read_input_file,
 from ..kinematics import Arm
 from ..world import Points, Sphere, Tube
 from ..world._obstacles import MAX_RING_POINTS, MAX_SPHERE_SAMPLES
-from ._schema import CONTROLLER_DEFAULTS, PLANNING_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS
+from ._schema import CONTROLLER_DEFAULTS, PLANNING_DEFAULTS, SCENARIO_SCHEMA, SENSING_DEFAULTS, tip_damper_stop
 from ._semantic import check_semantics
 
 
@@ -320,7 +320,7 @@ class Scenario:
             ("damper_stop", controller["critical_distance"], "critical_distance"),
             (
                 "tip_damper_stop",
-                controller["collision_distance"] + controller["max_tip_speed"] * controller["dt"],
+                tip_damper_stop({**controller, "tip_damper_stop": None}),
                 "collision_distance + max_tip_speed * dt",
             ),
         ):

@@ -332,3 +332,12 @@ SCENARIO_SCHEMA: dict[str, Any] = {
         "targets": _list(VEC3, 1, L["targets"]),
     },
 }
+
+
+def tip_damper_stop(c: dict) -> float:
+    """``controller.tip_damper_stop``, by default ``collision_distance + max_tip_speed dt``: where
+    the tip's velocity damper brings the tip to rest, one step of the tip's own motion above r_s
+    (a surface point that is not yet the nearest may approach the tip by that much in a step)."""
+    if c["tip_damper_stop"] is not None:
+        return float(c["tip_damper_stop"])
+    return float(c["collision_distance"]) + float(c["max_tip_speed"]) * float(c["dt"])
