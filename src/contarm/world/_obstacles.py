@@ -16,15 +16,27 @@ sampled surface; a cloud itself).
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from .._checks import check_points, check_positive
 
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
 FloatArray = NDArray[np.float64]
+
+
+def kd_tree(points: FloatArray) -> cKDTree:
+    """scipy's KD-tree of ``points``, imported when first needed: importing scipy.spatial takes
+    0.4-0.5 s, and the compiled path builds its own trees (a run that never asks the numpy twin
+    for a distance to a point set does not pay it)."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points)
+
 
 #: Most surface samples of a sphere (:meth:`Sphere.sensed_points`), whatever its radius.
 MAX_SPHERE_SAMPLES = 8192
@@ -84,7 +96,13 @@ class Points:
         if len(self.points) == 0:
             raise ValueError("Expected at least one point in points, got none")
         self.source = source
-        self._tree = cKDTree(self.points)
+        self._kd = None
+
+    @property
+    def _tree(self) -> cKDTree:
+        if self._kd is None:
+            self._kd = kd_tree(self.points)
+        return self._kd
 
     def distance(self, x, t: float = 0.0):
         x = np.asarray(x, dtype=float)
@@ -219,7 +237,7 @@ class Sphere:
         if self.moving:
             return None
         if self._static_tree is None:
-            self._static_tree = cKDTree(self._surface + self.centers[0])
+            self._static_tree = kd_tree(self._surface + self.centers[0])
         return self._static_tree
 
     def to_dict(self) -> dict[str, Any]:
@@ -321,7 +339,7 @@ class Tube:
         self.length = float(self._cum[-1])
         self._tan = seg / seg_len[:, None]
         self._rings = self._make_rings()
-        self._ring_tree = cKDTree(self._rings)
+        self._ring_kd = None
         self._perp = np.array([_perpendicular(tk) for tk in self._tan])
         self._a_dot_seg = np.einsum("ki,ki->k", self._a, self._seg)
         self._a_sq = np.einsum("ki,ki->k", self._a, self._a)
@@ -536,7 +554,9 @@ class Tube:
         return self._rings
 
     def sensed_tree(self, t: float = 0.0):
-        return self._ring_tree
+        if self._ring_kd is None:
+            self._ring_kd = kd_tree(self._rings)
+        return self._ring_kd
 
     def to_dict(self) -> dict[str, Any]:
         return {
