@@ -158,21 +158,24 @@ def test_with_the_default_tip_stop_the_plate_is_passed_reactively():
     assert independent_clearance(sc.arm, res.q, PLATE) >= rs
 
 
-def test_the_guard_rewinds_to_the_last_pose_that_kept_the_margin():
-    from contarm.planning._planner import REWIND_MAX, Planner
+def test_a_plan_under_way_rewinds_to_the_clearest_pose_of_its_target():
+    from contarm.planning._planner import Planner
 
     p = Planner(Scenario.from_dict(wall_scene("hybrid")), backend="numpy")
     m = p.planning["margin"]
     Q = np.arange(10.0)[:, None] * np.ones((1, p.arm.dof))
     C = np.array([m, m, m + 1e-3, m - 1e-3, m - 2e-3, m - 3e-3, m - 4e-3, m - 4e-3, m - 4e-3, m - 4.5e-3])
-    back = p._rewind(Q, C, 0, 9)  # rows 8, 7, ..., 2 retraced: row 2 is the last that kept the margin
+    back = p._rewind(Q, C, 0, 9)  # rows 8, 7, ..., 2 retraced: row 2 is the clearest
     np.testing.assert_array_equal(back[:, 0], [8, 7, 6, 5, 4, 3, 2])
     assert p._rewind(Q, C, 3, 9)[-1, 0] == 3  # not before the target's first row: the clearest there
-    assert p._rewind(Q, C, 0, 2) is None  # the current row keeps the margin
-    assert p._rewind(Q, np.full(10, m - 4.5e-3), 0, 9) is None  # nothing clearer behind
-    long = m - 1e-3 - 1e-6 * np.arange(400)  # clearer and clearer behind, the margin only at row 0
-    long[0] = m
-    assert len(p._rewind(np.zeros((400, p.arm.dof)), long, 0, 399)) == REWIND_MAX  # no further back
+    assert p._rewind(Q, C, 0, 2) is None  # the current row is the clearest
+    assert p._rewind(Q, C, 9, 9) is None  # a target's first row: nothing behind
+    assert p._rewind(Q, np.full(10, m - 4.5e-3), 0, 9) is None  # nothing clearer behind: the latest of equals
+    C2 = C.copy()
+    C2[[1, 5]] = m + 2e-3  # two equally clear rows: the later one
+    np.testing.assert_array_equal(p._rewind(Q, C2, 0, 9)[:, 0], [8, 7, 6, 5])
+    long = m - 1e-3 - 1e-6 * np.arange(400)  # clearer and clearer behind: all the way back
+    assert len(p._rewind(np.zeros((400, p.arm.dof)), long, 0, 399)) == 399
 
 
 @needs_ompl
@@ -387,3 +390,31 @@ def test_certified_motion_checks_never_pass_a_segment_through_the_wall():
     gp = jp.plan(q0, goals, 0.0, 5.0, seed=1)
     assert gp.q is not None and jp.path_valid(gp.q, 0.0)
     assert independent_clearance(sc.arm, dense(gp.q), WALL) >= sc.controller["collision_distance"]
+
+
+@needs_ompl
+def test_a_dome_over_the_tip_is_left_from_the_clearest_pose_with_ideal_sensing():
+    """Trap seed 55 (a dome over the resting tip, the target above its top), ideal sensing: the
+    reactive law stalls under the dome, millimetres from it; the give-up plan starts where this
+    target's trajectory was clearest (here its first pose), reached by retracing it."""
+    from contarm.evaluation._bench import scenario_for
+    from contarm.evaluation._families import generate
+
+    d = generate("traps", 55)
+    assert d["description"] == "trap: dome"
+    sc = scenario_for("traps", 55, "hybrid-ideal", d)
+    res = contarm.plan(sc)
+    assert res.success and not res.collided, res.message
+    kinds = [e["kind"] for e in res.events]
+    assert "rewind" in kinds and kinds.index("rewind") < kinds.index("global-plan")
+    rewind = next(e for e in res.events if e["kind"] == "rewind")
+    n = rewind["steps"]
+    first_tracked = int(np.argmax(res.tracked))
+    start = first_tracked + n - 1  # the last retraced row: where the plan starts
+    assert res.clearance[start] >= res.clearance[:first_tracked].max() - 1e-3  # (tracking's own error)
+    # it stalled in the pinch: a quarter of the clearance it had, or less (here ~9 mm against
+    # the 6 cm of its first pose; a plan from there spent its 15,000 checks without a path)
+    assert res.clearance[first_tracked - 1] < 0.25 * res.clearance[:first_tracked].max()
+    pts = np.asarray(d["obstacles"][0]["points"])
+    assert independent_clearance(sc.arm, res.q, pts) >= sc.controller["collision_distance"]
+    assert np.linalg.norm(res.tip[-1] - np.asarray(d["targets"][0])) <= sc.controller["tolerance"]

@@ -41,9 +41,11 @@ reactive loop then resumes at the plan's goal pose.  In mode ``global`` every ta
 first.  With ``guard: true`` (the default) a reactive step that would bring the body within
 ``collision_distance`` of an obstacle (the recorded clearance of the new pose below r_s, and below
 that of the old pose at the new time: standing still would be safer) is not taken (event
-``guard``): a global plan is made, from the last pose of the target that kept the margin (the
-arm retraces its own trajectory to it, event ``rewind``); when no plan is found (or the target's
-plans are spent) the refused step counts as a stall (a restart, or the target is given up).
+``guard``): a global plan is made; when no plan is found (or the target's plans are spent) the
+refused step counts as a stall (a restart, or the target is given up).  Every global plan made for
+a target already under way (a guard's, a given-up target's) starts from the clearest pose of that
+target's trajectory so far: the arm first retraces its own trajectory back to it (event
+``rewind``, :meth:`Planner._rewind`).
 At most ``MAX_GLOBAL_PER_TARGET`` global segments per target.  Scenes
 where nothing is given up and nothing comes within r_s run exactly as in mode ``reactive``.
 """
@@ -67,7 +69,6 @@ from ._qp import QP_OK, build_qp, solve_qp
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
-REWIND_MAX = 150  # rows a guard's plan may retrace to start where the margin was kept
 MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
 MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_motion)
 MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
@@ -295,21 +296,16 @@ class Planner:
         return c_new < self._guard_level() and self._clearance(q, t + self.c["dt"]) > c_new
 
     def _rewind(self, Q, C, first: int, last: int):
-        """The poses to retrace before a guard's plan: rows ``last - 1`` down to the latest row
-        ``j >= first`` (this target's) whose recorded clearance ``C[j]`` keeps the margin, at most
-        ``REWIND_MAX`` rows back (or, when none does, the clearest of them, if clearer than row
-        ``last``); None when row ``last`` keeps the margin itself or nothing is clearer."""
-        margin = float(self.planning["margin"])
-        if C[last] >= margin:
+        """The poses to retrace before a global plan from row ``last`` (a guard's, a given-up
+        target's): rows ``last - 1`` down to the clearest row ``j`` of this target's trajectory
+        (``first <= j <= last`` by recorded clearance ``C``, the latest of equals); None when row
+        ``last`` is that row.  A plan from where the reactive law stalled or was refused starts
+        in the pinch the law could not leave (under a dome, in a cup, millimetres from a plate);
+        its first motions, certified from a clearance near r_s, can only be short, and RRT-Connect
+        spends its check budget there (docs/planner.md, the guard)."""
+        j = max(range(first, last + 1), key=lambda i: (C[i], i))
+        if j == last:
             return None
-        lo = max(first, last - REWIND_MAX)
-        j = next((i for i in range(last - 1, lo - 1, -1) if C[i] >= margin), None)
-        if j is None:
-            if last == lo:
-                return None
-            j = max(range(lo, last), key=lambda i: (C[i], i))
-            if C[j] <= C[last]:
-                return None
         return np.array([Q[i] for i in range(last - 1, j - 1, -1)])
 
     def _global_segment(self, k, target, q, t, row0, back=None):
@@ -696,7 +692,8 @@ class Planner:
                     failed = True
                     message = _failure_message(k, f"not reached in {steps_k} steps", best[0], best[1])
                 if self._global_due(failed):
-                    seg, best = take_segment(k, target, q, t, best)
+                    back = self._rewind(rows_q, rows_clear, first_row, len(rows_q) - 1)
+                    seg, best = take_segment(k, target, q, t, best, back)
                     if len(seg):
                         q, t = seg.q[-1], seg.t[-1]
                     if seg.ok:
@@ -930,7 +927,10 @@ class Planner:
                     continue
                 global_message = ""
                 if self._global_due(True):
-                    seg, K, target_rows, q, t = self._fast_global(k, target, q, t, K, target_rows, R, best, events)
+                    back = self._rewind(K[0], K[3], first_row, row)
+                    seg, K, target_rows, q, t = self._fast_global(
+                        k, target, q, t, K, target_rows, R, best, events, back
+                    )
                     if seg.ok:
                         steps_k, detour, resume = 0, None, False
                         hs[:] = 0
