@@ -489,3 +489,74 @@ def test_a_hanging_shutdown_still_ends():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == -signal.SIGALRM, (r.returncode, r.stderr)
     assert time.monotonic() - t0 < 60
+
+
+# ------------------------------------------------------------------ the picture worker
+needs_fork = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the picture worker forks on Linux only")
+
+
+@needs_fork
+def test_the_picture_worker_draws_what_the_run_itself_would(tmp_path, short, capsys, monkeypatch):
+    from contarm.viz import _background
+
+    made = []
+    real = _background.PictureWorker
+
+    def counted(*a, **k):
+        w = real(*a, **k)
+        made.append(w.pid)
+        return w
+
+    monkeypatch.setattr(_background, "PictureWorker", counted)
+    code, _, err = _cli(["run", short, "--plot", tmp_path / "w.png", "--html", tmp_path / "w.html"], capsys)
+    assert code == 0, err
+    assert len(made) == 1 and made[0] != os.getpid()
+    with pytest.raises(ChildProcessError):  # reaped: no zombie left
+        os.waitpid(made[0], os.WNOHANG)
+    monkeypatch.setenv("CONTARM_PICTURES", "inline")
+    code, _, err = _cli(["run", short, "--plot", tmp_path / "i.png", "--html", tmp_path / "i.html"], capsys)
+    assert code == 0, err
+    assert len(made) == 1  # drawn in this process
+    assert (tmp_path / "w.png").read_bytes() == (tmp_path / "i.png").read_bytes()
+    assert (tmp_path / "w.html").stat().st_size == (tmp_path / "i.html").stat().st_size
+
+
+@needs_fork
+def test_a_picture_worker_that_dies_or_is_not_needed(tmp_path):
+    from contarm.scenarios import load_scenario
+    from contarm.viz._background import PictureError, PictureWorker, picture_worker
+
+    sc = load_scenario("paper-tube")
+    assert picture_worker(sc, []) is None and picture_worker(sc, ["json"]) is None
+    w = PictureWorker(sc, ("plot",))
+    os.kill(w.pid, signal.SIGKILL)
+    with pytest.raises(PictureError, match="ended without an answer"):
+        w.draw(None, [("plot", str(tmp_path / "x.png"), {})])
+    assert w.pid == 0 and not (tmp_path / "x.png").exists()
+    w = PictureWorker(sc, ("plot",))
+    pid = w.pid
+    w.close()  # the run ended before its plan (an error, Ctrl-C): the worker just exits
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)
+    with pytest.raises(RuntimeError, match="already"):
+        w.draw(None, [])
+
+
+@needs_fork
+def test_an_exception_that_cannot_travel_is_reported_by_its_text(tmp_path, short, capsys, monkeypatch):
+    import contarm.viz as viz
+
+    class Odd(Exception):
+        def __init__(self, a, b):  # not rebuilt by pickle from its args
+            super().__init__(f"{a}{b}")
+
+        def __reduce__(self):
+            raise TypeError("no")
+
+    def broken(*a, **k):
+        raise Odd("bad ", "picture")
+
+    monkeypatch.setattr(viz, "plot_result", broken)
+    code, _, err = _cli(["run", short, "--plot", tmp_path / "p.png"], capsys)
+    assert code == 3 and "PictureError: Odd: bad picture" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "p.png").exists()

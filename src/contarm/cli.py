@@ -298,8 +298,7 @@ def _check_run_outputs(args):
 
 
 def _run(args) -> int:
-    from .io import OutputSet, dumps_json, write_outputs
-    from .planning import plan
+    from . import planning  # noqa: F401 - before the picture worker's fork: it unpickles a PlanResult
     from .scenarios import load_scenario
     from .scenarios._semantic import reach_warnings
 
@@ -359,9 +358,26 @@ def _run(args) -> int:
                     )
                 backend = "numpy"
     tty = sys.stderr.isatty() and not args.quiet and not args.json
-    bar = _Progress(sc.name) if tty else None
-    from .planning import OmplMissing
+    # the pictures are drawn by a process forked now, which imports matplotlib while this one plans
+    from .viz._background import picture_worker
 
+    worker = picture_worker(sc, [k for k in ("plot", "animate", "html") if k in files])
+    try:
+        return _plan_and_write(args, sc, backend, files, out, log_file, tty, worker)
+    finally:
+        if worker is not None:
+            worker.close()
+
+
+def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int:
+    """The rest of ``run``: plan, write the outputs and pictures (by ``worker`` when there is one),
+    print the summary."""
+    import warnings
+
+    from .io import OutputSet, dumps_json, write_outputs
+    from .planning import OmplMissing, plan
+
+    bar = _Progress(sc.name) if tty else None
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -390,20 +406,22 @@ def _run(args) -> int:
     with OutputSet() as staged:
         if out is not None:
             write_outputs(res, staged.folder(out), sc.arm)
+        jobs = []
         if "plot" in files:
-            from .viz import plot_result
-
-            plot_result(res, sc, staged.file(files["plot"]))
+            jobs.append(("plot", staged.file(files["plot"]), {}))
         if "animate" in files:
-            from .viz import animate_result
-
-            animate_result(
-                res, sc, staged.file(files["animate"]), progress=_FrameProgress(args.animate) if tty else None
-            )
+            progress = _FrameProgress(args.animate) if tty else None
+            jobs.append(("animate", staged.file(files["animate"]), {"progress": progress}))
         if "html" in files:
-            from .viz import write_html
+            jobs.append(("html", staged.file(files["html"]), {}))
+        if worker is not None:
+            worker.draw(res, jobs)
+        else:
+            from . import viz
 
-            write_html(res, sc, staged.file(files["html"]))
+            draw = {"plot": viz.plot_result, "animate": viz.animate_result, "html": viz.write_html}
+            for kind, path, kwargs in jobs:
+                draw[kind](res, sc, path, **kwargs)
         if log is not None:
             log.write(staged.file(log_file))
     summary = res.summary()

@@ -1,0 +1,167 @@
+"""Pictures drawn in a process forked before the run plans, so that importing matplotlib (and
+plotly) overlaps the planning instead of following it.
+
+:class:`PictureWorker` forks when it is made (the scenario already loaded, no thread running but
+the caller's): the child imports the drawing modules, then waits for one job, the plan's result
+and the files to draw, sent through a pipe when the plan is done; it draws them, sends back
+``None`` or the error, and exits.  The scenario is not sent: the child has it from the fork.  On
+the command line this takes what ``--plot`` adds to a paper-tube run from the import plus the
+drawing (~0.75 s, BENCHMARKS.md) to the drawing alone.
+
+Only where ``os.fork`` is safe for this (Linux: macOS's system libraries are not fork-safe, and
+Windows has no fork); elsewhere, or with ``CONTARM_PICTURES=inline``, :func:`picture_worker`
+returns None and the caller draws in its own process.  The child ignores SIGINT (the parent owns
+Ctrl-C and, when it ends, closes the pipe: the child sees the end of its input and exits) and is
+killed with its parent (``PR_SET_PDEATHSIG``) if the parent dies without closing it.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+
+#: the drawing functions a job may name (module contarm.viz)
+KINDS = ("plot", "animate", "html")
+
+
+class PictureError(RuntimeError):
+    """A picture failed in the worker and its exception could not be sent back as it was."""
+
+
+def _read_all(fd: int) -> bytes:
+    chunks = []
+    while True:
+        b = os.read(fd, 1 << 20)
+        if not b:
+            return b"".join(chunks)
+        chunks.append(b)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+def _die_with_parent() -> None:
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # (best effort: the closed pipe ends the child anyway)
+        pass
+
+
+def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...]) -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _die_with_parent()
+    status = 0
+    try:
+        # what the drawing imports (contarm.viz imports matplotlib only when it draws), while
+        # the parent plans
+        from . import animate_result, plot_result, write_html
+
+        if "plot" in kinds or "animate" in kinds:
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+            import mpl_toolkits.mplot3d  # noqa: F401
+        if "html" in kinds:
+            import plotly.graph_objects  # noqa: F401
+        data = _read_all(job_fd)
+        if not data:  # the parent ended before its plan was done (an error, Ctrl-C)
+            os._exit(0)
+        result, jobs = pickle.loads(data)
+        draw = {"plot": plot_result, "animate": animate_result, "html": write_html}
+        for kind, path, kwargs in jobs:
+            draw[kind](result, scenario, path, **kwargs)
+        out = pickle.dumps(None)
+    except BaseException as e:  # noqa: BLE001 - sent back to the parent, which reports it
+        status = 1
+        try:
+            out = pickle.dumps(e)
+            pickle.loads(out)
+        except Exception:  # noqa: BLE001 - an exception that does not travel: its text does
+            out = pickle.dumps(PictureError(f"{type(e).__name__}: {e}"))
+    try:
+        _write_all(out_fd, out)
+    finally:
+        os._exit(status)
+
+
+class PictureWorker:
+    """A forked process that will draw this run's pictures (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario the pictures are of (the child keeps the one it was forked with).
+    kinds : tuple of str
+        The pictures that may be asked for (among :data:`KINDS`): their modules are imported
+        ahead.
+    """
+
+    def __init__(self, scenario, kinds: tuple[str, ...]) -> None:
+        job_r, job_w = os.pipe()
+        out_r, out_w = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns
+            os.close(job_w)
+            os.close(out_r)
+            _child(scenario, job_r, out_w, tuple(kinds))
+        os.close(job_r)
+        os.close(out_w)
+        self.pid, self._job, self._out = pid, job_w, out_r
+
+    def draw(self, result, jobs: list[tuple[str, str, dict]]) -> None:
+        """Draw ``jobs`` (``(kind, path, keyword arguments)``) of ``result``; raises the worker's
+        exception if one failed.  Once only."""
+        if self._job is None:
+            raise RuntimeError("this picture worker has already drawn or been closed")
+        try:
+            _write_all(self._job, pickle.dumps((result, jobs)))
+        except BrokenPipeError:  # the child died (killed): read what it left below
+            pass
+        os.close(self._job)
+        self._job = None
+        data = _read_all(self._out)
+        self.close()
+        if not data:
+            raise PictureError("the process drawing the pictures ended without an answer")
+        err = pickle.loads(data)
+        if err is not None:
+            raise err
+
+    def close(self) -> None:
+        """End the worker (without drawing, if it has not drawn) and reap it."""
+        if self._job is not None:
+            os.close(self._job)  # the child reads the end of its input and exits
+            self._job = None
+        if self._out is not None:
+            os.close(self._out)
+            self._out = None
+        if self.pid:
+            try:
+                os.waitpid(self.pid, 0)
+            except ChildProcessError:
+                pass
+            self.pid = 0
+
+
+def picture_worker(scenario, kinds) -> PictureWorker | None:
+    """A :class:`PictureWorker` for ``kinds`` (empty: None), or None where drawing stays in the
+    caller's process (not Linux, no ``os.fork``, ``CONTARM_PICTURES=inline``)."""
+    kinds = tuple(k for k in kinds if k in KINDS)
+    if not kinds or not sys.platform.startswith("linux") or not hasattr(os, "fork"):
+        return None
+    if os.environ.get("CONTARM_PICTURES", "").strip().lower() == "inline":
+        return None
+    return PictureWorker(scenario, kinds)
