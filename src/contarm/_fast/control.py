@@ -112,6 +112,55 @@ def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip, npts=9, rounds=4, tol=0.0)
 
 
 @njit(cache=True)
+def _refine_within(q, A, W, ob, t, lo, hi, first, npts=9, rounds=4):
+    """:func:`_grid_refine` on the distance to obstacle ``ob`` (no branch and bound), each bracket's
+    points searched only up to the best value it has so far (its first round: up to ``first[k]``,
+    the value of the sample the bracket is centred on, which its grid holds): a point beyond it
+    could not become the bracket's best, and a point set's search stops there.  The same
+    ``(best_x, best_f)`` as :func:`_grid_refine`: every value at or below a bracket's cap is exact,
+    so each round's first smallest value is the same whenever it is below the best so far, and
+    when it is not the best is kept either way.  (The first cap is widened by 1e-9 of itself and
+    1e-12 m, for the sample recomputed at an abscissa an ulp away; a first round whose points all
+    lie beyond it is evaluated again without a cap, which happens only for such rounding.)"""
+    k = lo.shape[0]
+    a, b = lo.copy(), hi.copy()
+    best_x = np.zeros(k)
+    best_f = np.full(k, np.inf)
+    w = np.empty(npts)
+    dw = 1.0 / (npts - 1)
+    for i in range(npts):
+        w[i] = i * dw
+    w[npts - 1] = 1.0
+    xs = np.empty(npts)
+    f = np.empty(npts)
+    nn = np.empty((npts, 3))
+    for rr in range(k):
+        for rd in range(rounds):
+            for i in range(npts):
+                xs[i] = a[rr] + (b[rr] - a[rr]) * w[i]
+            x = _positions(q, xs, A)
+            cap = best_f[rr] if rd > 0 else first[rr] * (1.0 + 1e-9) + 1e-12
+            ob_.distance_within(W, ob, x, t, cap, f, nn)
+            j = 0
+            for i in range(1, npts):
+                if f[i] < f[j]:
+                    j = i
+            if rd == 0 and f[j] == np.inf:  # (rounding only: see the docstring)
+                ob_.distance(W, ob, x, t, f, nn)
+                j = 0
+                for i in range(1, npts):
+                    if f[i] < f[j]:
+                        j = i
+            if f[j] < best_f[rr]:
+                best_f[rr] = f[j]
+                best_x[rr] = xs[j]
+            step = (b[rr] - a[rr]) / (npts - 1)
+            a[rr] = max(a[rr], best_x[rr] - step)
+            b[rr] = min(b[rr], best_x[rr] + step)
+    return best_x, best_f
+
+
+@njit(cache=True)
 def _linspace(stop, num):
     out = np.empty(num)
     step = stop / (num - 1)
@@ -510,13 +559,15 @@ def ideal_detections(q, t, A, W, S):
             continue
         lo = np.empty(cnt)
         hi = np.empty(cnt)
+        fk = np.empty(cnt)
         c = 0
         for i in range(m):
             if keep[i]:
                 lo[c] = max(0.0, s[i] - ds)
                 hi[c] = min(float(n), s[i] + ds)
+                fk[c] = f[i]
                 c += 1
-        xb, vb = _grid_refine(q, A, W, ob, t, lo, hi, np.zeros(3), -1.0)
+        xb, vb = _refine_within(q, A, W, ob, t, lo, hi, fk)
         nk = 0
         for r in range(cnt):
             if vb[r] <= rng:
