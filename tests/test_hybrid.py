@@ -418,3 +418,31 @@ def test_a_dome_over_the_tip_is_left_from_the_clearest_pose_with_ideal_sensing()
     pts = np.asarray(d["obstacles"][0]["points"])
     assert independent_clearance(sc.arm, res.q, pts) >= sc.controller["collision_distance"]
     assert np.linalg.norm(res.tip[-1] - np.asarray(d["targets"][0])) <= sc.controller["tolerance"]
+
+
+@needs_ompl
+def test_both_loops_plan_a_given_up_target_from_its_clearest_pose():
+    """The plate with no guard and no restarts: the reactive law stalls under it and the target
+    is given up at once; both loops retrace the target's trajectory to its clearest row (its
+    first) and plan from there, with the same events and trajectory."""
+    d = wall_scene("hybrid", guard=False)
+    d["obstacles"] = [{"type": "points", "points": np.round(PLATE, 6).tolist()}]
+    d["targets"] = [PLATE_TARGET]
+    d["controller"] = {**d["controller"], "max_restarts": 0}
+    sc = Scenario.from_dict(d)
+    runs = {b: contarm.plan(sc, backend=b) for b in ("numba", "numpy")}
+    a, b = runs["numba"], runs["numpy"]
+    for r in (a, b):
+        assert r.success and not r.collided, r.message
+        kinds = [e["kind"] for e in r.events]
+        assert kinds == ["rewind", "global-plan", "reached"], kinds
+        rewind = r.events[0]
+        stall = rewind["step"] - rewind["steps"]  # the stall row: the rewind's rows follow it
+        assert rewind["steps"] == stall  # back to row 0, the clearest of the target's rows
+        assert np.argmax(r.clearance[: stall + 1]) == 0
+        # the retrace ends where the trajectory began (tracked, to its own tolerance)
+        assert np.linalg.norm(r.tip[rewind["step"]] - r.tip[0]) < 2e-3
+    assert [(e["kind"], e["step"]) for e in a.events] == [(e["kind"], e["step"]) for e in b.events]
+    assert a.events[1]["checks"] == b.events[1]["checks"]
+    assert a.q.shape == b.q.shape and np.max(np.abs(a.q - b.q)) < 1e-9
+    assert independent_clearance(sc.arm, a.q, PLATE) >= sc.controller["collision_distance"]
