@@ -118,7 +118,7 @@ PLATE_TARGET = [0.0, 0.0, 0.53]
 
 @needs_ompl
 @pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_the_pose_before(backend):
+def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_a_clear_pose(backend):
     d = wall_scene("hybrid")
     d["obstacles"] = [{"type": "points", "points": np.round(PLATE, 6).tolist()}]
     d["targets"] = [PLATE_TARGET]
@@ -411,7 +411,9 @@ def test_a_dome_over_the_tip_is_left_from_the_clearest_pose_with_ideal_sensing()
     n = rewind["steps"]
     first_tracked = int(np.argmax(res.tracked))
     start = first_tracked + n - 1  # the last retraced row: where the plan starts
-    assert res.clearance[start] >= res.clearance[:first_tracked].max() - 1e-3  # (tracking's own error)
+    # a static scene: the retrace is exactly the recorded rows, back to the clearest of them
+    assert res.clearance[start] == res.clearance[:first_tracked].max()
+    np.testing.assert_array_equal(res.q[start], res.q[int(np.argmax(res.clearance[:first_tracked]))])
     # it stalled in the pinch: a quarter of the clearance it had, or less (here ~9 mm against
     # the 6 cm of its first pose; a plan from there spent its 15,000 checks without a path)
     assert res.clearance[first_tracked - 1] < 0.25 * res.clearance[:first_tracked].max()

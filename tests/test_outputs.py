@@ -504,21 +504,24 @@ def test_the_picture_worker_draws_what_the_run_itself_would(tmp_path, short, cap
 
     def counted(*a, **k):
         w = real(*a, **k)
-        made.append(w.pid)
+        made.append((w, w.pid))
         return w
 
     monkeypatch.setattr(_background, "PictureWorker", counted)
     code, _, err = _cli(["run", short, "--plot", tmp_path / "w.png", "--html", tmp_path / "w.html"], capsys)
     assert code == 0, err
-    assert len(made) == 1 and made[0] != os.getpid()
-    with pytest.raises(ChildProcessError):  # reaped: no zombie left
-        os.waitpid(made[0], os.WNOHANG)
+    assert len(made) == 1
+    w, pid = made[0]
+    assert w.status == 0 and w.pid == 0  # it answered, exited cleanly and was reaped
+    with pytest.raises(ChildProcessError):  # no zombie left
+        os.waitpid(pid, os.WNOHANG)
     monkeypatch.setenv("CONTARM_PICTURES", "inline")
     code, _, err = _cli(["run", short, "--plot", tmp_path / "i.png", "--html", tmp_path / "i.html"], capsys)
     assert code == 0, err
     assert len(made) == 1  # drawn in this process
     assert (tmp_path / "w.png").read_bytes() == (tmp_path / "i.png").read_bytes()
     assert (tmp_path / "w.html").stat().st_size == (tmp_path / "i.html").stat().st_size
+    assert sorted(os.listdir(tmp_path)) == ["i.html", "i.png", "w.html", "w.png"]  # no temporaries
 
 
 @needs_fork
@@ -532,14 +535,16 @@ def test_a_picture_worker_that_dies_or_is_not_needed(tmp_path):
     os.kill(w.pid, signal.SIGKILL)
     with pytest.raises(PictureError, match="ended without an answer"):
         w.draw(None, [("plot", str(tmp_path / "x.png"), {})])
-    assert w.pid == 0 and not (tmp_path / "x.png").exists()
+    assert w.pid == 0 and w.status == -signal.SIGKILL
     w = PictureWorker(sc, ("plot",))
     pid = w.pid
-    w.close()  # the run ended before its plan (an error, Ctrl-C): the worker just exits
+    w.close()  # the run ended before its plan (an error, Ctrl-C): the worker is ended at once
+    assert w.status is not None
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)
     with pytest.raises(RuntimeError, match="already"):
         w.draw(None, [])
+    assert os.listdir(tmp_path) == []
 
 
 @needs_fork
@@ -559,4 +564,44 @@ def test_an_exception_that_cannot_travel_is_reported_by_its_text(tmp_path, short
     monkeypatch.setattr(viz, "plot_result", broken)
     code, _, err = _cli(["run", short, "--plot", tmp_path / "p.png"], capsys)
     assert code == 3 and "PictureError: Odd: bad picture" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "p.png").exists()
+    assert os.listdir(tmp_path) == []
+
+
+@needs_fork
+def test_ctrl_c_while_the_worker_draws_ends_it_and_leaves_nothing(tmp_path, short, capsys, monkeypatch):
+    import threading
+
+    import contarm.viz as viz
+
+    def slow(res, sc, path, **k):  # in the worker: half a file, then a long drawing
+        Path(path).write_bytes(b"half a png")
+        time.sleep(30)
+
+    monkeypatch.setattr(viz, "plot_result", slow)
+    out = tmp_path / "o"
+    old = _old_set(out)
+    before = _listing(tmp_path)
+    seen = []
+
+    def interrupt_when_drawing():  # Ctrl-C once the worker has written into the staged file
+        t_end = time.perf_counter() + 60
+        while time.perf_counter() < t_end and not seen:
+            for f in tmp_path.glob(".p.png.*"):
+                try:
+                    if f.read_bytes() == b"half a png":
+                        seen.append(f.name)
+                except OSError:
+                    pass
+            time.sleep(0.02)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    watcher = threading.Thread(target=interrupt_when_drawing, daemon=True)
+    t0 = time.perf_counter()
+    watcher.start()
+    code, _, err = _cli(["run", short, "--out", out, "--plot", tmp_path / "p.png"], capsys)
+    watcher.join(5)
+    assert seen  # the interrupt came while the worker was drawing
+    assert code == 130 and err == "contarm: interrupted\n"
+    assert time.perf_counter() - t0 < 10  # the worker was ended, not waited for
+    assert _listing(tmp_path) == before  # no temporaries, not the worker's half file either
+    assert {k: (out / k).read_text() for k in old} == old

@@ -180,6 +180,11 @@ class OutputSet:
     ... # here both are in place; on an exception (or Ctrl-C) neither is, and no temporary is left
     """
 
+    #: set in a process that only writes files its parent has staged already (the picture worker,
+    #: :mod:`contarm.viz._background`): :meth:`file` then gives ``path`` itself, so that a killed
+    #: worker leaves no temporary of its own (the parent's staging removes ``path`` on a failure)
+    in_place = False
+
     def __init__(self) -> None:
         self._staged: list[tuple[Path, Path, bool]] = []  # (temporary, final, is_folder)
         self._made: list[Path] = []
@@ -197,8 +202,11 @@ class OutputSet:
         return final.parent
 
     def file(self, path) -> Path:
-        """A new empty temporary file beside ``path`` (same suffix) to write ``path``'s content to."""
+        """A new empty temporary file beside ``path`` (same suffix) to write ``path``'s content to
+        (``path`` itself when :attr:`in_place`)."""
         final = Path(os.path.abspath(os.fspath(path)))
+        if OutputSet.in_place:
+            return final
         parent = self._parent(final)
         fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{final.name}.", suffix=final.suffix)
         os.close(fd)

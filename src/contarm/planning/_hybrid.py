@@ -43,6 +43,7 @@ from ._goalpose import goal_poses
 RECHECK = 10  # steps between re-checks of the rest of the path (moving obstacles only)
 RECHECK_AHEAD = 100  # states of the dense path re-checked ahead of the arm
 MAX_REPLANS = 3  # per global segment
+REWIND_STEPS_PER_POSE = 3  # a retrace (event rewind) takes at most this many steps per retraced pose
 GOALS_WANTED = 3  # goal poses handed to OMPL (GoalStates): see docs/planner.md
 SUBSTEPS = 8  # sub-steps per path segment when estimating its backbone travel
 
@@ -141,9 +142,12 @@ class _Tracker:
 def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float, back=None) -> Segment:
     """Plan to target ``k`` from ``(q, t)`` and track the path (see the module docstring).
 
-    ``back (m, dof)``: poses of the arm's own recent trajectory, newest first, retraced (tracked one
-    per step, avoidance of moving obstacles active) before planning from the last of them: the
-    guard's plans start from the last pose that kept the margin (:meth:`Planner._rewind`)."""
+    ``back (m, dof)``: poses of the arm's own recent trajectory, newest first, retraced before
+    planning from the last of them: a plan for a target under way starts from the clearest pose of
+    its trajectory (:meth:`Planner._rewind`).  They are tracked as a path's states are (avoidance
+    of moving obstacles active; the next pose once this one is reached or nearly), at most
+    ``REWIND_STEPS_PER_POSE`` steps per pose; without moving obstacles each step is exactly the
+    next pose."""
     p = planner
     c, pl = p.c, p.planning
     seg = Segment()
@@ -156,11 +160,21 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
     dt = c["dt"]
     q, t = np.asarray(q, dtype=float).copy(), float(t)
     if back is not None and len(back):
-        for q_ref in back:
-            q, n_active = tracker.step(q, t, np.asarray(q_ref, dtype=float))
+        back = np.asarray(back, dtype=float)
+        i, n_back = 0, 0
+        while i < len(back) and n_back < REWIND_STEPS_PER_POSE * len(back):
+            q_ref = back[i]
+            q_new, n_active = tracker.step(q, t, q_ref)
             t = t + dt
+            n_back += 1
+            prev = back[i - 1] if i > 0 else q
+            if n_active == 0 or np.max(np.abs(q_new - q_ref)) < 1e-12:
+                i += 1
+            elif jp.bound(q_ref - q_new) < 0.5 * jp.bound(q_ref - prev):
+                i += 1
+            q = q_new
             seg.add(p, q, t, n_active)
-        seg.events.append({"step": -1, "t": t, "kind": "rewind", "target": k, "steps": len(back)})
+        seg.events.append({"step": -1, "t": t, "kind": "rewind", "target": k, "steps": n_back})
     replans = 0
     while True:
         attempt = p.global_attempts

@@ -69,6 +69,7 @@ from ._qp import QP_OK, build_qp, solve_qp
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
+REWIND_MAX = 1000  # rows a plan under way may retrace (the clearest among the target's last ones)
 MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
 MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_motion)
 MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
@@ -104,7 +105,7 @@ class PlanResult:
         ``{"step", "t", "kind": "reached" | "restart" | "guard" | "rewind" | "global-plan" |
         "global-handback" | "failed", "target", ...}`` (``global-plan``: ``found``, ``time``,
         ``length`` (m, bound metric), ``goals``, ``checks``; ``guard``: the refused step's
-        ``clearance``; ``rewind``: the ``steps`` retraced before a guard's plan).
+        ``clearance``; ``rewind``: the ``steps`` retraced before a plan for a target under way).
     global_plans, planning_time
         Global plans made, and their wall time (s, goal poses and motion checks included).
     """
@@ -298,12 +299,14 @@ class Planner:
     def _rewind(self, Q, C, first: int, last: int):
         """The poses to retrace before a global plan from row ``last`` (a guard's, a given-up
         target's): rows ``last - 1`` down to the clearest row ``j`` of this target's trajectory
-        (``first <= j <= last`` by recorded clearance ``C``, the latest of equals); None when row
-        ``last`` is that row.  A plan from where the reactive law stalled or was refused starts
+        (``max(first, last - REWIND_MAX) <= j <= last`` by recorded clearance ``C``, the latest of
+        equals); None when row ``last`` is that row.  (With moving obstacles the recorded
+        clearances are those of their own times; the retrace avoids the moving obstacles as it
+        goes, :func:`._hybrid.global_segment`.)  A plan from where the reactive law stalled or was refused starts
         in the pinch the law could not leave (under a dome, in a cup, millimetres from a plate);
         its first motions, certified from a clearance near r_s, can only be short, and RRT-Connect
         spends its check budget there (docs/planner.md, the guard)."""
-        j = max(range(first, last + 1), key=lambda i: (C[i], i))
+        j = max(range(max(first, last - REWIND_MAX), last + 1), key=lambda i: (C[i], i))
         if j == last:
             return None
         return np.array([Q[i] for i in range(last - 1, j - 1, -1)])

@@ -1,18 +1,23 @@
 """Pictures drawn in a process forked before the run plans, so that importing matplotlib (and
 plotly) overlaps the planning instead of following it.
 
-:class:`PictureWorker` forks when it is made (the scenario already loaded, no thread running but
-the caller's): the child imports the drawing modules, then waits for one job, the plan's result
-and the files to draw, sent through a pipe when the plan is done; it draws them, sends back
-``None`` or the error, and exits.  The scenario is not sent: the child has it from the fork.  On
-the command line this takes what ``--plot`` adds to a paper-tube run from the import plus the
-drawing (~0.75 s, BENCHMARKS.md) to the drawing alone.
+:class:`PictureWorker` forks when it is made (the scenario already loaded; besides the caller's
+thread only native ones, e.g. OpenBLAS's idle pool, which register their own fork handlers): the
+child imports the drawing modules, then waits for one job, the plan's result and the files to
+draw, sent through a pipe when the plan is done; it draws them straight into the parent's staged
+temporary files (:attr:`contarm.io.OutputSet.in_place`), sends back ``None`` or the error, and
+exits.  The scenario is not sent: the child has it from the fork.  On the command line this takes
+what ``--plot`` adds to a paper-tube run from the import plus the drawing (0.65 s median, drawn in
+the run's process) to the drawing alone (0.44 s; BENCHMARKS.md, session 11).
 
 Only where ``os.fork`` is safe for this (Linux: macOS's system libraries are not fork-safe, and
 Windows has no fork); elsewhere, or with ``CONTARM_PICTURES=inline``, :func:`picture_worker`
-returns None and the caller draws in its own process.  The child ignores SIGINT (the parent owns
-Ctrl-C and, when it ends, closes the pipe: the child sees the end of its input and exits) and is
-killed with its parent (``PR_SET_PDEATHSIG``) if the parent dies without closing it.
+returns None and the caller draws in its own process.  SIGINT and SIGTERM are blocked across the
+fork; the child then ignores SIGINT and takes SIGTERM's default (the parent owns Ctrl-C).  The
+parent kills the child (SIGKILL) when it stops waiting for it — an interrupt, an error, a plan
+that never came to its pictures — before its staging removes the temporaries, so nothing the
+child was writing is left; the child is also killed with its parent (``PR_SET_PDEATHSIG``).  The
+child never returns into the parent's code: whatever happens in it ends in ``os._exit``.
 """
 
 from __future__ import annotations
@@ -56,12 +61,16 @@ def _die_with_parent() -> None:
         pass
 
 
-def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...]) -> None:
+def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...], mask) -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     _die_with_parent()
+    from ..io import OutputSet
+
+    OutputSet.in_place = True  # the parent has staged every file this process writes
     status = 0
     try:
         # what the drawing imports (contarm.viz imports matplotlib only when it draws), while
@@ -88,11 +97,13 @@ def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...]) -> None:
             out = pickle.dumps(e)
             pickle.loads(out)
         except Exception:  # noqa: BLE001 - an exception that does not travel: its text does
-            out = pickle.dumps(PictureError(f"{type(e).__name__}: {e}"))
-    try:
-        _write_all(out_fd, out)
-    finally:
-        os._exit(status)
+            try:
+                text = f"{type(e).__name__}: {e}"
+            except Exception:  # noqa: BLE001 - (its str() fails too)
+                text = type(e).__name__
+            out = pickle.dumps(PictureError(text))
+    _write_all(out_fd, out)
+    os._exit(status)
 
 
 class PictureWorker:
@@ -108,18 +119,37 @@ class PictureWorker:
     """
 
     def __init__(self, scenario, kinds: tuple[str, ...]) -> None:
+        import signal
+        import warnings
+
         job_r, job_w = os.pipe()
         out_r, out_w = os.pipe()
         sys.stdout.flush()
         sys.stderr.flush()
-        pid = os.fork()
-        if pid == 0:  # the child: never returns
-            os.close(job_w)
-            os.close(out_r)
-            _child(scenario, job_r, out_w, tuple(kinds))
+        # no SIGINT / SIGTERM between the fork and the child's own handlers (the parent's would
+        # raise in the child); Python 3.12+ warns about forking beside native threads (above)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                pid = os.fork()
+        except BaseException:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            for fd in (job_r, job_w, out_r, out_w):
+                os.close(fd)
+            raise
+        if pid == 0:  # the child: never returns into the caller
+            try:
+                os.close(job_w)
+                os.close(out_r)
+                _child(scenario, job_r, out_w, tuple(kinds), mask)
+            finally:
+                os._exit(1)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         os.close(job_r)
         os.close(out_w)
         self.pid, self._job, self._out = pid, job_w, out_r
+        self.status: int | None = None  # the child's exit status, once reaped
 
     def draw(self, result, jobs: list[tuple[str, str, dict]]) -> None:
         """Draw ``jobs`` (``(kind, path, keyword arguments)``) of ``result``; raises the worker's
@@ -127,12 +157,17 @@ class PictureWorker:
         if self._job is None:
             raise RuntimeError("this picture worker has already drawn or been closed")
         try:
-            _write_all(self._job, pickle.dumps((result, jobs)))
-        except BrokenPipeError:  # the child died (killed): read what it left below
-            pass
-        os.close(self._job)
-        self._job = None
-        data = _read_all(self._out)
+            try:
+                _write_all(self._job, pickle.dumps((result, jobs)))
+            except BrokenPipeError:  # the child died (killed): read what it left below
+                pass
+            os.close(self._job)
+            self._job = None
+            data = _read_all(self._out)
+        except BaseException:  # an interrupt while it draws: it stops, before the staging's rollback
+            self.close()
+            raise
+        self._reap(kill=False)
         self.close()
         if not data:
             raise PictureError("the process drawing the pictures ended without an answer")
@@ -140,20 +175,32 @@ class PictureWorker:
         if err is not None:
             raise err
 
-    def close(self) -> None:
-        """End the worker (without drawing, if it has not drawn) and reap it."""
-        if self._job is not None:
-            os.close(self._job)  # the child reads the end of its input and exits
-            self._job = None
-        if self._out is not None:
-            os.close(self._out)
-            self._out = None
-        if self.pid:
+    def _reap(self, kill: bool) -> None:
+        if not self.pid:
+            return
+        if kill:
+            import signal
+
             try:
-                os.waitpid(self.pid, 0)
-            except ChildProcessError:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
                 pass
-            self.pid = 0
+        try:
+            _, st = os.waitpid(self.pid, 0)
+            self.status = os.waitstatus_to_exitcode(st)
+        except ChildProcessError:
+            pass
+        self.pid = 0
+
+    def close(self) -> None:
+        """End the worker and reap it: a worker that has not answered is killed (it may be
+        writing a staged file the caller is about to remove)."""
+        self._reap(kill=True)
+        for name in ("_job", "_out"):
+            fd = getattr(self, name)
+            if fd is not None:
+                os.close(fd)
+                setattr(self, name, None)
 
 
 def picture_worker(scenario, kinds) -> PictureWorker | None:
