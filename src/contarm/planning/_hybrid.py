@@ -65,12 +65,13 @@ class Segment:
     def __len__(self) -> int:
         return len(self.q)
 
-    def add(self, planner, q: np.ndarray, t: float, active: int) -> None:
-        """One row: the pose, its time, tip and recorded clearance, the active avoidance rows."""
+    def add(self, planner, q: np.ndarray, t: float, active: int, clear: float | None = None) -> None:
+        """One row: the pose, its time, tip and recorded clearance (``clear`` when known), the
+        active avoidance rows."""
         self.q.append(q)
         self.t.append(t)
         self.tip.append(planner._tip(q))
-        self.clear.append(planner._clearance(q, t))
+        self.clear.append(planner._clearance(q, t) if clear is None else clear)
         self.active.append(active)
 
 
@@ -146,8 +147,9 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
     planning from the last of them: a plan for a target under way starts from the clearest pose of
     its trajectory (:meth:`Planner._rewind`).  They are tracked as a path's states are (avoidance
     of moving obstacles active; the next pose once this one is reached or nearly), at most
-    ``REWIND_STEPS_PER_POSE`` steps per pose; without moving obstacles each step is exactly the
-    next pose."""
+    ``REWIND_STEPS_PER_POSE`` steps per pose, each step checked as the guard checks a reactive
+    one (a step that would come within r_s ends the retrace there: a moving obstacle may be
+    where the arm was); without moving obstacles each step is exactly the next pose."""
     p = planner
     c, pl = p.c, p.planning
     seg = Segment()
@@ -165,6 +167,9 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
         while i < len(back) and n_back < REWIND_STEPS_PER_POSE * len(back):
             q_ref = back[i]
             q_new, n_active = tracker.step(q, t, q_ref)
+            c_new = p._clearance(q_new, t + dt)
+            if p._guarded(q, t, c_new):  # (a moving obstacle where the arm was): plan from here
+                break
             t = t + dt
             n_back += 1
             prev = back[i - 1] if i > 0 else q
@@ -173,7 +178,7 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
             elif jp.bound(q_ref - q_new) < 0.5 * jp.bound(q_ref - prev):
                 i += 1
             q = q_new
-            seg.add(p, q, t, n_active)
+            seg.add(p, q, t, n_active, c_new)
         seg.events.append({"step": -1, "t": t, "kind": "rewind", "target": k, "steps": n_back})
     replans = 0
     while True:
