@@ -448,3 +448,33 @@ def test_both_loops_plan_a_given_up_target_from_its_clearest_pose():
     assert a.events[1]["checks"] == b.events[1]["checks"]
     assert a.q.shape == b.q.shape and np.max(np.abs(a.q - b.q)) < 1e-9
     assert independent_clearance(sc.arm, a.q, PLATE) >= sc.controller["collision_distance"]
+
+
+@needs_ompl
+def test_a_retrace_ends_before_a_moving_obstacle_where_the_arm_was():
+    """Moving-spheres scene 189: the guard refuses a step of target 10 and the plan would start
+    from that target's clearest pose, but a sphere has moved in where the arm was; the retrace
+    is checked step by step and ends before it comes within r_s (it collided 22 mm deep when
+    it was not)."""
+    from contarm.evaluation._bench import scenario_for
+    from contarm.evaluation._families import generate
+
+    d = generate("moving", 189)
+    sc = scenario_for("moving", 189, "hybrid", d)
+    res = contarm.plan(sc)
+    assert res.success and not res.collided, res.message
+    guard = next(e for e in res.events if e["kind"] == "guard")
+    rewind = next(e for e in res.events if e["kind"] == "rewind")
+    first = max(e["step"] for e in res.events if e["kind"] == "reached" and e["target"] == guard["target"] - 1)
+    behind = guard["step"] - first  # the target's rows before the guard: all clearer than its last
+    assert int(np.argmax(res.clearance[first : guard["step"] + 1])) < behind  # a retrace was due
+    assert 0 < rewind["steps"] < behind  # and it ended early
+    # the whole trajectory against the spheres where they were at each row's time, dense backbone
+    rs, s = sc.controller["collision_distance"], np.linspace(0.0, sc.arm.n_sections, 1201)
+    spacing = float(np.max(sc.arm.rest_length + sc.arm.extension[:, 1])) / 400
+    worst = min(
+        float(np.min(ob.distance(sc.arm.position(q, s), float(t))[0]))
+        for q, t in zip(res.q, res.t, strict=True)
+        for ob in sc.obstacles
+    )
+    assert worst - sc.arm.body_radius - 0.5 * spacing >= rs
