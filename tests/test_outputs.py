@@ -596,10 +596,14 @@ def test_ctrl_c_while_the_worker_draws_ends_it_and_leaves_nothing(tmp_path, shor
         os.kill(os.getpid(), signal.SIGINT)
 
     watcher = threading.Thread(target=interrupt_when_drawing, daemon=True)
-    t0 = time.perf_counter()
-    watcher.start()
-    code, _, err = _cli(["run", short, "--out", out, "--plot", tmp_path / "p.png"], capsys)
-    watcher.join(5)
+    before_handler = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal
+    try:
+        t0 = time.perf_counter()
+        watcher.start()
+        code, _, err = _cli(["run", short, "--out", out, "--plot", tmp_path / "p.png"], capsys)
+        watcher.join(5)
+    finally:
+        signal.signal(signal.SIGINT, before_handler)
     assert seen  # the interrupt came while the worker was drawing
     assert code == 130 and err == "contarm: interrupted\n"
     assert time.perf_counter() - t0 < 10  # the worker was ended, not waited for
