@@ -54,70 +54,53 @@ def _attr_dist(q, s, A, c):
 
 
 @njit(cache=True)
-def _grid_refine(q, A, W, ob, t, lo, hi, attr_c, lip, npts=9, rounds=4, tol=0.0):
-    """contarm.world.grid_refine (9 points, 4 rounds; branch and bound when ``lip > 0``) on the
-    distance to obstacle ``ob`` of the world ``W`` (or, when ``W`` is None, to the attractor
-    centre ``attr_c``)."""
-    k = lo.shape[0]
-    a, b = lo.copy(), hi.copy()
-    best_x = np.zeros(k)
-    best_f = np.full(k, np.inf)
+def _grid_weights(npts):
+    """The ``npts`` points of a bracket's grid as fractions of it (``np.linspace(0, 1, npts)``)."""
     w = np.empty(npts)
     dw = 1.0 / (npts - 1)
     for i in range(npts):
         w[i] = i * dw
     w[npts - 1] = 1.0
-    live = np.arange(k)
-    nl = k
+    return w
+
+
+@njit(cache=True)
+def _refine_attractor(q, A, lo, hi, c, npts=9, rounds=4):
+    """contarm.world.grid_refine (9 points, 4 rounds, no branch and bound) on the distance of the
+    arm to the attractor centre ``c``, in each bracket ``[lo_k, hi_k]``: ``(best_x, best_f)``."""
+    k = lo.shape[0]
+    a, b = lo.copy(), hi.copy()
+    best_x = np.zeros(k)
+    best_f = np.full(k, np.inf)
+    w = _grid_weights(npts)
     x = np.empty(k * npts)
     for _ in range(rounds):
-        if nl == 0:
-            break
-        xs = x[: nl * npts]
-        for r in range(nl):
-            rr = live[r]
+        for rr in range(k):
             for i in range(npts):
-                xs[r * npts + i] = a[rr] + (b[rr] - a[rr]) * w[i]
-        if W is None:  # (numba prunes the other branch when W is None)
-            f = _attr_dist(q, xs, A, attr_c)
-        else:
-            f, _n = _dist_at(q, xs, A, W, ob, t)
-        steps = np.empty(nl)
-        for r in range(nl):
-            rr = live[r]
+                x[rr * npts + i] = a[rr] + (b[rr] - a[rr]) * w[i]
+        f = _attr_dist(q, x, A, c)
+        for rr in range(k):
             j = 0
             for i in range(1, npts):
-                if f[r * npts + i] < f[r * npts + j]:
+                if f[rr * npts + i] < f[rr * npts + j]:
                     j = i
-            if f[r * npts + j] < best_f[rr]:
-                best_f[rr] = f[r * npts + j]
-                best_x[rr] = xs[r * npts + j]
+            if f[rr * npts + j] < best_f[rr]:
+                best_f[rr] = f[rr * npts + j]
+                best_x[rr] = x[rr * npts + j]
             step = (b[rr] - a[rr]) / (npts - 1)
-            steps[r] = step
             a[rr] = max(a[rr], best_x[rr] - step)
             b[rr] = min(b[rr], best_x[rr] + step)
-        if lip > 0:
-            gmin = np.inf
-            for rr in range(k):
-                if best_f[rr] < gmin:
-                    gmin = best_f[rr]
-            c = 0
-            for r in range(nl):
-                rr = live[r]
-                if best_f[rr] - lip * steps[r] < gmin - tol:
-                    live[c] = rr
-                    c += 1
-            nl = c
     return best_x, best_f
 
 
 @njit(cache=True)
 def _refine_within(q, A, W, ob, t, lo, hi, first, npts=9, rounds=4):
-    """:func:`_grid_refine` on the distance to obstacle ``ob`` (no branch and bound), each bracket's
+    """contarm.world.grid_refine (9 points, 4 rounds, no branch and bound) on the distance to
+    obstacle ``ob`` of the world ``W``, in each bracket ``[lo_k, hi_k]``, each bracket's
     points searched only up to the best value it has so far (its first round: up to ``first[k]``,
     the value of the sample the bracket is centred on, which its grid holds): a point beyond it
     could not become the bracket's best, and a point set's search stops there.  The same
-    ``(best_x, best_f)`` as :func:`_grid_refine`: every value at or below a bracket's cap is exact,
+    ``(best_x, best_f)`` as uncapped searches would give: every value at or below a bracket's cap is exact,
     so each round's first smallest value is the same whenever it is below the best so far, and
     when it is not the best is kept either way.  (The first cap is widened by 1e-9 of itself and
     1e-12 m, for the sample recomputed at an abscissa an ulp away; a first round whose points all
@@ -126,11 +109,7 @@ def _refine_within(q, A, W, ob, t, lo, hi, first, npts=9, rounds=4):
     a, b = lo.copy(), hi.copy()
     best_x = np.zeros(k)
     best_f = np.full(k, np.inf)
-    w = np.empty(npts)
-    dw = 1.0 / (npts - 1)
-    for i in range(npts):
-        w[i] = i * dw
-    w[npts - 1] = 1.0
+    w = _grid_weights(npts)
     xs = np.empty(npts)
     f = np.empty(npts)
     nn = np.empty((npts, 3))
@@ -803,7 +782,7 @@ def _attractor_tasks(q, t, A, AT, att_s, att_u, att_sp):
                 i = ii
         lo = np.array([max(0.0, sa_[i] - ds1)])
         hi = np.array([min(float(n), sa_[i] + ds1)])
-        xb, vb = _grid_refine(q, A, None, -1, t, lo, hi, c, -1.0)
+        xb, vb = _refine_attractor(q, A, lo, hi, c)
         d = vb[0] - arad[j]
         if d <= 0:
             continue
