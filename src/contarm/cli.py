@@ -417,11 +417,9 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
         if worker is not None:
             worker.draw(res, jobs)
         else:
-            from . import viz
+            from .viz._background import draw_jobs
 
-            draw = {"plot": viz.plot_result, "animate": viz.animate_result, "html": viz.write_html}
-            for kind, path, kwargs in jobs:
-                draw[kind](res, sc, path, **kwargs)
+            draw_jobs(res, sc, jobs)
         if log is not None:
             log.write(staged.file(log_file))
     summary = res.summary()

@@ -30,6 +30,17 @@ import sys
 KINDS = ("plot", "animate", "html")
 
 
+def draw_jobs(result, scenario, jobs) -> None:
+    """Draw ``jobs`` (``(kind, path, keyword arguments)``, ``kind`` among :data:`KINDS`) of a plan's
+    ``result``: in the worker, or in the caller's process when there is none.  (The functions are
+    looked up when called: a test's replacement of one is what runs.)"""
+    from . import animate_result, plot_result, write_html
+
+    draw = {"plot": plot_result, "animate": animate_result, "html": write_html}
+    for kind, path, kwargs in jobs:
+        draw[kind](result, scenario, path, **kwargs)
+
+
 class PictureError(RuntimeError):
     """A picture failed in the worker and its exception could not be sent back as it was."""
 
@@ -75,7 +86,7 @@ def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...], mask) -> 
     try:
         # what the drawing imports (contarm.viz imports matplotlib only when it draws), while
         # the parent plans
-        from . import animate_result, plot_result, write_html
+        from . import animate_result, plot_result, write_html  # noqa: F401
 
         if "plot" in kinds or "animate" in kinds:
             import matplotlib.backends.backend_agg  # noqa: F401
@@ -87,9 +98,7 @@ def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...], mask) -> 
         if not data:  # the parent ended before its plan was done (an error, Ctrl-C)
             os._exit(0)
         result, jobs = pickle.loads(data)
-        draw = {"plot": plot_result, "animate": animate_result, "html": write_html}
-        for kind, path, kwargs in jobs:
-            draw[kind](result, scenario, path, **kwargs)
+        draw_jobs(result, scenario, jobs)
         out = pickle.dumps(None)
     except BaseException as e:  # noqa: BLE001 - sent back to the parent, which reports it
         status = 1
