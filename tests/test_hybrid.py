@@ -478,3 +478,33 @@ def test_a_retrace_ends_before_a_moving_obstacle_where_the_arm_was():
         for ob in sc.obstacles
     )
     assert worst - sc.arm.body_radius - 0.5 * spacing >= rs
+
+
+def test_paper_dynamic_is_the_same_scene_when_the_compile_cache_is_cold(monkeypatch):
+    """Its sphere paths come from an obstacle-free run; on a cold cache that run takes the numpy
+    twin (loading the scene must not compile the kernels in the process), and the scene is the
+    same, value for value."""
+    import contarm.planning
+    from contarm._fast import warm
+    from contarm.scenarios import _builtin
+
+    warm_scene = _builtin.paper_dynamic_dict()
+    used = []
+    real_plan = contarm.planning.plan
+
+    def recording(sc, backend="auto", **k):
+        used.append(backend)
+        return real_plan(sc, backend=backend, **k)
+
+    monkeypatch.setattr(contarm.planning, "plan", recording)
+    monkeypatch.setattr(warm, "is_warm", lambda: False)
+    _builtin._paper_dynamic_cached.cache_clear()
+    try:
+        cold_scene = _builtin.paper_dynamic_dict()
+    finally:
+        _builtin._paper_dynamic_cached.cache_clear()
+    assert used == ["numpy"]
+    for a, b in zip(warm_scene["obstacles"], cold_scene["obstacles"], strict=True):
+        assert a["path"]["times"] == b["path"]["times"] and a["path"]["centers"] == b["path"]["centers"]
+        assert a["radius"] == b["radius"]
+    assert warm_scene["description"] == cold_scene["description"]

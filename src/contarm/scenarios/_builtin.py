@@ -122,6 +122,20 @@ def mesh_airway_dict() -> dict:
     }
 
 
+def _scene_backend() -> str:
+    """The backend of a run that defines a built-in scene: the numpy twin while the compile cache
+    is cold (loading the scene — ``contarm list``, ``example``, ``run paper-dynamic`` — must not
+    compile the kernels in the process for minutes; the same paths, tested), else the default."""
+    from .. import _fast
+
+    if _fast.available():
+        from .._fast import warm
+
+        if not warm.is_warm():
+            return "numpy"
+    return "auto"
+
+
 @lru_cache(maxsize=1)
 def _paper_dynamic_cached() -> dict:
     from ..planning import plan
@@ -140,7 +154,7 @@ def _paper_dynamic_cached() -> dict:
     # the sphere paths come from this run: its settings are pinned (the step's motion bound, added
     # after the paths were first computed, binds in it and would move them by a step)
     pinned = {**base, "controller": {**base.get("controller", {}), "max_point_speed": None}}
-    free = plan(Scenario.from_dict(pinned))
+    free = plan(Scenario.from_dict(pinned), backend=_scene_backend())
     arm = Arm.paper()
     duration = free.t[-1]
     speed, radius = 0.1, 0.03
