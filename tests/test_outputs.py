@@ -609,3 +609,36 @@ def test_ctrl_c_while_the_worker_draws_ends_it_and_leaves_nothing(tmp_path, shor
     assert time.perf_counter() - t0 < 10  # the worker was ended, not waited for
     assert _listing(tmp_path) == before  # no temporaries, not the worker's half file either
     assert {k: (out / k).read_text() for k in old} == old
+
+
+def test_outputs_that_meet_through_a_symlink_or_a_folder_are_refused(tmp_path, short, capsys):
+    old = _old_set(tmp_path / "o")  # a previous run's outputs
+    (tmp_path / "link").symlink_to(tmp_path / "o")
+    scene = tmp_path / "real" / "s.yaml"
+    scene.parent.mkdir()
+    scene.write_bytes(Path(short).read_bytes())
+    (tmp_path / "lnk").symlink_to(tmp_path / "real")
+    before = _listing(tmp_path)
+    cases = [
+        (["run", short, "--out", tmp_path / "o", "--plot", tmp_path / "link/x.png"], "inside --out"),
+        (["run", short, "--plot", tmp_path / "d.html/x.png", "--html", tmp_path / "d.html"], "another option"),
+        (["run", short, "--out", tmp_path / "k.png/o", "--plot", tmp_path / "k.png"], "inside --out"),
+        (["run", short, "--plot", tmp_path / "o/x.png", "--log", tmp_path / "link/x.png"], "another output"),
+        (["run", scene, "--log", tmp_path / "lnk/s.yaml"], "the scenario file itself"),
+    ]
+    for argv, words in cases:
+        code, _, err = _cli(argv, capsys)
+        assert code == 2 and words in err and len(err.strip().splitlines()) == 1, (argv, err)
+        assert _listing(tmp_path) == before, argv  # nothing written, nothing replaced
+    assert {k: (tmp_path / "o" / k).read_text() for k in old} == old
+
+
+@needs_fork
+def test_a_closed_stdout_does_not_stop_the_picture_worker(tmp_path, short):
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", str(short), "--quiet", "--plot", str(tmp_path / "q.png")],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, timeout=300,
+        preexec_fn=lambda: os.close(1),
+    )  # fmt: skip
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert (tmp_path / "q.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -267,6 +267,13 @@ class _FrameProgress:
         sys.stderr.flush()
 
 
+def _overlap(a: Path, b: Path) -> bool:
+    """Whether two output paths are one, or one lies inside the other, once symlinks are resolved
+    (``link/x.png`` with ``link -> o`` lies inside ``--out o``)."""
+    ra, rb = Path(os.path.realpath(a)), Path(os.path.realpath(b))
+    return ra == rb or ra in rb.parents or rb in ra.parents
+
+
 def _check_run_outputs(args):
     """Every output path of ``run``, validated before anything is planned."""
     from .io import OUTPUT_NAMES, OutputPathError, check_output_dir, check_output_file
@@ -289,10 +296,10 @@ def _check_run_outputs(args):
         if not value:
             continue
         p = check_output_file(value, f"--{opt}")
-        if out is not None and (p == out or out in p.parents):
+        if out is not None and _overlap(p, out):
             raise OutputPathError(f"--{opt}: {value} lies inside --out {args.out}, which is replaced as a whole")
-        if p in files.values():
-            raise OutputPathError(f"--{opt}: {value} is also given to another option")
+        if any(_overlap(p, other) for other in files.values()):
+            raise OutputPathError(f"--{opt}: {value} is also given to another option (or lies inside it)")
         files[opt] = p
     return out, files
 
@@ -328,9 +335,9 @@ def _run(args) -> int:
         if sc.sensing["mode"] != "bands":
             return _bad(f"--log: expected a scenario with band sensing (sensing.mode: bands), got {sc.sensing['mode']}")
         log_file = check_output_file(args.log, "--log")
-        if log_file in files.values() or (out is not None and (log_file == out or out in log_file.parents)):
+        if any(_overlap(log_file, other) for other in files.values()) or (out is not None and _overlap(log_file, out)):
             return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
-        if sc.source and log_file == Path(sc.source).resolve():  # (--out refuses a folder holding it)
+        if sc.source and _overlap(log_file, Path(sc.source)):  # (--out refuses a folder holding it)
             return _bad(f"--log: {args.log} is the scenario file itself")
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):

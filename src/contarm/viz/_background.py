@@ -133,8 +133,9 @@ class PictureWorker:
 
         job_r, job_w = os.pipe()
         out_r, out_w = os.pipe()
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):  # (None when the descriptor was closed)
+            if stream is not None:
+                stream.flush()
         # no SIGINT / SIGTERM between the fork and the child's own handlers (the parent's would
         # raise in the child); Python 3.12+ warns about forking beside native threads (above)
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
@@ -179,7 +180,8 @@ class PictureWorker:
         self._reap(kill=False)
         self.close()
         if not data:
-            raise PictureError("the process drawing the pictures ended without an answer")
+            how = f" (killed by signal {-self.status})" if self.status is not None and self.status < 0 else ""
+            raise PictureError(f"the process drawing the pictures ended without an answer{how}")
         err = pickle.loads(data)
         if err is not None:
             raise err
