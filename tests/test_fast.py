@@ -118,6 +118,37 @@ def test_clearance_band_and_ideal_sensing_equal():
     assert seen > 50  # the poses did see things
 
 
+def test_ideal_neighbours_of_a_grid_cell_equal_the_numpy_twin():
+    """A point set's neighbours (IdealSensing's module docstring), compiled: over a grid cell
+    beyond the bent tip, with a sphere after the cloud (the cloud's search must not narrow the
+    next obstacle's), every setting of the margin and count gives the numpy detections."""
+    from contarm._fast.control import ideal_detections
+    from contarm.sensing import IdealSensing
+    from tests.test_world_sensing import _cell_above_the_tip
+
+    arm = contarm.Arm.paper()
+    q = np.r_[0.0, 0.03, 0.0, 0.02, 0.0, 0.04, 0.0, 0.0, 0.05, 0.2, -0.1, 0.1]
+    p, cell = _cell_above_the_tip(arm, q)
+    rng = np.random.default_rng(4)
+    far = p + rng.uniform(0.1, 0.3, (500, 3))  # points out of range: the tree has more than one leaf
+    obs = [Points(np.vstack([far, cell])), Sphere(0.01, center=arm.position(q, 1.5) + [0.03, 0.0, 0.0])]
+    sc, P = _backend(obs, "ideal")
+    fb = P.fast
+    # (margin, count, rows at the tip): the four of the cell within 2 mm, the fifth within 2 cm
+    for margin, k, at_tip in ((0.002, 8, 4), (0.002, 2, 3), (0.0, 8, 1), (0.02, 8, 5), (0.002, 0, 1)):
+        s_nb, d_nb, u_nb, _, o_nb = ideal_detections(
+            q, 0.0, fb.A, fb.W, fb.S._replace(neighbour_margin=margin, max_neighbours=k)
+        )
+        ideal = IdealSensing(0.05, fb.S.samples_per_section, fb.S.merge, margin, k)
+        det = ideal.sense(arm, q, 0.0, obs)
+        np.testing.assert_allclose(s_nb, det.s, atol=1e-12)
+        np.testing.assert_allclose(d_nb, det.distance, atol=1e-12)
+        np.testing.assert_allclose(u_nb, det.direction, atol=1e-9)
+        np.testing.assert_array_equal(o_nb, ideal.last_source)
+        assert (o_nb == 1).sum() == 1  # the sphere is seen
+        assert ((o_nb == 0) & (s_nb == 3.0)).sum() == at_tip
+
+
 @pytest.mark.parametrize(
     "sensors,fov",
     [(8, None), (6, 0.6), (5, 1.8 * np.pi), (3, 2 * np.pi), (12, 0.2), (64, None), (70, None), (4, 1e-7),
@@ -259,9 +290,16 @@ def test_recovery_and_failure_paths_equal():
     sc = contarm.Scenario.from_dict(d)
     a, b = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")
     # a run pressed against its limits for hundreds of steps: the two paths part by rounding
-    # (2e-12 at step 318), then a stall is detected a few steps apart; the outcome agrees
-    np.testing.assert_allclose(a.q[:300], b.q[:300], atol=1e-9)
-    assert not a.success and not b.success and a.restarts == b.restarts
+    # (1e-14 at step 318, 4e-10 at 350 with numpy 2.4 / numba 0.68), then a stall may be detected
+    # steps apart or on one side only (a second restart at step 482 of 500 on one side): the
+    # events agree up to where the paths part, and the outcome agrees
+    n = min(len(a.q), len(b.q))
+    gap = np.abs(a.q[:n] - b.q[:n]).max(axis=1)
+    assert np.argmax(gap > 1e-9) >= 300, np.argmax(gap > 1e-9)
+    part = int(np.argmax(gap > 1e-6))  # parted beyond rounding: decisions may differ from here
+    before = [(e["kind"], e.get("step")) for e in a.events if e.get("step", n) < part]
+    assert before and before == [(e["kind"], e.get("step")) for e in b.events if e.get("step", n) < part]
+    assert not a.success and not b.success
     assert a.message.startswith("target 1 not reached") and b.message.startswith("target 1 not reached")
     assert abs(a.closest_distance - b.closest_distance) < 0.01
 

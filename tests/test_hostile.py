@@ -100,6 +100,8 @@ CASES: dict[str, tuple] = {
     "bands x sensors": (_y(_scene(sensing__bands=100000)), "sensing.bands: expected <= 64"),
     "sensors": (_y(_scene(sensing__sensors_per_band=10**6)), "sensing.sensors_per_band"),
     "ideal samples": (_y(_scene(sensing__samples_per_section=10**7)), "sensing.samples_per_section"),
+    "neighbours": (_y(_scene(sensing__max_neighbours=10**6)), "sensing.max_neighbours: expected <= 64"),
+    "neighbour margin": (_y(_scene(sensing__neighbour_margin=-0.001)), "sensing.neighbour_margin"),
     "clearance samples": (_y(_scene(controller__clearance_samples=10**8)), "controller.clearance_samples"),
     "stall window": (_y(_scene(controller__stall_window=10**9)), "controller.stall_window"),
     "steps": (_y(_scene(controller__max_steps_per_target=10**12)), "controller.max_steps_per_target"),

@@ -453,3 +453,46 @@ def test_max_joint_speed_checked():
     d["controller"]["max_joint_speed"] = -1.0
     with pytest.raises(contarm.scenarios.ScenarioError, match="max_joint_speed"):
         contarm.Scenario.from_dict(d)
+
+
+def _grid_plate_scene(max_neighbours: int, lateral: float):
+    """The paper arm's tip 5 cm below a 7 mm grid of points (a plate, radius 5 cm; shifted
+    ``lateral`` across), its target 3 cm beyond: a head-on approach that must stop at the plate."""
+    from contarm.evaluation._families import disk_points
+
+    d = example_dict("paper-tube")
+    arm = contarm.Scenario.from_dict(d).arm
+    p, T = arm.position(arm.start, 3.0), arm.transform(arm.start, 3.0)
+    ax = T[:3, 2]
+    side = np.cross(ax, [0.0, 1.0, 0.0])
+    side /= np.linalg.norm(side)
+    pts = disk_points(p + 0.05 * ax + lateral * side, 0.05, ax, h=0.007)
+    d["obstacles"] = [{"type": "points", "points": pts.tolist()}]
+    d["targets"] = [(p + 0.08 * ax).tolist()]
+    d["sensing"] = {**d["sensing"], "mode": "ideal", "max_neighbours": max_neighbours}
+    d["planning"] = REACTIVE
+    d["controller"] = {**d.get("controller", {}), "max_steps_per_target": 400, "recovery": False}
+    return contarm.Scenario.from_dict(d), pts
+
+
+@pytest.mark.parametrize("lateral", [0.0, 0.002, 0.0035])
+def test_ideal_sensing_holds_the_tip_off_a_grid_of_points(lateral):
+    """Ideal sensing's neighbours (docs/sensing.md): the tip held in front of a grid, above a
+    point, an edge or a cell's middle, stays at least r_s from every point (an independent KD-tree
+    over the whole backbone); without them, over a cell's middle it sinks below r_s."""
+    from scipy.spatial import cKDTree
+
+    s = np.linspace(0.0, 3.0, 601)
+
+    def closest(res, pts, arm):
+        tree = cKDTree(pts)
+        return min(tree.query(arm.positions_unchecked(q, s))[0].min() for q in res.q)
+
+    sc, pts = _grid_plate_scene(8, lateral)
+    res = contarm.plan(sc, backend="numpy")
+    assert not res.success and "stalled" in res.message  # the plate blocks the way
+    r_s = sc.controller["collision_distance"]
+    assert closest(res, pts, sc.arm) >= r_s
+    if lateral == 0.0035:
+        sc0, _ = _grid_plate_scene(0, lateral)
+        assert closest(contarm.plan(sc0, backend="numpy"), pts, sc0.arm) < r_s

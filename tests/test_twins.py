@@ -1,8 +1,8 @@
 """The compiled step held equal to its numpy twin, one step at a time, on random scenes that use
 every feature: point clouds, static and moving spheres, tubes, triangle meshes (open and
-watertight), attractors, band and ideal sensing (with and without ideal sensing's secant rows),
-every law, base subsets, section offsets, both section models, N = 1-5.  The numpy twin's meshes
-run the numpy kernels (``compiled=False``).
+watertight), attractors, band and ideal sensing (with and without ideal sensing's secant rows and
+a point set's neighbours), every law, base subsets, section offsets, both section models,
+N = 1-5.  The numpy twin's meshes run the numpy kernels (``compiled=False``).
 
 Along a trajectory made by the compiled step (the goal switching to the next target when one is
 reached), the numpy step is taken from the same state -- the same ``q`` and ``t``, and band
@@ -110,6 +110,11 @@ def random_scene(seed: int) -> tuple[Scenario, set[str]]:
         feats |= {mode, law}
         if mode == "ideal" and sensing["second_order"] and law in ("distance", "qp"):
             feats.add("secant rows")
+        if mode == "ideal":  # a point set's neighbours (by the seed: the draws stay those before)
+            sensing["max_neighbours"] = (8, 0, 3)[(seed // 3) % 3]
+            sensing["neighbour_margin"] = (0.002, 0.002, 0.006)[(seed // 3) % 3]
+            if sensing["max_neighbours"] and "points" in feats:
+                feats.add("point neighbours")
         if rng.random() < 0.4:
             controller["max_joint_speed"] = float(rng.uniform(0.01, 0.5))
             feats.add("max_joint_speed")
@@ -241,6 +246,7 @@ def test_the_random_scenes_cover_every_feature():
     for seed in SEEDS:
         seen |= random_scene(seed)[1]
     want = {*KINDS, "attractors", "bands", "ideal", *LAWS, "alpha", "beta", "z", "exact", "modal", "secant rows"}
+    want |= {"point neighbours"}
     want |= {"max_joint_speed", "tip-first", "max_point_speed binding", "no max_point_speed"}
     want |= {f"N={n}" for n in range(1, 6)}
     assert want <= seen, sorted(want - seen)

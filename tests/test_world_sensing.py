@@ -239,3 +239,53 @@ def test_large_cloud_query_against_brute_force():
 def test_bad_obstacle_parameters(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def _cell_above_the_tip(arm, q, h=0.006, a=0.0035):
+    """Four points of a grid cell just beyond the tip (slightly uneven: no ties), one farther."""
+    p = arm.position(q, float(arm.n_sections))
+    z = arm.transform(q, float(arm.n_sections))[:3, 2]
+    e1 = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(z, e1)
+    offs = [(a, a, 0.0), (-a, a, 0.0003), (-a, -a, 0.0006), (a, -a, 0.0009), (3 * a, a, 0.0)]
+    return p, np.array([p + (h + dz) * z + x * e1 + y * e2 for x, y, dz in offs])
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_ideal_sensing_gives_a_point_sets_neighbours(bent):
+    """Over a grid cell the tip's detection is followed by the cell's other points within the
+    margin, nearest first, each with its own distance and direction (independent distances)."""
+    arm = Arm.paper()
+    q = np.zeros(arm.dof) if not bent else np.r_[0.0, 0.03, 0.0, 0.02, 0.0, 0.04, 0.0, 0.0, 0.05, 0.2, -0.1, 0.1]
+    p, pts = _cell_above_the_tip(arm, q)
+    dist = np.linalg.norm(pts - p, axis=1)
+    assert np.all(np.diff(dist[:4]) > 0) and dist[4] > dist[0] + 0.002  # the fifth is beyond the margin
+    det = IdealSensing(0.05).sense(arm, q, 0.0, [Points(pts)])
+    at_tip = det.s == 3.0
+    assert at_tip.sum() == 4
+    np.testing.assert_allclose(det.distance[at_tip], dist[:4], atol=1e-12)
+    np.testing.assert_allclose(det.direction[at_tip], (p - pts[:4]) / dist[:4, None], atol=1e-12)
+    # at most max_neighbours; none with 0 (then the one row of the nearest point, as before)
+    det2 = IdealSensing(0.05, max_neighbours=2).sense(arm, q, 0.0, [Points(pts)])
+    np.testing.assert_allclose(det2.distance[det2.s == 3.0], dist[:3], atol=1e-12)
+    det0 = IdealSensing(0.05, max_neighbours=0).sense(arm, q, 0.0, [Points(pts)])
+    assert (det0.s == 3.0).sum() == 1 and det0.distance[det0.s == 3.0][0] == pytest.approx(dist[0], abs=1e-12)
+    # a wider margin takes in the fifth; the range bounds them all
+    det6 = IdealSensing(0.05, neighbour_margin=0.02).sense(arm, q, 0.0, [Points(pts)])
+    assert (det6.s == 3.0).sum() == 5
+    det_r = IdealSensing(dist[1] + 1e-6, neighbour_margin=0.02).sense(arm, q, 0.0, [Points(pts)])
+    np.testing.assert_allclose(det_r.distance[det_r.s == 3.0], dist[:2], atol=1e-12)
+    # spheres and tubes have no neighbours: one row per local minimum, as before
+    sp = [Sphere(0.002, center=pts[0])]
+    assert len(IdealSensing(0.05).sense(arm, q, 0.0, sp)) == len(
+        IdealSensing(0.05, max_neighbours=0).sense(arm, q, 0.0, sp)
+    )
+
+
+@pytest.mark.parametrize(
+    "kw,match", [({"neighbour_margin": -0.001}, "neighbour_margin"), ({"max_neighbours": -1}, "max_neighbours")]
+)
+def test_ideal_sensing_bad_neighbour_settings(kw, match):
+    with pytest.raises(ValueError, match=match):
+        IdealSensing(0.05, **kw)

@@ -561,13 +561,30 @@ def ideal_detections(q, t, A, W, S):
                 c += 1
         d, u = _dist_at(q, xs, A, W, ob, t)
         ob_.velocity(W, ob, t, vel)
-        while k + nk > cap:
+        # a point set's neighbours of each detection (IdealSensing's module docstring): the
+        # nearest nb_max + 1 points within the margin, the first (the nearest) left out
+        kx = S.max_neighbours + 1
+        nbn = np.zeros(nk, dtype=np.int64)
+        nb_d2 = np.empty((nk, kx))
+        nb_i = np.empty((nk, kx), dtype=np.int64)
+        px = np.empty((0, 3))
+        total = nk
+        if W.kind[ob] == ob_.points.KIND and S.max_neighbours > 0:
+            px = _positions(q, xs, A)
+            st = W.index[ob]
+            for r in range(nk):
+                nreach = min(d[r] + S.neighbour_margin, rng)  # (``reach`` is the samples' reach)
+                c_ = ob_.points.nearest_k(W, st, px[r, 0], px[r, 1], px[r, 2], nreach * nreach, kx, nb_d2[r], nb_i[r])
+                nbn[r] = max(c_ - 1, 0)
+                total += nbn[r]
+        while k + total > cap:
             cap *= 2
             s_o = np.concatenate((s_o, np.empty(cap - s_o.shape[0])))
             d_o = np.concatenate((d_o, np.empty(cap - d_o.shape[0])))
             u_o = np.concatenate((u_o, np.empty((cap - u_o.shape[0], 3))))
             v_o = np.concatenate((v_o, np.empty((cap - v_o.shape[0], 3))))
             o_o = np.concatenate((o_o, np.empty(cap - o_o.shape[0], dtype=np.int64)))
+        pts = W.points.pts
         for r in range(nk):
             s_o[k] = xs[r]
             d_o[k] = d[r]
@@ -575,6 +592,16 @@ def ideal_detections(q, t, A, W, S):
             v_o[k] = vel
             o_o[k] = ob
             k += 1
+            for j in range(1, nbn[r] + 1):
+                i_ = nb_i[r, j]
+                dn = math.sqrt(nb_d2[r, j])
+                s_o[k] = xs[r]
+                d_o[k] = dn
+                for a_ in range(3):
+                    u_o[k, a_] = (px[r, a_] - pts[i_, a_]) / dn
+                v_o[k] = vel
+                o_o[k] = ob
+                k += 1
     return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), v_o[:k].copy(), o_o[:k].copy()
 
 

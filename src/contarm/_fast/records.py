@@ -4,8 +4,9 @@ so one compiled specialisation serves all of them).
 
 * :class:`Sensing` -- ``mode`` 0 bands, 1 ideal; ``band_s (nb,)`` arc parameters of the bands;
   ``psi (nsens,)`` sensor azimuths; ``fov`` field of view (rad); ``rng`` range r_0 (m);
-  ``estimate_velocity``; ``samples_per_section``, ``merge`` and ``second_order`` (ideal sensing;
-  the secant rows of the distance and qp laws);
+  ``estimate_velocity``; ``samples_per_section``, ``merge``, ``second_order`` (ideal sensing;
+  the secant rows of the distance and qp laws), ``neighbour_margin`` and ``max_neighbours``
+  (ideal sensing's neighbours in point sets);
 * :class:`Controller` -- ``law`` 0 paper, 1 chiaverini, 2 distance, 3 qp; ``rc, k2, repel_speed,
   obstacle_velocity, tip_gain, max_tip_speed, dt``; ``winv (dof,)`` the diagonal of W^-1;
   ``damping, clearance_samples, avoidance, tolerance, stall_progress, max_steps``; the tip's
@@ -26,7 +27,10 @@ import numpy as np
 
 from ..scenarios._schema import tip_damper_stop
 
-Sensing = namedtuple("Sensing", "mode band_s psi fov rng estimate_velocity samples_per_section merge second_order")
+Sensing = namedtuple(
+    "Sensing",
+    "mode band_s psi fov rng estimate_velocity samples_per_section merge second_order neighbour_margin max_neighbours",
+)
 Controller = namedtuple(
     "Controller",
     "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
@@ -51,6 +55,8 @@ def pack_sensing(s: dict, band_s: np.ndarray) -> Sensing:
         samples_per_section=int(s["samples_per_section"]),
         merge=float(s["merge"]),
         second_order=bool(s.get("second_order", False)),
+        neighbour_margin=float(s.get("neighbour_margin", 0.0)),
+        max_neighbours=int(s.get("max_neighbours", 0)),
     )
 
 

@@ -196,7 +196,9 @@ class Planner:
                 estimate_velocity=s["estimate_velocity"],
             )
         else:
-            self.sensing = IdealSensing(s["range"], s["samples_per_section"], s["merge"])
+            self.sensing = IdealSensing(
+                s["range"], s["samples_per_section"], s["merge"], s["neighbour_margin"], s["max_neighbours"]
+            )
         self.r0 = float(s["range"])
         # the velocity dampers (the tip under every law; every detection under the qp law)
         self.xi = float(c["damper_gain"])
@@ -580,7 +582,7 @@ class Planner:
         g = g / max(np.linalg.norm(g), 1e-12)
         side = None
         if self.obstacles:
-            det = IdealSensing(max(self.r0, 0.15)).sense(arm, q, t, self.obstacles)
+            det = IdealSensing(max(self.r0, 0.15), max_neighbours=0).sense(arm, q, t, self.obstacles)
             if len(det):
                 k = int(np.argmax(det.s - 1e-3 * det.distance))  # the detection nearest the tip
                 side = det.direction[k] - np.dot(det.direction[k], g) * g

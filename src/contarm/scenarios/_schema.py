@@ -24,6 +24,7 @@ LIMITS: dict[str, Any] = {
     "points": 100000,  # inline points of one obstacle (larger sets: a points file)
     "polyline": 10000,  # tube centerline vertices, sphere path waypoints
     "ring_points": 256,
+    "neighbours": 64,  # sensing.max_neighbours
     "steps": 1000000,  # max_steps_per_target
     "stall_window": 10000,
     "restarts": 100,
@@ -85,6 +86,8 @@ SENSING_DEFAULTS: dict[str, Any] = {
     "estimate_velocity": True,  # bands: approach speed from successive readings
     "samples_per_section": 32,
     "merge": 0.02,  # ideal: local minima closer than this (m of arc) to a smaller one are dropped
+    "neighbour_margin": 0.002,  # ideal, point sets: other points within this of a detection's nearest (m)
+    "max_neighbours": 8,  # ideal, point sets: at most this many of them per detection
     "second_order": True,  # ideal sensing (distance, qp laws): a secant row beside each row (docs/sensing.md)
 }
 
@@ -168,6 +171,8 @@ SENSING_SCHEMA = {
         "estimate_velocity": {"type": "boolean"},
         "samples_per_section": _int(2, L["samples"]),
         "merge": NONNEG,
+        "neighbour_margin": NONNEG,
+        "max_neighbours": _int(0, L["neighbours"]),
         "second_order": {"type": "boolean"},
     },
 }

@@ -13,6 +13,17 @@ away from the obstacle at the closest point, and the obstacle's velocity.  An
 obstacle touching the arm at several places (a tube's wall) thus gives several
 closest points, one per local minimum.
 
+Neighbours (point sets).  A point set's distance is that of its nearest point only.  Over a grid
+or a scan the arm point that a velocity damper holds at a distance from its nearest point can
+sink between the points around it: held off one, it moves toward the next, which becomes the
+nearest one step later, nearer (a tip 7 mm from a 7 mm grid sank to 4.8 mm in 40 steps, the
+nearest point changing nearly every step).  So every other point of the set within
+``neighbour_margin`` of a detection's distance (2 mm, one step of the tip at its top speed;
+chosen by measurement, docs/sensing.md) is a detection too, at the same ``s_k``, with its own
+distance and direction: up to ``max_neighbours`` of them per detection, nearest first (equal
+distances: lower point index first), none beyond the range.  Each then holds its own distance,
+as a band's sensors hold theirs, one per sector.
+
 :attr:`IdealSensing.last_source` holds the obstacle index of each detection of the last call, and
 :meth:`IdealSensing.predicted_distance` evaluates those obstacles at other points: the planner uses
 them for the secant rows (docs/sensing.md), the away-direction at the middle of each detection
@@ -24,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..world._clearance import grid_refine
+from ..world._obstacles import Points
 from ._base import Detections
 
 
@@ -46,12 +58,25 @@ def local_minima(f: np.ndarray, window: int = 1) -> np.ndarray:
 class IdealSensing:
     """Closest points of the continuous arm to every obstacle within ``range``."""
 
-    def __init__(self, range: float = 0.05, samples_per_section: int = 32, merge: float = 0.02):
+    def __init__(
+        self,
+        range: float = 0.05,
+        samples_per_section: int = 32,
+        merge: float = 0.02,
+        neighbour_margin: float = 0.002,
+        max_neighbours: int = 8,
+    ):
         if not range > 0:
             raise ValueError(f"Expected range > 0, got {range}")
+        if not neighbour_margin >= 0:
+            raise ValueError(f"Expected neighbour_margin >= 0, got {neighbour_margin}")
+        if not max_neighbours >= 0:
+            raise ValueError(f"Expected max_neighbours >= 0, got {max_neighbours}")
         self.range = float(range)
         self.samples_per_section = int(samples_per_section)
         self.merge = float(merge)
+        self.neighbour_margin = float(neighbour_margin)
+        self.max_neighbours = int(max_neighbours)
         self.last_source = np.zeros(0, dtype=np.int64)
 
     def predicted_distance(self, arm, q, t: float, obstacles, s, source, points=None):
@@ -64,6 +89,31 @@ class IdealSensing:
             m = source == io
             d[m], n[m] = obstacles[int(io)].distance(p[m], t)
         return d, n
+
+    def _with_neighbours(self, ob, x, px, d, u):
+        """The detections ``(x, d, u)`` of point set ``ob`` (arm points ``px``), each followed by
+        its neighbours (see the module docstring)."""
+        xs, ds, us = [], [], []
+        pts = ob.points
+        for k in range(len(x)):
+            xs.append(x[k : k + 1])
+            ds.append(d[k : k + 1])
+            us.append(u[k : k + 1])
+            reach = min(d[k] + self.neighbour_margin, self.range)
+            idx = np.asarray(ob.sensed_tree().query_ball_point(px[k], reach * (1.0 + 1e-9)), dtype=np.int64)
+            if len(idx) < 2:
+                continue
+            e = px[k] - pts[idx]
+            d2 = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] + e[:, 2] * e[:, 2]
+            order = np.lexsort((idx, d2))[1:]  # nearest first, the nearest itself left out
+            order = order[d2[order] <= reach * reach][: self.max_neighbours]
+            if len(order) == 0:
+                continue
+            dn = np.sqrt(d2[order])
+            xs.append(np.full(len(order), x[k]))
+            ds.append(dn)
+            us.append(e[order] / dn[:, None])
+        return np.concatenate(xs), np.concatenate(ds), np.concatenate(us)
 
     def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
         n = arm.n_sections
@@ -87,7 +137,10 @@ class IdealSensing:
             if not keep.any():
                 continue
             x = x[keep]
-            d, u = ob.distance(arm.positions_unchecked(q, x), t)
+            px = arm.positions_unchecked(q, x)
+            d, u = ob.distance(px, t)
+            if isinstance(ob, Points) and self.max_neighbours > 0:
+                x, d, u = self._with_neighbours(ob, x, px, d, u)
             out_s.append(x)
             out_d.append(d)
             out_u.append(u)

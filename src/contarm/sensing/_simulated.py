@@ -44,7 +44,9 @@ class SimulatedSensors:
             model = BandSensing(sc.arm, s["bands"], s["sensors_per_band"], s["range"], fov=s["fov"],
                                 tip=s["tip_band"], estimate_velocity=False)  # fmt: skip
         else:
-            model = IdealSensing(s["range"], s["samples_per_section"], s["merge"])
+            model = IdealSensing(
+                s["range"], s["samples_per_section"], s["merge"], s["neighbour_margin"], s["max_neighbours"]
+            )
         return cls(sc.arm, model, sc.obstacles)
 
     @property

@@ -180,6 +180,64 @@ def nearest2(W, st, x0, x1, x2, cap2=np.inf):
 
 
 @nrt_free
+def nearest_k(W, st, x0, x1, x2, cap2, kmax, d2_out, i_out):
+    """The ``kmax`` points of cloud ``st`` nearest to ``x`` within the squared distance ``cap2``,
+    nearest first (equal distances: the lower index first), through its KD-tree: their squared
+    distances and indices into ``W.points.pts`` in ``d2_out[:n], i_out[:n]`` (``kmax`` long at
+    least); returns ``n``."""
+    P = W.points
+    pts, lo, hi, left, right = P.kd_pts, P.kd_lo, P.kd_hi, P.kd_left, P.kd_right
+    stack, stack_d = P.kd_stack, P.kd_stack_d
+    r = P.kd_root[st]
+    n = 0
+    worst = cap2  # the kmax-th distance once n == kmax: nothing farther can enter
+    d0 = _box_d2(lo, hi, r, x0, x1, x2)
+    if d0 > worst or kmax <= 0:
+        return 0
+    sp = 1
+    stack[0] = r
+    stack_d[0] = d0
+    while sp > 0:
+        sp -= 1
+        if stack_d[sp] > worst:
+            continue
+        nd = stack[sp]
+        if left[nd] < 0:
+            for pp in range(P.kd_start[nd], P.kd_stop[nd]):
+                qi = P.kd_perm[pp]
+                e0, e1, e2 = x0 - pts[pp, 0], x1 - pts[pp, 1], x2 - pts[pp, 2]
+                d = e0 * e0 + e1 * e1 + e2 * e2
+                if d > worst:
+                    continue
+                # insert (d, qi) in order; the last is dropped when the list is full
+                j = n if n < kmax else kmax - 1
+                if n == kmax and (d > d2_out[j] or (d == d2_out[j] and qi > i_out[j])):
+                    continue
+                while j > 0 and (d2_out[j - 1] > d or (d2_out[j - 1] == d and i_out[j - 1] > qi)):
+                    d2_out[j] = d2_out[j - 1]
+                    i_out[j] = i_out[j - 1]
+                    j -= 1
+                d2_out[j] = d
+                i_out[j] = qi
+                if n < kmax:
+                    n += 1
+                if n == kmax:
+                    worst = d2_out[kmax - 1]
+            continue
+        a, b = left[nd], right[nd]
+        da, db = _box_d2(lo, hi, a, x0, x1, x2), _box_d2(lo, hi, b, x0, x1, x2)
+        if da > db:  # the nearer child on top: pushed last
+            a, b, da, db = b, a, db, da
+        if db <= worst:
+            stack[sp], stack_d[sp] = b, db
+            sp += 1
+        if da <= worst:
+            stack[sp], stack_d[sp] = a, da
+            sp += 1
+    return n
+
+
+@nrt_free
 def nearest(W, st, x0, x1, x2):
     """:func:`nearest2` with the distance: (distance, point index)."""
     d2, bi = nearest2(W, st, x0, x1, x2)
