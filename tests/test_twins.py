@@ -298,3 +298,10 @@ def test_the_motion_constants_are_the_twins():
 
     assert (fc.MOTION_POINTS, fc.MOTION_ITERATIONS, fc.MOTION_AIM) == (
         pp.MOTION_POINTS, pp.MOTION_ITERATIONS, pp.MOTION_AIM)  # fmt: skip
+
+
+def test_the_neighbour_angle_is_the_twins():
+    from contarm._fast import control as fc
+    from contarm.sensing import _ideal
+
+    assert fc.NEIGHBOUR_COS == _ideal.NEIGHBOUR_COS

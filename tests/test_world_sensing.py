@@ -289,3 +289,23 @@ def test_ideal_sensing_gives_a_point_sets_neighbours(bent):
 def test_ideal_sensing_bad_neighbour_settings(kw, match):
     with pytest.raises(ValueError, match=match):
         IdealSensing(0.05, **kw)
+
+
+def test_ideal_sensing_leaves_out_neighbours_in_the_same_direction():
+    """A neighbour within 10 degrees of the nearest point's direction, or of one kept before it,
+    repeats a row and is left out (a dense scan: no pocket to sink into); one farther apart is kept."""
+    from contarm.sensing._ideal import NEIGHBOUR_ANGLE
+
+    arm = Arm.paper()
+    q = np.zeros(arm.dof)
+    p = arm.position(q, 3.0)
+    d = 0.01
+
+    def at(angle, extra=0.0):  # a point at distance d + extra beyond the tip, ``angle`` off the axis
+        return p + (d + extra) * np.array([np.sin(angle), 0.0, np.cos(angle)])
+
+    small, big = 0.5 * NEIGHBOUR_ANGLE, 2.0 * NEIGHBOUR_ANGLE
+    pts = np.array([at(0.0), at(small, 0.0002), at(big, 0.0004), at(big + small, 0.0006), at(-big, 0.0008)])
+    det = IdealSensing(0.05).sense(arm, q, 0.0, [Points(pts)])
+    tip = det.s == 3.0
+    np.testing.assert_allclose(det.distance[tip], d + np.array([0.0, 0.0004, 0.0008]), atol=1e-12)

@@ -487,6 +487,11 @@ def group_into(T, t, r, S, ST, s_o, d_o, u_o, vel, b_o, members, new_n, new_u, n
     return k
 
 
+#: contarm.sensing._ideal.NEIGHBOUR_COS (a test holds them equal): a point set's neighbour within
+#: 10 degrees of a row kept before it is left out
+NEIGHBOUR_COS = 0.984807753012208
+
+
 @njit(cache=True)
 def ideal_detections(q, t, A, W, S):
     """contarm.sensing.IdealSensing.sense: ``(s, d, u, vel, source)``, ``source`` the obstacle of
@@ -592,13 +597,23 @@ def ideal_detections(q, t, A, W, S):
             v_o[k] = vel
             o_o[k] = ob
             k += 1
+            k0 = k - 1  # the nearest point's row: the neighbours kept are compared with it
             for j in range(1, nbn[r] + 1):
                 i_ = nb_i[r, j]
                 dn = math.sqrt(nb_d2[r, j])
+                e0 = (px[r, 0] - pts[i_, 0]) / dn
+                e1 = (px[r, 1] - pts[i_, 1]) / dn
+                e2 = (px[r, 2] - pts[i_, 2]) / dn
+                far = True  # not within the angle of the nearest or of a neighbour kept
+                for kk in range(k0, k):
+                    if e0 * u_o[kk, 0] + e1 * u_o[kk, 1] + e2 * u_o[kk, 2] > NEIGHBOUR_COS:
+                        far = False
+                        break
+                if not far:
+                    continue
                 s_o[k] = xs[r]
                 d_o[k] = dn
-                for a_ in range(3):
-                    u_o[k, a_] = (px[r, a_] - pts[i_, a_]) / dn
+                u_o[k, 0], u_o[k, 1], u_o[k, 2] = e0, e1, e2
                 v_o[k] = vel
                 o_o[k] = ob
                 k += 1

@@ -21,8 +21,12 @@ nearest point changing nearly every step).  So every other point of the set with
 ``neighbour_margin`` of a detection's distance (2 mm, one step of the tip at its top speed;
 chosen by measurement, docs/sensing.md) is a detection too, at the same ``s_k``, with its own
 distance and direction: up to ``max_neighbours`` of them per detection, nearest first (equal
-distances: lower point index first), none beyond the range.  Each then holds its own distance,
-as a band's sensors hold theirs, one per sector.
+distances: lower point index first), none beyond the range, and of those only the ones whose
+direction differs by more than 10 degrees (``NEIGHBOUR_ANGLE``) from the nearest point's and from
+every neighbour kept before it.  Each then holds its own distance, as a band's sensors hold
+theirs, one per sector.  (A pocket between points ``h`` apart, ``d`` away, is about ``h^2 / 4d``
+deep and its points are about ``h / d`` apart in direction: the points of a dense scan, a few
+degrees apart, leave no pocket to sink into, and as rows they would only repeat one another.)
 
 :attr:`IdealSensing.last_source` holds the obstacle index of each detection of the last call, and
 :meth:`IdealSensing.predicted_distance` evaluates those obstacles at other points: the planner uses
@@ -37,6 +41,11 @@ import numpy as np
 from ..world._clearance import grid_refine
 from ..world._obstacles import Points
 from ._base import Detections
+
+#: a neighbour whose direction is within this angle of the nearest point's, or of a neighbour kept
+#: before it, is left out (module docstring); ``contarm._fast.control.NEIGHBOUR_COS`` is its twin
+NEIGHBOUR_ANGLE = np.radians(10.0)
+NEIGHBOUR_COS = float(np.cos(NEIGHBOUR_ANGLE))
 
 
 def local_minima(f: np.ndarray, window: int = 1) -> np.ndarray:
@@ -110,9 +119,18 @@ class IdealSensing:
             if len(order) == 0:
                 continue
             dn = np.sqrt(d2[order])
-            xs.append(np.full(len(order), x[k]))
-            ds.append(dn)
-            us.append(e[order] / dn[:, None])
+            un = e[order] / dn[:, None]
+            kept = [u[k]]
+            take = np.zeros(len(order), dtype=bool)
+            for j in range(len(order)):  # not within NEIGHBOUR_ANGLE of the nearest or a kept one
+                if all(un[j, 0] * w[0] + un[j, 1] * w[1] + un[j, 2] * w[2] <= NEIGHBOUR_COS for w in kept):
+                    take[j] = True
+                    kept.append(un[j])
+            if not take.any():
+                continue
+            xs.append(np.full(int(take.sum()), x[k]))
+            ds.append(dn[take])
+            us.append(un[take])
         return np.concatenate(xs), np.concatenate(ds), np.concatenate(us)
 
     def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
