@@ -149,6 +149,31 @@ def test_ideal_neighbours_of_a_grid_cell_equal_the_numpy_twin():
         assert ((o_nb == 0) & (s_nb == 3.0)).sum() == at_tip
 
 
+def test_ideal_neighbours_of_equally_near_points_equal_the_numpy_twin():
+    """Four equally near points (the tip over a square cell's middle), shuffled: the compiled
+    detections are the numpy ones (the first row the lowest-index point's, on both sides)."""
+    from contarm._fast.control import ideal_detections
+    from contarm.sensing import IdealSensing
+
+    arm = contarm.Arm.paper()
+    q = np.zeros(arm.dof)
+    p = arm.position(q, 3.0)
+    a, h = 0.004, 0.006
+    cell = p + np.array([[a, a, h], [-a, a, h], [-a, -a, h], [a, -a, h], [a, a, h]])  # one twice
+    rng = np.random.default_rng(8)
+    grid = p + np.column_stack([rng.uniform(-0.1, 0.1, (400, 2)), np.full(400, 0.03)])
+    for _ in range(4):
+        obs = [Points(rng.permutation(np.vstack([cell, grid])))]
+        sc, P = _backend(obs, "ideal")
+        fb = P.fast
+        s_nb, d_nb, u_nb, _, _ = ideal_detections(q, 0.0, fb.A, fb.W, fb.S)
+        det = IdealSensing(0.05, fb.S.samples_per_section, fb.S.merge).sense(arm, q, 0.0, obs)
+        assert (det.s == 3.0).sum() == 4  # the duplicate is one direction: left out
+        np.testing.assert_allclose(s_nb, det.s, atol=1e-12)
+        np.testing.assert_allclose(d_nb, det.distance, atol=1e-12)
+        np.testing.assert_allclose(u_nb, det.direction, atol=1e-12)
+
+
 @pytest.mark.parametrize(
     "sensors,fov",
     [(8, None), (6, 0.6), (5, 1.8 * np.pi), (3, 2 * np.pi), (12, 0.2), (64, None), (70, None), (4, 1e-7),
@@ -295,8 +320,10 @@ def test_recovery_and_failure_paths_equal():
     # events agree up to where the paths part, and the outcome agrees
     n = min(len(a.q), len(b.q))
     gap = np.abs(a.q[:n] - b.q[:n]).max(axis=1)
-    assert np.argmax(gap > 1e-9) >= 300, np.argmax(gap > 1e-9)
-    part = int(np.argmax(gap > 1e-6))  # parted beyond rounding: decisions may differ from here
+    first = np.flatnonzero(gap > 1e-9)
+    assert len(first) == 0 or first[0] >= 300, first[0]
+    apart = np.flatnonzero(gap > 1e-6)  # parted beyond rounding: decisions may differ from here
+    part = int(apart[0]) if len(apart) else n
     before = [(e["kind"], e.get("step")) for e in a.events if e.get("step", n) < part]
     assert before and before == [(e["kind"], e.get("step")) for e in b.events if e.get("step", n) < part]
     assert not a.success and not b.success

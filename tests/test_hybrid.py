@@ -445,7 +445,11 @@ def test_both_loops_plan_a_given_up_target_from_its_clearest_pose():
         # the retrace ends where the trajectory began (tracked, to its own tolerance)
         assert np.linalg.norm(r.tip[rewind["step"]] - r.tip[0]) < 2e-3
     assert [(e["kind"], e["step"]) for e in a.events] == [(e["kind"], e["step"]) for e in b.events]
-    assert a.events[1]["checks"] == b.events[1]["checks"]
+    # the two clearances agree within ACCURACY, not bit for bit, so a state that close to the
+    # margin may be valid on one side only and OMPL's count of checks may differ by a few (766
+    # against 768 on this machine, at the previous commit too); the plan itself is the same path
+    ca, cb = a.events[1]["checks"], b.events[1]["checks"]
+    assert abs(ca - cb) <= 0.01 * max(ca, cb), (ca, cb)
     assert a.q.shape == b.q.shape and np.max(np.abs(a.q - b.q)) < 1e-9
     assert independent_clearance(sc.arm, a.q, PLATE) >= sc.controller["collision_distance"]
 

@@ -455,18 +455,21 @@ def test_max_joint_speed_checked():
         contarm.Scenario.from_dict(d)
 
 
-def _grid_plate_scene(max_neighbours: int, lateral: float):
-    """The paper arm's tip 5 cm below a 7 mm grid of points (a plate, radius 5 cm; shifted
-    ``lateral`` across), its target 3 cm beyond: a head-on approach that must stop at the plate."""
-    from contarm.evaluation._families import disk_points
+def _grid_plate_scene(max_neighbours: int, offset):
+    """The paper arm's tip 5 cm below a 7 mm grid of points (a plate, radius 5 cm), the grid
+    shifted so that the tip's axis meets it ``offset`` (m, along the grid's two axes) from a grid
+    point, its target 3 cm beyond: a head-on approach that must stop at the plate."""
+    from contarm.evaluation._families import _frame, disk_points
 
     d = example_dict("paper-tube")
     arm = contarm.Scenario.from_dict(d).arm
     p, T = arm.position(arm.start, 3.0), arm.transform(arm.start, 3.0)
     ax = T[:3, 2]
-    side = np.cross(ax, [0.0, 1.0, 0.0])
-    side /= np.linalg.norm(side)
-    pts = disk_points(p + 0.05 * ax + lateral * side, 0.05, ax, h=0.007)
+    _, e1, e2 = _frame(ax)
+    h, r = 0.007, 0.05
+    g0 = -r + h * np.ceil(r / h)  # the grid coordinate nearest 0 (disk_points' grid starts at -r)
+    centre = p + 0.05 * ax - (g0 + offset[0]) * e1 - (g0 + offset[1]) * e2
+    pts = disk_points(centre, r, ax, h=h)
     d["obstacles"] = [{"type": "points", "points": pts.tolist()}]
     d["targets"] = [(p + 0.08 * ax).tolist()]
     d["sensing"] = {**d["sensing"], "mode": "ideal", "max_neighbours": max_neighbours}
@@ -475,11 +478,16 @@ def _grid_plate_scene(max_neighbours: int, lateral: float):
     return contarm.Scenario.from_dict(d), pts
 
 
-@pytest.mark.parametrize("lateral", [0.0, 0.002, 0.0035])
-def test_ideal_sensing_holds_the_tip_off_a_grid_of_points(lateral):
-    """Ideal sensing's neighbours (docs/sensing.md): the tip held in front of a grid, above a
-    point, an edge or a cell's middle, stays at least r_s from every point (an independent KD-tree
-    over the whole backbone); without them, over a cell's middle it sinks below r_s."""
+@pytest.mark.parametrize(
+    "offset",
+    [(0.0, 0.0), (0.0035, 0.0), (0.0035, 0.0035), (0.001, 0.0025), (0.0025, 0.0015)],
+    ids=["point", "edge", "cell", "off-centre", "off-centre-2"],
+)
+def test_ideal_sensing_holds_the_tip_off_a_grid_of_points(offset):
+    """Ideal sensing's neighbours (docs/sensing.md): the tip held in front of a grid, its axis on a
+    grid point, an edge's middle, a cell's middle or off the cell's symmetry lines, stays at least
+    r_s from every point (an independent KD-tree over the whole backbone); without them, off the
+    symmetry lines it sinks below r_s (measured 4.65 and 4.04 mm; on them it does not)."""
     from scipy.spatial import cKDTree
 
     s = np.linspace(0.0, 3.0, 601)
@@ -488,11 +496,15 @@ def test_ideal_sensing_holds_the_tip_off_a_grid_of_points(lateral):
         tree = cKDTree(pts)
         return min(tree.query(arm.positions_unchecked(q, s))[0].min() for q in res.q)
 
-    sc, pts = _grid_plate_scene(8, lateral)
+    sc, pts = _grid_plate_scene(8, offset)
+    # the grid is where it is meant to be: the nearest point to the axis is ``offset`` away
+    p, ax = sc.arm.position(sc.arm.start, 3.0), sc.arm.transform(sc.arm.start, 3.0)[:3, 2]
+    on_plate = p + 0.05 * ax
+    assert np.min(np.linalg.norm(pts - on_plate, axis=1)) == pytest.approx(np.hypot(*offset), abs=1e-9)
     res = contarm.plan(sc, backend="numpy")
     assert not res.success and "stalled" in res.message  # the plate blocks the way
     r_s = sc.controller["collision_distance"]
     assert closest(res, pts, sc.arm) >= r_s
-    if lateral == 0.0035:
-        sc0, _ = _grid_plate_scene(0, lateral)
+    if offset in ((0.001, 0.0025), (0.0025, 0.0015)):
+        sc0, _ = _grid_plate_scene(0, offset)
         assert closest(contarm.plan(sc0, backend="numpy"), pts, sc0.arm) < r_s

@@ -309,3 +309,24 @@ def test_ideal_sensing_leaves_out_neighbours_in_the_same_direction():
     det = IdealSensing(0.05).sense(arm, q, 0.0, [Points(pts)])
     tip = det.s == 3.0
     np.testing.assert_allclose(det.distance[tip], d + np.array([0.0, 0.0004, 0.0008]), atol=1e-12)
+
+
+def test_ideal_sensing_neighbours_of_equally_near_points():
+    """Four points exactly equally near (the tip over a square cell's middle), in any order: four
+    rows, the first that of the lowest-index point (as the compiled KD search gives it), whichever
+    of them the tree returns as the nearest."""
+    arm = Arm.paper()
+    q = np.zeros(arm.dof)
+    p = arm.position(q, 3.0)
+    a, h = 0.004, 0.006
+    cell = p + np.array([[a, a, h], [-a, a, h], [-a, -a, h], [a, -a, h]])
+    rng = np.random.default_rng(7)
+    grid = p + np.column_stack([rng.uniform(-0.1, 0.1, (400, 2)), np.full(400, 0.03)])  # beyond the margin
+    for _ in range(12):
+        pts = rng.permutation(np.vstack([cell, grid]))
+        det = IdealSensing(0.05).sense(arm, q, 0.0, [Points(pts)])
+        tip = np.flatnonzero(det.s == 3.0)
+        assert len(tip) == 4
+        np.testing.assert_allclose(det.distance[tip], np.sqrt(2 * a * a + h * h), atol=1e-12)
+        first = min(i for i in range(len(pts)) if any(np.all(pts[i] == c) for c in cell))
+        np.testing.assert_allclose(det.direction[tip[0]], (p - pts[first]) / np.linalg.norm(p - pts[first]), atol=1e-12)

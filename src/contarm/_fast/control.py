@@ -599,6 +599,8 @@ def ideal_detections(q, t, A, W, S):
             k += 1
             k0 = k - 1  # the nearest point's row: the neighbours kept are compared with it
             for j in range(1, nbn[r] + 1):
+                if nb_d2[r, j] <= 0.0:  # a duplicate of a point the arm touches: no direction
+                    continue
                 i_ = nb_i[r, j]
                 dn = math.sqrt(nb_d2[r, j])
                 e0 = (px[r, 0] - pts[i_, 0]) / dn

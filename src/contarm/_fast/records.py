@@ -25,7 +25,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ..scenarios._schema import tip_damper_stop
+from ..scenarios._schema import SENSING_DEFAULTS, tip_damper_stop
 
 Sensing = namedtuple(
     "Sensing",
@@ -55,8 +55,8 @@ def pack_sensing(s: dict, band_s: np.ndarray) -> Sensing:
         samples_per_section=int(s["samples_per_section"]),
         merge=float(s["merge"]),
         second_order=bool(s.get("second_order", False)),
-        neighbour_margin=float(s.get("neighbour_margin", 0.0)),
-        max_neighbours=int(s.get("max_neighbours", 0)),
+        neighbour_margin=float(s.get("neighbour_margin", SENSING_DEFAULTS["neighbour_margin"])),
+        max_neighbours=int(s.get("max_neighbours", SENSING_DEFAULTS["max_neighbours"])),
     )
 
 

@@ -16,7 +16,7 @@ closest points, one per local minimum.
 Neighbours (point sets).  A point set's distance is that of its nearest point only.  Over a grid
 or a scan the arm point that a velocity damper holds at a distance from its nearest point can
 sink between the points around it: held off one, it moves toward the next, which becomes the
-nearest one step later, nearer (a tip 7 mm from a 7 mm grid sank to 4.8 mm in 40 steps, the
+nearest one step later, nearer (a tip 7.6 mm from a 7 mm grid sank to 4.8 mm in 40 steps, the
 nearest point changing nearly every step).  So every other point of the set within
 ``neighbour_margin`` of a detection's distance (2 mm, one step of the tip at its top speed;
 chosen by measurement, docs/sensing.md) is a detection too, at the same ``s_k``, with its own
@@ -114,13 +114,17 @@ class IdealSensing:
                 continue
             e = px[k] - pts[idx]
             d2 = e[:, 0] * e[:, 0] + e[:, 1] * e[:, 1] + e[:, 2] * e[:, 2]
-            order = np.lexsort((idx, d2))[1:]  # nearest first, the nearest itself left out
-            order = order[d2[order] <= reach * reach][: self.max_neighbours]
+            order = np.lexsort((idx, d2))  # nearest first; equal distances: the lower index first
+            i0 = order[0]
+            if d2[i0] > 0.0:  # the nearest row's direction is that of the lowest-index nearest point
+                us[-1] = e[i0 : i0 + 1] / np.sqrt(d2[i0])  # (the tree may return any of equals)
+            order = order[1:]
+            order = order[(d2[order] <= reach * reach) & (d2[order] > 0.0)][: self.max_neighbours]
             if len(order) == 0:
                 continue
             dn = np.sqrt(d2[order])
             un = e[order] / dn[:, None]
-            kept = [u[k]]
+            kept = [us[-1][0]]
             take = np.zeros(len(order), dtype=bool)
             for j in range(len(order)):  # not within NEIGHBOUR_ANGLE of the nearest or a kept one
                 if all(un[j, 0] * w[0] + un[j, 1] * w[1] + un[j, 2] * w[2] <= NEIGHBOUR_COS for w in kept):
