@@ -134,6 +134,24 @@ def _box_d2(lo, hi, nd, x0, x1, x2):
     return dd
 
 
+@njit(cache=True, _nrt=False, inline="always")  # (nrt_free, inlined: it runs once per node visited)
+def _push_within(lo, hi, left, right, nd, x0, x1, x2, bound, stack, stack_d, sp):
+    """The KD walk's step at inner node ``nd``: its children whose boxes lie within the squared
+    distance ``bound`` pushed on ``stack`` (with their box distances), the nearer last (popped
+    first); returns the new stack size."""
+    a, b = left[nd], right[nd]
+    da, db = _box_d2(lo, hi, a, x0, x1, x2), _box_d2(lo, hi, b, x0, x1, x2)
+    if da > db:
+        a, b, da, db = b, a, db, da
+    if db <= bound:
+        stack[sp], stack_d[sp] = b, db
+        sp += 1
+    if da <= bound:
+        stack[sp], stack_d[sp] = a, da
+        sp += 1
+    return sp
+
+
 @nrt_free
 def nearest2(W, st, x0, x1, x2, cap2=np.inf):
     """Nearest point of cloud ``st`` to ``x`` through its KD-tree: (squared distance, point index
@@ -164,16 +182,7 @@ def nearest2(W, st, x0, x1, x2, cap2=np.inf):
                 if d < best or (d == best and (bi < 0 or qi < bi)):  # (bi < 0: a point on the cap)
                     best, bi = d, qi
             continue
-        a, b = left[nd], right[nd]
-        da, db = _box_d2(lo, hi, a, x0, x1, x2), _box_d2(lo, hi, b, x0, x1, x2)
-        if da > db:  # the nearer child on top: pushed last
-            a, b, da, db = b, a, db, da
-        if db <= best:
-            stack[sp], stack_d[sp] = b, db
-            sp += 1
-        if da <= best:
-            stack[sp], stack_d[sp] = a, da
-            sp += 1
+        sp = _push_within(lo, hi, left, right, nd, x0, x1, x2, best, stack, stack_d, sp)
     if bi < 0:
         return np.inf, -1
     return best, bi
@@ -224,16 +233,7 @@ def nearest_k(W, st, x0, x1, x2, cap2, kmax, d2_out, i_out):
                 if n == kmax:
                     worst = d2_out[kmax - 1]
             continue
-        a, b = left[nd], right[nd]
-        da, db = _box_d2(lo, hi, a, x0, x1, x2), _box_d2(lo, hi, b, x0, x1, x2)
-        if da > db:  # the nearer child on top: pushed last
-            a, b, da, db = b, a, db, da
-        if db <= worst:
-            stack[sp], stack_d[sp] = b, db
-            sp += 1
-        if da <= worst:
-            stack[sp], stack_d[sp] = a, da
-            sp += 1
+        sp = _push_within(lo, hi, left, right, nd, x0, x1, x2, worst, stack, stack_d, sp)
     return n
 
 
