@@ -42,7 +42,7 @@ def med(fn, n, repeat):
     return stats(fn, n, repeat)[1]
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_step(q, t, goal, B, reps):
     acc = 0.0
     for _ in range(reps):
@@ -50,7 +50,7 @@ def loop_step(q, t, goal, B, reps):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_clear_traj(Q, T, B, hint, reps):
     """The clearance of every pose of a trajectory in order (warm-started as plan() runs it)."""
     acc = 0.0
@@ -61,14 +61,14 @@ def loop_clear_traj(Q, T, B, hint, reps):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_kin(q, s, B, T, J, reps):
     for _ in range(reps):
         kin_kernel(q, s, B.A, T, J, True)
     return T[0, 0, 0]
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_bands(q, t, B, reps):
     bs = B.S.band_s
     T = np.empty((bs.shape[0], 4, 4))
@@ -80,7 +80,7 @@ def loop_bands(q, t, B, reps):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_ideal(q, t, B, reps):
     acc = 0.0
     for _ in range(reps):

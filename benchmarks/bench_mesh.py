@@ -71,7 +71,7 @@ def mmm(fn, repeat, per=1):
     return f"{min(ts):.0f} / {statistics.median(ts):.0f} / {max(ts):.0f}"
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_readings(Ts, W, S):
     """The band readings of every frame set ``Ts[k]`` in order, in one compiled loop."""
     acc = 0.0
@@ -80,7 +80,7 @@ def loop_readings(Ts, W, S):
     return acc
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_steps(Q, goal, A, W, S, C, AT, ST):
     """The control step of every pose ``Q[k]`` in order, as plan()'s compiled loop (run_inner)
     runs it: step_bands_into in buffers made once, no Python between steps."""

@@ -30,7 +30,7 @@ from contarm._fast import control as K  # noqa: E402
 from contarm.planning import Planner  # noqa: E402
 
 
-@njit(cache=True)
+@njit(cache=False)  # (cached, a loop would keep the kernels it inlined after they change)
 def loop_clear_into(Q, T, B, hint, reps):
     """The clearance of every pose of a trajectory in order, in buffers made once (as run_inner)."""
     CW = K.new_clear_work(B.A.n, 3 * (B.A.n * 16 + 1) + 16)

@@ -6,6 +6,7 @@ import copy
 import csv
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -127,6 +128,29 @@ def test_bad_options_exit_2(tmp_path, small_scene, opt, val, msg):
     assert code == 2 and msg in err and not (tmp_path / "o").exists()
     code, _, err = run_cli("run", small_scene, "--no-such-option")
     assert code == 2 and "Traceback" not in err
+
+
+@pytest.mark.parametrize("opt", ["--out", "--plot", "--animate", "--html", "--log"])
+def test_an_empty_output_path_is_an_error_not_no_output(tmp_path, small_scene, opt):
+    code, out, err = run_cli("run", small_scene, opt, "", cwd=tmp_path)
+    assert code == 2 and f"argument {opt}: expected a path, got ''" in err and "Traceback" not in err
+    assert out == "" and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("redirect, why", [(">&-", "it is closed"), ("> /dev/full", "No space left on device")])
+def test_a_stdout_that_cannot_be_written_is_named(redirect, why):
+    """Started with stdout closed, or on a full disk: the one-line error names stdout (exit 2),
+    no traceback; a reader that went away (``| head``) still ends the output quietly."""
+    if redirect.endswith("/dev/full") and not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    cmd = f"{shlex.quote(sys.executable)} -m contarm.cli list {redirect}"
+    r = subprocess.run(["sh", "-c", cmd], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1] == f"contarm: error: cannot write stdout: {why}"
+    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr
+    r = subprocess.run(["sh", "-c", f"{shlex.quote(sys.executable)} -m contarm.cli schema | head -c 10"],
+                       capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert r.returncode == 0 and len(r.stdout) == 10 and r.stderr == ""
 
 
 def test_run_writes_outputs_that_agree_with_the_result(tmp_path, small_scene):

@@ -122,7 +122,7 @@ def test_ideal_neighbours_of_a_grid_cell_equal_the_numpy_twin():
     """A point set's neighbours (IdealSensing's module docstring), compiled: over a grid cell
     beyond the bent tip, with a sphere after the cloud (the cloud's search must not narrow the
     next obstacle's), every setting of the margin and count gives the numpy detections."""
-    from contarm._fast.control import ideal_detections
+    from contarm._fast.control import NEIGHBOUR_ROW, ideal_detections
     from contarm.sensing import IdealSensing
     from tests.test_world_sensing import _cell_above_the_tip
 
@@ -144,9 +144,15 @@ def test_ideal_neighbours_of_a_grid_cell_equal_the_numpy_twin():
         np.testing.assert_allclose(s_nb, det.s, atol=1e-12)
         np.testing.assert_allclose(d_nb, det.distance, atol=1e-12)
         np.testing.assert_allclose(u_nb, det.direction, atol=1e-9)
-        np.testing.assert_array_equal(o_nb, ideal.last_source)
+        # a neighbour row's source is NEIGHBOUR_ROW - the obstacle (the secant pass reads it)
+        np.testing.assert_array_equal(
+            o_nb, np.where(ideal.last_neighbour, NEIGHBOUR_ROW - ideal.last_source, ideal.last_source)
+        )
         assert (o_nb == 1).sum() == 1  # the sphere is seen
-        assert ((o_nb == 0) & (s_nb == 3.0)).sum() == at_tip
+        assert ((o_nb < 0) == ideal.last_neighbour).all()
+        assert (ideal.last_neighbour[(o_nb == 1)] == 0).all()  # the sphere has no neighbours
+        assert (((o_nb == 0) | (o_nb == NEIGHBOUR_ROW)) & (s_nb == 3.0)).sum() == at_tip
+        assert ((o_nb == 0) & (s_nb == 3.0)).sum() == 1  # one nearest row at the tip, the rest neighbours
 
 
 def test_ideal_neighbours_of_equally_near_points_equal_the_numpy_twin():

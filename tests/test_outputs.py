@@ -108,6 +108,34 @@ def test_an_interrupt_while_writing_leaves_the_old_set(tmp_path, short, capsys, 
     assert {k: (out / k).read_text() for k in old} == old
 
 
+def test_an_interrupt_during_the_frame_count_ends_on_a_line_of_its_own(tmp_path, short, monkeypatch):
+    """On a terminal an animation's ``writing FILE: frame i/n`` is cleared before ``contarm:
+    interrupted`` (it is not left in front of it)."""
+    import io
+
+    import contarm.viz as viz
+
+    class _Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    def interrupted(res, sc, path, progress=None, **k):
+        assert progress is not None  # a terminal: the frame count is shown
+        progress(1, 5)
+        progress(2, 5)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(viz, "animate_result", interrupted)
+    monkeypatch.setenv("CONTARM_PICTURES", "inline")  # drawn here (a picture worker writes to the real stderr)
+    err = _Terminal()
+    monkeypatch.setattr(sys, "stderr", err)
+    code = main(["run", str(short), "--backend", "numpy", "--animate", str(tmp_path / "a.gif")])
+    text = err.getvalue()
+    assert code == 130 and "frame 2/5" in text
+    assert text.endswith("frame 2/5\r" + " " * 79 + "\rcontarm: interrupted\n"), repr(text[-120:])
+    assert not (tmp_path / "a.gif").exists()
+
+
 def test_out_is_replaced_as_a_whole(tmp_path, short, capsys):
     out = tmp_path / "o"
     out.mkdir()

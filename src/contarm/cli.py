@@ -13,6 +13,7 @@ planning, and every output is staged and put in place together
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import sys
@@ -92,6 +93,13 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _path(text: str) -> str:
+    """A file or folder argument: not empty (an empty one would silently be no output at all)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a path, got {text!r}")
+    return text
+
+
 def _finite(text: str) -> float:
     try:
         v = float(text)
@@ -125,11 +133,12 @@ def _build() -> argparse.ArgumentParser:
     r.add_argument(
         "--out",
         metavar="DIR",
+        type=_path,
         help="write summary.json, trajectory.csv and trajectory.npz into DIR (replaced as a whole)",
     )
-    r.add_argument("--plot", metavar="FILE.png", help="write a picture of the plan")
-    r.add_argument("--animate", metavar="FILE.gif|.mp4", help="write an animation of the plan")
-    r.add_argument("--html", metavar="FILE.html", help="write a self-contained interactive 3-D viewer")
+    r.add_argument("--plot", metavar="FILE.png", type=_path, help="write a picture of the plan")
+    r.add_argument("--animate", metavar="FILE.gif|.mp4", type=_path, help="write an animation of the plan")
+    r.add_argument("--html", metavar="FILE.html", type=_path, help="write a self-contained interactive 3-D viewer")
     r.add_argument(
         "--backend", choices=("auto", "numba", "numpy"), default="auto", help="compiled path or its numpy twin"
     )
@@ -139,6 +148,7 @@ def _build() -> argparse.ArgumentParser:
     r.add_argument(
         "--log",
         metavar="FILE.csv",
+        type=_path,
         help="record every control tick (t, q, target, the band readings, qdot) for `contarm replay` "
         "(band sensing; the run then steps contarm.Controller from Python)",
     )
@@ -161,7 +171,7 @@ def _build() -> argparse.ArgumentParser:
         parents=[common],
     )  # fmt: skip
     e.add_argument("name")
-    e.add_argument("-o", "--output", metavar="FILE", help="file to write (default: stdout)")
+    e.add_argument("-o", "--output", metavar="FILE", type=_path, help="file to write (default: stdout)")
     sub.add_parser(
         "list", help="list the built-in scenarios", epilog=EXAMPLES["list"], formatter_class=fmt, parents=[common]
     )
@@ -176,7 +186,7 @@ def _build() -> argparse.ArgumentParser:
         formatter_class=fmt,
         parents=[common],
     )
-    g.add_argument("-o", "--output", metavar="FILE.png", default="gains.png")
+    g.add_argument("-o", "--output", metavar="FILE.png", type=_path, default="gains.png")
     g.add_argument("--critical", type=_finite, default=0.025, help="r_c (m)")
     g.add_argument("--range", type=_finite, default=0.05, help="r_0 (m)")
     g.add_argument("--collision", type=_finite, default=0.005, help="r_s (m)")
@@ -186,7 +196,7 @@ def _build() -> argparse.ArgumentParser:
         parents=[common],
     )  # fmt: skip
     b.add_argument("--suite", choices=("smoke", "full"), default="smoke")
-    b.add_argument("--out", metavar="DIR", default="out/bench")
+    b.add_argument("--out", metavar="DIR", type=_path, default="out/bench")
     b.add_argument(
         "--workers", type=int, default=None, help=f"local worker processes, 1-{MAX_WORKERS} (default: the cores)"
     )
@@ -235,7 +245,8 @@ def _bad(msg: str) -> int:
 
 
 def _silence_stdout() -> None:
-    """After a closed pipe: send the rest of stdout (and the interpreter's final flush) nowhere."""
+    """After a closed pipe (or a failed write): send the rest of stdout (and the interpreter's
+    final flush) nowhere."""
     try:
         fd = os.open(os.devnull, os.O_WRONLY)
         os.dup2(fd, sys.stdout.fileno())
@@ -246,12 +257,29 @@ def _silence_stdout() -> None:
 
 
 def _print(text: str = "", end: str = "\n") -> None:
-    """Write to stdout; a reader that has gone away (``| head``) ends the output quietly."""
+    """Write to stdout; a reader that has gone away (``| head``) ends the output quietly; a
+    stdout that cannot be written (closed, ``>&-``; a full disk, ``> /dev/full``) is an
+    ``OSError`` naming it (the command's one-line error, exit 2)."""
+    if sys.stdout is None:  # started with stdout closed
+        raise OSError(errno.EBADF, "it is closed", "stdout")
     try:
         sys.stdout.write(text + end)
         sys.stdout.flush()
     except BrokenPipeError:
         _silence_stdout()
+    except OSError as e:
+        _silence_stdout()  # (what is left in its buffer would fail again at exit)
+        raise OSError(e.errno, e.strerror or str(e), "stdout") from None
+
+
+def _say_interrupted(terminated: bool) -> None:
+    """``contarm: interrupted`` on a line of its own: on a terminal a progress display (the plan's
+    bar, an animation's frame count, possibly written by the picture worker) may be mid-line."""
+    try:
+        clear = "\r" + " " * 79 + "\r" if sys.stderr.isatty() else ""
+    except (AttributeError, ValueError, OSError):
+        clear = ""
+    sys.stderr.write(f"{clear}contarm: interrupted{' (terminated)' if terminated else ''}\n")
 
 
 class _FrameProgress:
@@ -779,11 +807,11 @@ def main(argv=None) -> int:
             return _dispatch(args, parser)
     except KeyboardInterrupt:
         _finish()
-        sys.stderr.write("contarm: interrupted\n")
+        _say_interrupted(False)
         return 130
     except _Terminated:  # SPEC's codes: a termination is an interruption too
         _finish()
-        sys.stderr.write("contarm: interrupted (terminated)\n")
+        _say_interrupted(True)
         return 130
     except BrokenPipeError:
         _finish()
@@ -803,7 +831,7 @@ def main(argv=None) -> int:
     except Exception as e:  # noqa: BLE001 - a defect: one line, the traceback on request
         _finish()
         if interrupted[0] or _interrupt_in_chain(e):  # (raised inside compiled code: a SystemError)
-            sys.stderr.write("contarm: interrupted (terminated)\n" if terminated[0] else "contarm: interrupted\n")
+            _say_interrupted(terminated[0])
             return 130
         if debug:
             import traceback

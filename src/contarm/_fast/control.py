@@ -490,12 +490,16 @@ def group_into(T, t, r, S, ST, s_o, d_o, u_o, vel, b_o, members, new_n, new_u, n
 #: contarm.sensing._ideal.NEIGHBOUR_COS (a test holds them equal): a point set's neighbour within
 #: 10 degrees of a row kept before it is left out
 NEIGHBOUR_COS = 0.984807753012208
+#: a neighbour row's source is ``NEIGHBOUR_ROW - ob`` (< 0): one point of the set ``ob``, convex,
+#: so the secant pass gives it no second row (its chord never makes it more pessimistic)
+NEIGHBOUR_ROW = -1
 
 
 @njit(cache=True)
 def ideal_detections(q, t, A, W, S):
     """contarm.sensing.IdealSensing.sense: ``(s, d, u, vel, source)``, ``source`` the obstacle of
-    each detection (IdealSensing.last_source)."""
+    each detection (IdealSensing.last_source), ``NEIGHBOUR_ROW - ob`` for a neighbour of a point
+    set ``ob``'s nearest point (IdealSensing.last_neighbour)."""
     n = A.n
     sps = S.samples_per_section
     rng = S.rng
@@ -564,18 +568,20 @@ def ideal_detections(q, t, A, W, S):
             if vb[r] <= rng:
                 xs[c] = xb[r]
                 c += 1
-        d, u = _dist_at(q, xs, A, W, ob, t)
+        px = _positions(q, xs, A)
+        d = np.empty(nk)
+        u = np.empty((nk, 3))
+        ob_.distance(W, ob, px, t, d, u)
         ob_.velocity(W, ob, t, vel)
         # a point set's neighbours of each detection (IdealSensing's module docstring): the
-        # nearest nb_max + 1 points within the margin, the first (the nearest) left out
-        kx = S.max_neighbours + 1
+        # nearest max_neighbours + 1 points within the margin, the first (the nearest) left out
+        with_nb = W.kind[ob] == ob_.points.KIND and S.max_neighbours > 0
+        kx = S.max_neighbours + 1 if with_nb else 1
         nbn = np.zeros(nk, dtype=np.int64)
-        nb_d2 = np.empty((nk, kx))
-        nb_i = np.empty((nk, kx), dtype=np.int64)
-        px = np.empty((0, 3))
+        nb_d2 = np.empty((nk if with_nb else 0, kx))
+        nb_i = np.empty((nk if with_nb else 0, kx), dtype=np.int64)
         total = nk
-        if W.kind[ob] == ob_.points.KIND and S.max_neighbours > 0:
-            px = _positions(q, xs, A)
+        if with_nb:
             st = W.index[ob]
             for r in range(nk):
                 nreach = min(d[r] + S.neighbour_margin, rng)  # (``reach`` is the samples' reach)
@@ -617,7 +623,7 @@ def ideal_detections(q, t, A, W, S):
                 d_o[k] = dn
                 u_o[k, 0], u_o[k, 1], u_o[k, 2] = e0, e1, e2
                 v_o[k] = vel
-                o_o[k] = ob
+                o_o[k] = NEIGHBOUR_ROW - ob  # (the secant pass reads it: no secant row)
                 k += 1
     return s_o[:k].copy(), d_o[:k].copy(), u_o[:k].copy(), v_o[:k].copy(), o_o[:k].copy()
 
@@ -742,7 +748,7 @@ def control_into(q, t, goal, ds_, dd_, du_, dv_, src_, A, W, S, C, AT, ST, fb, i
     n_active, nsat, ko, kt, nat = _first_pass(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, SW)
     if W is not None:  # (numba prunes this when W is None: a standalone controller has no world)
         if secant and S.mode == 1 and S.second_order and (C.law == 2 or C.law == 3) and ko + kt > 0:
-            nsat = _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat)
+            nsat = _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat, nsat)
     if C.max_point_speed < np.inf:
         _limit_motion(q, A, C, SW)
     for j in range(dof):
@@ -901,20 +907,42 @@ def _first_pass(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, SW):
         hi[j] = min((A.upper[j] - q[j]) / dt, C.vmax[j])
     for i in range(k):
         SW.wdet[i] = alpha_n(dd_[i], rc, r0)
+    rscale = SW.rscale[:ko]
+    for i in range(ko):
+        rscale[i] = 1.0
     nsat = _solve_from(Je, ve, Ak, body_u[:ko], body_d[:ko], body_v[:ko], tip_u[:kt], tip_d[:kt], tip_v[:kt],
-                       SW.att_u[:nat], SW.att_sp[:nat], C, r0, lo, hi, ST, 1.0, SW)  # fmt: skip
+                       SW.att_u[:nat], SW.att_sp[:nat], C, r0, lo, hi, ST, rscale, SW)  # fmt: skip
     return n_active, nsat, ko, kt, nat
 
 
 @nrt_free
-def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat):
-    """Ideal sensing's secant rows (Planner.step, docs/sensing.md), after :func:`_first_pass`:
-    the away-direction at the middle of each detection point's predicted chord, a second row
-    where it is the more pessimistic; every row of a pair weighs 1/sqrt(2).  Solves again into
-    ``SW``; returns the number of saturated joints."""
+def _tip_sweep(ve, tip_u, tip_d, tip_v, C):
+    """The tip's velocity damper on each of its distances ``tip_*``, in order, on ``ve (3,)`` in
+    place (Planner._tip_sweep)."""
+    d_i, d_s = C.damper_start, C.tip_damper_stop
+    for i in range(tip_d.shape[0]):
+        uu, d = tip_u[i], tip_d[i]
+        if d >= d_i:
+            continue
+        least = damper_least(d, d_s, uu, tip_v[i], C)
+        rate = uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2]
+        if rate < least:
+            for a_ in range(3):
+                ve[a_] = ve[a_] + (least - rate) * uu[a_]
+
+
+@nrt_free
+def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat, nsat):
+    """Ideal sensing's secant rows (Planner.control, docs/sensing.md), after :func:`_first_pass`
+    (``nsat`` its saturated joints): the away-direction at the middle of each detection point's
+    predicted chord, a second row where it is the more pessimistic (none for a neighbour row,
+    source < 0), the two rows of a pair weighing 1/sqrt(2) each.  Body rows: the first rows, then
+    the pairs' second rows; tip rows: all doubled.  Solves again into ``SW`` unless nothing
+    changed (no pair, and at most one tip row or the qp law); returns the saturated joints."""
     n, dof, dt = A.n, q.shape[0], C.dt
     kk = ko + kt
     s_all, q1, p0, p1, fm, nm = SW.s_all[:kk], SW.q1, SW.p0[:kk], SW.p1[:kk], SW.fm, SW.nm
+    paired = SW.paired
     for i in range(ko):
         s_all[i] = SW.body_s[i]
     for i in range(ko, kk):
@@ -925,41 +953,67 @@ def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat):
     positions_into(q1, s_all, A, p1, SW.K)
     body_u, body_d, body_v = SW.body_u, SW.body_d, SW.body_v
     tip_u, tip_d, tip_v = SW.tip_u, SW.tip_d, SW.tip_v
+    npair = 0  # body pairs
+    tpair = False
     for i in range(kk):
-        for a_ in range(3):
-            p1[i, a_] = 0.5 * (p0[i, a_] + p1[i, a_])  # the chord's middle
-        ob_.distance(W, SW.body_o[i] if i < ko else SW.tip_o[i - ko], p1[i : i + 1], t + 0.5 * dt, fm, nm)
+        o = SW.body_o[i] if i < ko else SW.tip_o[i - ko]
         lean = 0.0
-        for a_ in range(3):
-            uu = body_u[i, a_] if i < ko else tip_u[i - ko, a_]
-            lean += (nm[0, a_] - uu) * 2.0 * (p1[i, a_] - p0[i, a_])
-        # the second row of the pair, behind the first rows (body: ko + i; tip: kt + i - ko)
-        for a_ in range(3):
-            if i < ko:
-                body_u[ko + i, a_] = nm[0, a_] if lean < 0.0 else body_u[i, a_]
-            else:
+        if o >= 0:  # (a neighbour row, o < 0, is one point: no second row)
+            for a_ in range(3):
+                p1[i, a_] = 0.5 * (p0[i, a_] + p1[i, a_])  # the chord's middle
+            ob_.distance(W, o, p1[i : i + 1], t + 0.5 * dt, fm, nm)
+            for a_ in range(3):
+                uu = body_u[i, a_] if i < ko else tip_u[i - ko, a_]
+                lean += (nm[0, a_] - uu) * 2.0 * (p1[i, a_] - p0[i, a_])
+        if i < ko:
+            paired[i] = lean < 0.0
+            if lean < 0.0:  # kept at ko + i for now, moved to ko + (its pair's number) below
+                npair += 1
+                for a_ in range(3):
+                    body_u[ko + i, a_] = nm[0, a_]
+        else:  # the tip's second row (kt + i - ko)
+            tpair = tpair or lean < 0.0
+            for a_ in range(3):
                 tip_u[kt + i - ko, a_] = nm[0, a_] if lean < 0.0 else tip_u[i - ko, a_]
-    for i in range(ko):
-        body_d[ko + i] = body_d[i]
+    if npair == 0 and not tpair:
+        # the same rows, each alone, and the tip's rows swept twice (the qp law holds them all at
+        # once): the first solution stands unless the second sweep moves the tip's velocity
+        if C.law == 3:
+            return nsat
+        v2 = nm[0]
         for a_ in range(3):
-            body_v[ko + i, a_] = body_v[i, a_]
+            v2[a_] = SW.ve_d[a_]
+        _tip_sweep(v2, tip_u[:kt], tip_d[:kt], tip_v[:kt], C)
+        if v2[0] == SW.ve_d[0] and v2[1] == SW.ve_d[1] and v2[2] == SW.ve_d[2]:
+            return nsat
     for i in range(kt):
         tip_d[kt + i] = tip_d[i]
         for a_ in range(3):
             tip_v[kt + i, a_] = tip_v[i, a_]
-    # Ak2 = [Ak[:ko], Ak[:ko], Ak[ko:]]: the attractor rows move behind the doubled body rows
+    # Ak2 = [Ak[:ko], Ak[pairs], Ak[ko:]]: the attractor rows move behind the pairs' rows
     Ak = SW.Ak
     for i in range(nat - 1, -1, -1):
         for a_ in range(3):
             for j in range(dof):
-                Ak[2 * ko + i, a_, j] = Ak[ko + i, a_, j]
-    for i in range(ko):
-        for a_ in range(3):
-            for j in range(dof):
-                Ak[ko + i, a_, j] = Ak[i, a_, j]
-    return _solve_from(SW.Je, SW.ve, Ak[: 2 * ko + nat], body_u[: 2 * ko], body_d[: 2 * ko], body_v[: 2 * ko],
+                Ak[ko + npair + i, a_, j] = Ak[ko + i, a_, j]
+    rscale = SW.rscale
+    h = math.sqrt(0.5)
+    c = ko
+    for i in range(ko):  # ascending: row ko + c is written after row ko + i (c <= i) was read
+        rscale[i] = h if paired[i] else 1.0
+        if paired[i]:
+            rscale[c] = h
+            body_d[c] = body_d[i]
+            for a_ in range(3):
+                body_u[c, a_] = body_u[ko + i, a_]
+                body_v[c, a_] = body_v[i, a_]
+                for j in range(dof):
+                    Ak[c, a_, j] = Ak[i, a_, j]
+            c += 1
+    m = ko + npair
+    return _solve_from(SW.Je, SW.ve, Ak[: m + nat], body_u[:m], body_d[:m], body_v[:m],
                        tip_u[: 2 * kt], tip_d[: 2 * kt], tip_v[: 2 * kt], SW.att_u[:nat], SW.att_sp[:nat], C, S.rng,
-                       SW.lo, SW.hi, ST, math.sqrt(0.5), SW)  # fmt: skip
+                       SW.lo, SW.hi, ST, rscale[:m], SW)  # fmt: skip
 
 
 @nrt_free
@@ -968,24 +1022,14 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
     """Detections -> tasks -> ``SW.qd``, ``SW.L.fixed`` (saturated joints), ``SW.ve_d`` (the tip
     velocity after the tip's velocity damper); returns the number of saturated joints
     (Planner._solve): that damper on the tip task, then the law (``C.law``) on the body rows
-    ``Ak[:ko]`` and the attractor rows ``Ak[ko:]``; ``row_scale`` scales the body rows' weights
-    (the secant pass)."""
+    ``Ak[:ko]`` and the attractor rows ``Ak[ko:]``; ``row_scale (ko,)`` scales the body rows'
+    weights (the secant pass)."""
     law, rc, k2, vrep, use_vel = C.law, C.rc, C.k2, C.repel_speed, C.obstacle_velocity
-    ko, kt, nat = body_d.shape[0], tip_d.shape[0], att_sp.shape[0]
+    ko, nat = body_d.shape[0], att_sp.shape[0]
     ve = SW.ve_d
     for a_ in range(3):
         ve[a_] = ve0[a_]
-    d_i, d_s = C.damper_start, C.tip_damper_stop
-    for i in range(kt):
-        # the tip's velocity damper on this distance (Planner._solve)
-        uu, d = tip_u[i], tip_d[i]
-        if d >= d_i:
-            continue
-        least = damper_least(d, d_s, uu, tip_v[i], C)
-        rate = uu[0] * ve[0] + uu[1] * ve[1] + uu[2] * ve[2]
-        if rate < least:
-            for a_ in range(3):
-                ve[a_] = ve[a_] + (least - rate) * uu[a_]
+    _tip_sweep(ve, tip_u, tip_d, tip_v, C)
     qd, fixed = SW.qd, SW.L.fixed
     if law == 3:  # the qp law (.qp): dampers on the body and tip distances, daqp
         nsat = qp_law_into(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST, qd)
@@ -997,7 +1041,7 @@ def _solve_from(Je, ve0, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u,
     u, pk, weight, critical = SW.u[:nt], SW.pk[:nt], SW.weight[:nt], SW.critical[:nt]
     for c in range(ko):
         d = body_d[c]
-        wgt = row_scale * alpha_n(d, rc, r0)
+        wgt = row_scale[c] * alpha_n(d, rc, r0)
         speed = alpha_o(d, rc, k2) * vrep
         if use_vel:
             vv, uu = body_v[c], body_u[c]

@@ -32,7 +32,7 @@ StepWork = namedtuple(
     "StepWork",
     "K Tbands s_o d_o u_o gvel b_o members new_n new_u new_d new_v att_s att_u att_sp body_s body_d body_u body_v "
     "body_o tip_d tip_u tip_v tip_o s_tasks T J Je Ak ve ve_d lo hi wdet qd u pk weight critical s_all q1 p0 p1 fm "
-    "nm s_m pm0 pm1 L",
+    "nm s_m pm0 pm1 rscale paired L",
 )
 
 
@@ -51,10 +51,11 @@ def sizes(dof, n, nb, ns, cap, na):
     f += 3 + 3 + dof + dof + cap + dof  # ve, ve_d, lo, hi, wdet, qd
     f += 3 * rows + 3 * rows + rows  # u, pk, weight
     f += cap + dof + 3 * cap + 3 * cap + 1 + 3  # secant pass
+    f += rows  # the body rows' weight factors (secant pass)
     f += 2 * n + 6 * n + 6 * n  # the step's motion (control._limit_motion: MOTION_POINTS = 2 per section)
     f += 3 * K * dof + K * K + 2 * K + 3 * dof + 9 + dof * dof + dof * K + 7 * dof + 3 + 3 * K  # laws
     i = cap + ns + nb + cap + cap
-    b = rows + dof + K
+    b = rows + dof + K + cap
     return f, i, b
 
 
@@ -140,6 +141,7 @@ def carve(fb, ib, bb, dof, n, nb, ns, cap, na):
     p1, o = _v2(fb, o, cap, 3)
     fm, o = _v1(fb, o, 1)
     nm, o = _v2(fb, o, 1, 3)
+    rscale, o = _v1(fb, o, rows)
     s_m, o = _v1(fb, o, 2 * n)
     pm0, o = _v2(fb, o, 2 * n, 3)
     pm1, o = _v2(fb, o, 2 * n, 3)
@@ -172,11 +174,12 @@ def carve(fb, ib, bb, dof, n, nb, ns, cap, na):
     critical, ob = _v1(bb, ob, rows)
     fixed, ob = _v1(bb, ob, dof)
     late, ob = _v1(bb, ob, K)
+    paired, ob = _v1(bb, ob, cap)
     law = Work(X, D, MN, M, b, e, Xe, Me, N, NX, lqd, y, z, acc, qfix, w, over, fixed, ve2, pk2, late)
     sw = StepWork(
         kin, Tbands, s_o, d_o, u_o, gvel, b_o, members, new_n, new_u, new_d, new_v, att_s, att_u, att_sp, body_s,
         body_d, body_u, body_v, body_o, tip_d, tip_u, tip_v, tip_o, s_tasks, T, J, Je, Ak, ve, ve_d, lo, hi, wdet, qd,
-        u, pk, weight, critical, s_all, q1, p0, p1, fm, nm, s_m, pm0, pm1, law,
+        u, pk, weight, critical, s_all, q1, p0, p1, fm, nm, s_m, pm0, pm1, rscale, paired, law,
     )  # fmt: skip
     return sw, o, oi, ob
 

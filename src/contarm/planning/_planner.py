@@ -434,32 +434,51 @@ class Planner:
             # a sideways step loses distance the row does not see.  Predict the step, take the
             # gradient at the middle of each detection point's chord, and solve again with a second
             # row per detection along it (same distance, same desired rate).
+            # a neighbour row (one point of a set: convex) is left as it is, one row, and so is a
+            # row whose secant is not the more pessimistic; a pair's rows weigh 1/sqrt(2) each
             src = self.sensing.last_source
+            nbr = self.sensing.last_neighbour
             s_all = np.concatenate([det.s, tip_det.s if has_tip else np.zeros(0)])
             src_all = np.concatenate([src[~at_tip], src[at_tip]])
+            own = ~np.concatenate([nbr[~at_tip], nbr[at_tip]])
             p0 = arm.positions_unchecked(q, s_all)
             q1 = np.clip(q + qd * dt, self.lower, self.upper)
             pm = 0.5 * (p0 + arm.positions_unchecked(q1, s_all))
-            um = self.sensing.predicted_distance(arm, None, t + 0.5 * dt, self.obstacles, None, src_all, pm)[1]
-            # only where the secant is the more pessimistic of the two over the predicted chord (a
-            # surface curving toward the arm); elsewhere (convex, e.g. a sphere) the pair stays the
-            # one row it was
             u_all = np.concatenate([det.direction, tip_det.direction if has_tip else np.zeros((0, 3))])
+            um = u_all.copy()
+            if own.any():
+                um[own] = self.sensing.predicted_distance(
+                    arm, None, t + 0.5 * dt, self.obstacles, None, src_all[own], pm[own]
+                )[1]
+            # only where the secant is the more pessimistic of the two over the predicted chord (a
+            # surface curving toward the arm); elsewhere (convex, e.g. a sphere) the row stays the
+            # one row it was
             chord = 2.0 * (pm - p0)
-            keep = np.einsum("ij,ij->i", um - u_all, chord) < 0.0
-            um = np.where(keep[:, None], um, u_all)
-            det_x = Detections.concat([det, Detections(det.s, det.distance, um[:k_obs], det.velocity, det.band)])
-            tip_x = None
-            if has_tip:
-                tip_x = Detections.concat(
-                    [tip_det, Detections(tip_det.s, tip_det.distance, um[k_obs:], tip_det.velocity, tip_det.band)]
+            pair = own & (np.einsum("ij,ij->i", um - u_all, chord) < 0.0)
+            um = np.where(pair[:, None], um, u_all)
+            pb = pair[:k_obs]
+            # no pair: the same rows, each alone; and the tip's rows, doubled, swept in order twice
+            # (the qp law holds them all at once): the solution is the first one unless the second
+            # sweep moves the tip's velocity
+            same = not pair.any() and (
+                not has_tip
+                or law == "qp"
+                or np.array_equal(self._tip_sweep(self.last["v_e"], tip_det), self.last["v_e"])
+            )
+            if not same:
+                det_x = Detections.concat(
+                    [det, Detections(det.s[pb], det.distance[pb], um[:k_obs][pb], det.velocity[pb], det.band[pb])]
                 )
-            # each of the pair weighs 1/sqrt(2): where the two coincide (a flat or convex surface,
-            # no sideways motion) the pair is exactly the one row it replaces
-            qd, nsat = self._solve(
-                law, lam, J_e, v_e0, det_x, np.concatenate([A_det, A_det]), tip_x, att, A_att, qd_lo, qd_hi,
-                row_scale=np.sqrt(0.5),
-            )  # fmt: skip
+                tip_x = None
+                if has_tip:
+                    tip_x = Detections.concat(
+                        [tip_det, Detections(tip_det.s, tip_det.distance, um[k_obs:], tip_det.velocity, tip_det.band)]
+                    )
+                scale = np.concatenate([np.where(pb, np.sqrt(0.5), 1.0), np.full(int(pb.sum()), np.sqrt(0.5))])
+                qd, nsat = self._solve(
+                    law, lam, J_e, v_e0, det_x, np.concatenate([A_det, A_det[pb]]), tip_x, att, A_att, qd_lo, qd_hi,
+                    row_scale=scale,
+                )  # fmt: skip
         qd = self._limit_motion(q, qd)
         if law == "qp" and self._qp_failed:
             self.qp_failures += 1
@@ -496,19 +515,23 @@ class Planner:
             f = 0.0
         return qd * f if f != 1.0 else qd
 
+    def _tip_sweep(self, v_e, tip_det):
+        """Obstacles at the tip act on the tip task itself, through a velocity damper on each
+        distance, in order: the tip may approach at most at xi (d - d_s)/(d_i - d_s) (less the
+        obstacle's own approach speed), so it comes to rest at d_s instead of stopping short."""
+        v_e = v_e.copy()
+        for d, uu, vv in zip(tip_det.distance, tip_det.direction, tip_det.velocity, strict=True):
+            rate = float(np.dot(uu, v_e))
+            least = self._damper_rate(d, vv, uu, self.d_s_tip)
+            if d < self.d_i and rate < least:
+                v_e = v_e + (least - rate) * uu
+        return v_e
+
     def _solve(self, law, lam, J_e, v_e, det, A_det, tip_det, att, A_att, qd_lo, qd_hi, row_scale=1.0):
         """Detections -> tasks -> ``(qdot, n_saturated)`` for one step (every law)."""
         c = self.c
         if tip_det is not None:
-            # obstacles at the tip act on the tip task itself, through a velocity damper on each
-            # distance: the tip may approach at most at xi (d - d_s)/(d_i - d_s) (less the
-            # obstacle's own approach speed), so it comes to rest at d_s instead of stopping short
-            v_e = v_e.copy()
-            for d, uu, vv in zip(tip_det.distance, tip_det.direction, tip_det.velocity, strict=True):
-                rate = float(np.dot(uu, v_e))
-                least = self._damper_rate(d, vv, uu, self.d_s_tip)
-                if d < self.d_i and rate < least:
-                    v_e = v_e + (least - rate) * uu
+            v_e = self._tip_sweep(v_e, tip_det)
         A = np.concatenate([A_det, A_att]) if len(A_att) else A_det
         self.last["v_e"] = v_e
         if law == "qp":

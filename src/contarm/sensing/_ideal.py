@@ -31,7 +31,9 @@ degrees apart, leave no pocket to sink into, and as rows they would only repeat 
 :attr:`IdealSensing.last_source` holds the obstacle index of each detection of the last call, and
 :meth:`IdealSensing.predicted_distance` evaluates those obstacles at other points: the planner uses
 them for the secant rows (docs/sensing.md), the away-direction at the middle of each detection
-point's predicted chord over the step.
+point's predicted chord over the step.  :attr:`IdealSensing.last_neighbour` says which detections
+are neighbours: a neighbour is one point's distance, which a chord never makes more pessimistic
+than its own direction does (a point is convex), so it gets no secant row.
 """
 
 from __future__ import annotations
@@ -87,6 +89,7 @@ class IdealSensing:
         self.neighbour_margin = float(neighbour_margin)
         self.max_neighbours = int(max_neighbours)
         self.last_source = np.zeros(0, dtype=np.int64)
+        self.last_neighbour = np.zeros(0, dtype=bool)
 
     def predicted_distance(self, arm, q, t: float, obstacles, s, source, points=None):
         """``(d (k,), n (k, 3))``: distances and away-directions of the arm points ``s`` in pose
@@ -101,13 +104,14 @@ class IdealSensing:
 
     def _with_neighbours(self, ob, x, px, d, u):
         """The detections ``(x, d, u)`` of point set ``ob`` (arm points ``px``), each followed by
-        its neighbours (see the module docstring)."""
-        xs, ds, us = [], [], []
+        its neighbours (see the module docstring); and which rows are neighbours."""
+        xs, ds, us, nb = [], [], [], []
         pts = ob.points
         for k in range(len(x)):
             xs.append(x[k : k + 1])
             ds.append(d[k : k + 1])
             us.append(u[k : k + 1])
+            nb.append(np.zeros(1, dtype=bool))
             reach = min(d[k] + self.neighbour_margin, self.range)
             idx = np.asarray(ob.sensed_tree().query_ball_point(px[k], reach * (1.0 + 1e-9)), dtype=np.int64)
             if len(idx) < 2:
@@ -135,7 +139,8 @@ class IdealSensing:
             xs.append(np.full(int(take.sum()), x[k]))
             ds.append(dn[take])
             us.append(un[take])
-        return np.concatenate(xs), np.concatenate(ds), np.concatenate(us)
+            nb.append(np.ones(int(take.sum()), dtype=bool))
+        return np.concatenate(xs), np.concatenate(ds), np.concatenate(us), np.concatenate(nb)
 
     def sense(self, arm, q, t: float, obstacles, frames=None) -> Detections:
         n = arm.n_sections
@@ -146,7 +151,7 @@ class IdealSensing:
         ds_len = 0.5 * seg
         window = max(1, int(round(self.merge / seg)))
         p = arm.positions_unchecked(q, s)
-        out_s, out_d, out_u, out_v, out_o = [], [], [], [], []
+        out_s, out_d, out_u, out_v, out_o, out_n = [], [], [], [], [], []
         for io, ob in enumerate(obstacles):
             f = ob.distance(p, t)[0]
             idx = local_minima(f, window)
@@ -161,18 +166,22 @@ class IdealSensing:
             x = x[keep]
             px = arm.positions_unchecked(q, x)
             d, u = ob.distance(px, t)
+            nb = np.zeros(len(x), dtype=bool)
             if isinstance(ob, Points) and self.max_neighbours > 0:
-                x, d, u = self._with_neighbours(ob, x, px, d, u)
+                x, d, u, nb = self._with_neighbours(ob, x, px, d, u)
             out_s.append(x)
             out_d.append(d)
             out_u.append(u)
             out_v.append(np.tile(ob.velocity(t), (len(x), 1)))
             out_o.append(np.full(len(x), io, dtype=np.int64))
+            out_n.append(nb)
         if not out_s:
             self.last_source = np.zeros(0, dtype=np.int64)
+            self.last_neighbour = np.zeros(0, dtype=bool)
             return Detections.empty()
         s_all = np.concatenate(out_s)
         self.last_source = np.concatenate(out_o)
+        self.last_neighbour = np.concatenate(out_n)
         return Detections(
             s_all,
             np.concatenate(out_d),
