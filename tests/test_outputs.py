@@ -33,12 +33,17 @@ def short(tmp_path_factory):
 
 
 def _cli(argv, capsys):
+    """``main(argv)`` in this process: ``(code, stdout, stderr)``, stderr without the line a cold
+    compile cache adds (``contarm._fast.warm.NOTICE``: the tests hold for either cache)."""
+    from contarm._fast.warm import NOTICE
+
     try:
         code = main([str(a) for a in argv])
     except SystemExit as e:
         code = e.code
     cap = capsys.readouterr()
-    return code, cap.out, cap.err
+    err = "".join(line for line in cap.err.splitlines(keepends=True) if not line.startswith(NOTICE))
+    return code, cap.out, err
 
 
 def _old_set(out: Path) -> dict[str, str]:
