@@ -17,12 +17,13 @@ from contarm.world import Points, Sphere, Tube
 REACTIVE = {"mode": "reactive"}
 
 
-def _scene(obstacles, targets, law="distance", **sensing):
+def _scene(obstacles, targets, law="distance", attractors=(), **sensing):
     d = example_dict("paper-tube")
     d["sensing"] = {**d["sensing"], "mode": "ideal", "second_order": True, **sensing}
     d["controller"] = {**d.get("controller", {}), "law": law}
     d["planning"] = REACTIVE
     d["targets"] = [list(map(float, t)) for t in targets]
+    d["attractors"] = [{"center": list(map(float, c)), "radius": 0.01, "gain": 1.5} for c in attractors]
     sc = contarm.Scenario.from_dict(d)
     sc.obstacles = obstacles
     return sc
@@ -37,6 +38,15 @@ def _spheres(arm):
     q = arm.start
     return [Sphere(0.012, center=arm.position(q, 3.0) + [0.0, 0.0, 0.045]),
             Sphere(0.015, center=arm.position(q, 2.0) + [0.035, 0.0, 0.0])], [arm.position(q, 3.0) + [0.0, 0.0, 0.1]]  # fmt: skip
+
+
+def _mixed(arm):
+    """Inside a tube (rows that pair) with a sphere beside the body (rows that do not) and two
+    attractors: steps whose body rows are partly paired, the attractor rows behind them."""
+    obs, targets = _tube()
+    q = arm.start
+    obs = [*obs, Sphere(0.01, center=arm.position(q, 1.6) + [0.03, 0.0, 0.0])]
+    return obs, targets, [arm.position(q, 1.0) + [0.0, 0.04, 0.0], arm.position(q, 2.2) + [-0.04, 0.0, 0.0]]
 
 
 def _grid(arm):
@@ -140,19 +150,51 @@ def test_pairs_only_where_the_chord_is_more_pessimistic(monkeypatch):
                 solves_once += 1
         seen[name] = (pairs, solves_once, predicted_all, neighbour_rows)
     assert seen["tube"][0] > 0, seen
-    assert seen["spheres"][0] == 0 and seen["spheres"][1] > 0 and seen["spheres"][2] > 0, seen
+    # (a second sweep that moves the tip's velocity only by rounding does not count: SWEEP_MOVED)
+    assert seen["spheres"][0] == 0 and seen["spheres"][1] == 120 and seen["spheres"][2] > 0, seen
     assert seen["grid"][3] > 0 and seen["grid"][2] > 0, seen
 
 
+def test_the_sweep_tolerance_is_the_twins():
+    from contarm._fast import control as fc
+    from contarm.planning import _planner as pp
+
+    assert fc.SWEEP_MOVED == pp.SWEEP_MOVED
+
+
+def test_partly_paired_rows_with_attractors(monkeypatch):
+    """Steps whose body rows are partly paired (the compaction moves the pairs' second rows and the
+    attractor rows behind the first rows) occur in the mixed scene."""
+    arm = contarm.Arm.paper()
+    obs, targets, att = _mixed(arm)
+    sc = _scene(obs, targets, attractors=att)
+    P = Planner(sc, "numpy")
+    assert len(P.attractors) == 2
+    spy = _Spy(P, monkeypatch)
+    q, t, mixed = arm.start.copy(), 0.0, 0
+    for _ in range(80):
+        spy.clear()
+        q = P.step(q, t, np.asarray(targets[0], dtype=float))[0]
+        t += 0.01
+        if len(spy.solves) == 2:
+            k1, k2 = spy.solves[0][0], spy.solves[1][0]
+            mixed += 0 < k2 - k1 < k1
+    assert mixed > 0
+
+
 @pytest.mark.parametrize("law", ["distance", "qp"])
-@pytest.mark.parametrize("scene", ["tube", "spheres", "grid"])
+@pytest.mark.parametrize("scene", ["tube", "spheres", "grid", "mixed"])
 def test_compiled_secant_pass_equals_the_numpy_twin(law, scene):
     """The compiled step, secant pass included, gives the numpy twin's pose step after step."""
     from contarm._fast import control as K
 
     arm = contarm.Arm.paper()
-    obs, targets = {"tube": _tube, "spheres": lambda: _spheres(arm), "grid": lambda: _grid(arm)}[scene]()
-    sc = _scene(obs, targets, law=law)
+    att = ()
+    if scene == "mixed":
+        obs, targets, att = _mixed(arm)
+    else:
+        obs, targets = {"tube": _tube, "spheres": lambda: _spheres(arm), "grid": lambda: _grid(arm)}[scene]()
+    sc = _scene(obs, targets, law=law, attractors=att)
     Pn, Pc = Planner(sc, "numpy"), Planner(sc, "numba")
     f = Pc.fast
     goal = np.asarray(targets[0], dtype=float)

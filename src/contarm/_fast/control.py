@@ -36,15 +36,6 @@ def _positions(q, s, A):
 
 
 @njit(cache=True)
-def _dist_at(q, s, A, W, ob, t):
-    x = _positions(q, s, A)
-    d = np.empty(s.shape[0])
-    n = np.empty((s.shape[0], 3))
-    ob_.distance(W, ob, x, t, d, n)
-    return d, n
-
-
-@njit(cache=True)
 def _attr_dist(q, s, A, c):
     x = _positions(q, s, A)
     d = np.empty(s.shape[0])
@@ -931,14 +922,28 @@ def _tip_sweep(ve, tip_u, tip_d, tip_v, C):
                 ve[a_] = ve[a_] + (least - rate) * uu[a_]
 
 
+#: contarm.planning._planner.SWEEP_MOVED (a test holds them equal): a second sweep of the tip's
+#: dampers that moves the tip's velocity by no more than this (relative) leaves it where it was
+#: (after a correction ``u . v`` equals its least rate only to rounding: a re-sweep moves it ~1e-17)
+SWEEP_MOVED = 1e-12
+
+
+@nrt_free
+def _moved(v2, v1):
+    """Whether ``v2 (3,)`` differs from ``v1 (3,)`` by more than :data:`SWEEP_MOVED` relative."""
+    big = max(1.0, abs(v1[0]), abs(v1[1]), abs(v1[2]))
+    return max(abs(v2[0] - v1[0]), abs(v2[1] - v1[1]), abs(v2[2] - v1[2])) > SWEEP_MOVED * big
+
+
 @nrt_free
 def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat, nsat):
     """Ideal sensing's secant rows (Planner.control, docs/sensing.md), after :func:`_first_pass`
     (``nsat`` its saturated joints): the away-direction at the middle of each detection point's
     predicted chord, a second row where it is the more pessimistic (none for a neighbour row,
     source < 0), the two rows of a pair weighing 1/sqrt(2) each.  Body rows: the first rows, then
-    the pairs' second rows; tip rows: all doubled.  Solves again into ``SW`` unless nothing
-    changed (no pair, and at most one tip row or the qp law); returns the saturated joints."""
+    the pairs' second rows; tip rows: all doubled.  Solves again into ``SW`` unless no row is
+    paired and a second sweep of the tip's dampers does not move the tip's velocity
+    (:func:`_moved`; the qp law: no pair is enough); returns the saturated joints."""
     n, dof, dt = A.n, q.shape[0], C.dt
     kk = ko + kt
     s_all, q1, p0, p1, fm, nm = SW.s_all[:kk], SW.q1, SW.p0[:kk], SW.p1[:kk], SW.fm, SW.nm
@@ -976,15 +981,15 @@ def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat, nsat):
             for a_ in range(3):
                 tip_u[kt + i - ko, a_] = nm[0, a_] if lean < 0.0 else tip_u[i - ko, a_]
     if npair == 0 and not tpair:
-        # the same rows, each alone, and the tip's rows swept twice (the qp law holds them all at
-        # once): the first solution stands unless the second sweep moves the tip's velocity
+        # the same rows, each alone, and the tip's rows swept twice: the first solution stands
+        # unless the second sweep moves the tip's velocity (Planner.control; the qp law: never)
         if C.law == 3:
             return nsat
         v2 = nm[0]
         for a_ in range(3):
             v2[a_] = SW.ve_d[a_]
         _tip_sweep(v2, tip_u[:kt], tip_d[:kt], tip_v[:kt], C)
-        if v2[0] == SW.ve_d[0] and v2[1] == SW.ve_d[1] and v2[2] == SW.ve_d[2]:
+        if not _moved(v2, SW.ve_d):
             return nsat
     for i in range(kt):
         tip_d[kt + i] = tip_d[i]
@@ -999,7 +1004,7 @@ def _secant_pass(q, t, A, W, S, C, ST, SW, ko, kt, nat, nsat):
     rscale = SW.rscale
     h = math.sqrt(0.5)
     c = ko
-    for i in range(ko):  # ascending: row ko + c is written after row ko + i (c <= i) was read
+    for i in range(ko):  # ascending: row c is written after row ko + i (c <= ko + i) was read
         rscale[i] = h if paired[i] else 1.0
         if paired[i]:
             rscale[c] = h

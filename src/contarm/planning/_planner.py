@@ -69,6 +69,10 @@ from ._qp import QP_OK, build_qp, solve_qp
 
 BASE_WEIGHTS = {"alpha": 70.0, "beta": 70.0, "z": 10.0}
 MAX_GLOBAL_PER_TARGET = 2
+#: a second sweep of the tip's dampers that moves the tip's velocity by no more than this (relative)
+#: leaves it where it was (after a correction ``u . v`` equals its least rate only to rounding, and
+#: a re-sweep moves it ~1e-17); ``contarm._fast.control.SWEEP_MOVED`` is its twin
+SWEEP_MOVED = 1e-12
 REWIND_MAX = 1000  # rows a plan under way may retrace (the clearest among the target's last ones)
 MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
 MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_motion)
@@ -457,14 +461,11 @@ class Planner:
             pair = own & (np.einsum("ij,ij->i", um - u_all, chord) < 0.0)
             um = np.where(pair[:, None], um, u_all)
             pb = pair[:k_obs]
-            # no pair: the same rows, each alone; and the tip's rows, doubled, swept in order twice
-            # (the qp law holds them all at once): the solution is the first one unless the second
-            # sweep moves the tip's velocity
-            same = not pair.any() and (
-                not has_tip
-                or law == "qp"
-                or np.array_equal(self._tip_sweep(self.last["v_e"], tip_det), self.last["v_e"])
-            )
+            # no pair: the same rows, each alone, and the tip's rows doubled, swept in order twice:
+            # the solution is the first one unless the second sweep moves the tip's velocity (the
+            # qp law holds the tip's dampers as constraints, the sweep only moves its objective's
+            # target: not solved again)
+            same = not pair.any() and (not has_tip or law == "qp" or not self._sweep_moves(tip_det))
             if not same:
                 det_x = Detections.concat(
                     [det, Detections(det.s[pb], det.distance[pb], um[:k_obs][pb], det.velocity[pb], det.band[pb])]
@@ -514,6 +515,13 @@ class Planner:
         else:  # (not reached on the bench's scenes) no factor found: the step is not taken
             f = 0.0
         return qd * f if f != 1.0 else qd
+
+    def _sweep_moves(self, tip_det) -> bool:
+        """Whether a second sweep of the tip's dampers moves the swept tip velocity of the last
+        solve by more than :data:`SWEEP_MOVED` (relative)."""
+        v1 = self.last["v_e"]
+        v2 = self._tip_sweep(v1, tip_det)
+        return float(np.max(np.abs(v2 - v1))) > SWEEP_MOVED * max(1.0, float(np.max(np.abs(v1))))
 
     def _tip_sweep(self, v_e, tip_det):
         """Obstacles at the tip act on the tip task itself, through a velocity damper on each
