@@ -349,3 +349,51 @@ def test_cold_cache_first_run_uses_the_numpy_twin_and_says_so(tmp_path, small_sc
     assert r.stderr.count("compiling the fast path") == 1 and "numpy twin" in r.stderr
     assert json.loads(r.stdout)["backend"] == "numpy"
     assert not list((tmp_path / "cache").glob("*.lock"))
+
+
+@pytest.mark.parametrize("redirect", ["2>&-", "2> /dev/full"])
+def test_a_stderr_that_cannot_be_written_keeps_the_exit_status(tmp_path, small_scene, redirect):
+    """With stderr closed or full the messages are lost, not the exit status: bad input is still
+    2 (not Python's 1), and a good run still writes its outputs and exits 0."""
+    if redirect.endswith("/dev/full") and not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full")
+    py = shlex.quote(sys.executable)
+    env = {**os.environ, "CONTARM_WARMUP": "off"}
+    for args, code in (("run absent.yaml", 2), ("run --no-such-option", 2), ("list", 0)):
+        r = subprocess.run(["sh", "-c", f"{py} -m contarm.cli {args} {redirect}"], capture_output=True, text=True,
+                           timeout=120, cwd=tmp_path, env=env)  # fmt: skip
+        assert r.returncode == code, (args, r.returncode)
+    out = tmp_path / "o"
+    cmd = f"{py} -m contarm.cli run {shlex.quote(str(small_scene))} --backend numpy --out {out} {redirect}"
+    r = subprocess.run(["sh", "-c", cmd], capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0 and (out / "summary.json").is_file()
+
+
+def test_an_output_never_replaces_a_file_the_scenario_is_read_from(tmp_path):
+    """The scenario file, or a points file it reads, named as (or lying inside) an output: exit 2,
+    the file untouched, nothing written."""
+    d = example_dict("paper-tube")
+    d["targets"] = d["targets"][:2]
+    np.savetxt(tmp_path / "pts.csv", [[0.3, 0.3, 0.3], [0.31, 0.3, 0.3]], delimiter=",")
+    (tmp_path / "o3").mkdir()
+    np.savetxt(tmp_path / "o3" / "trajectory.csv", [[0.3, 0.3, 0.3]], delimiter=",")
+    (tmp_path / "o2").mkdir()
+    cases = {}
+    for name, extra in (("pts.yaml", "pts.csv"), ("pio.yaml", "o3/trajectory.csv")):
+        dd = copy.deepcopy(d)
+        dd["obstacles"].append({"type": "points", "file": extra})
+        (tmp_path / name).write_text(yaml.safe_dump(dd))
+    (tmp_path / "o2" / "summary.json").write_text(yaml.safe_dump(d))  # (YAML is JSON's superset)
+    (tmp_path / "sc.png").write_text(yaml.safe_dump(d))
+    cases = [
+        (["pts.yaml", "--log", "pts.csv"], "pts.csv", "--log: pts.csv would overwrite"),
+        (["pio.yaml", "--out", "o3"], "o3/trajectory.csv", "--out: o3 would overwrite"),
+        (["o2/summary.json", "--out", "o2"], "o2/summary.json", "--out: o2 would overwrite"),
+        (["sc.png", "--plot", "sc.png"], "sc.png", "--plot: sc.png would overwrite"),
+    ]
+    for argv, kept, msg in cases:
+        before = (tmp_path / kept).read_bytes()
+        listing = sorted(p.name for p in tmp_path.rglob("*"))
+        code, out, err = run_cli("run", *argv, "--backend", "numpy", cwd=tmp_path)
+        assert code == 2 and msg in err and "which the scenario is read from" in err, (argv, err)
+        assert (tmp_path / kept).read_bytes() == before and sorted(p.name for p in tmp_path.rglob("*")) == listing

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import yaml
 
+import contarm
 from contarm._input import MAX_DATA_BYTES, MAX_SCENARIO_BYTES, InputError, load_yaml
 from contarm.cli import main
 from contarm.scenarios import ScenarioError, example_dict, load_scenario
@@ -555,3 +556,32 @@ def test_a_nullable_or_alternative_field_names_the_alternative_that_fits(tmp_pat
     assert main(["run", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err and not (tmp_path / "o").exists()
+
+
+def test_a_tiny_time_step_ends_cleanly_instead_of_filling_the_memory(tmp_path, capsys):
+    """``controller.dt`` is any positive number; a global plan tracked at 1e-12 s steps would need
+    some 10^10 states (it filled memory at ~100 MB/s): now the plan fails, exit 1, saying why."""
+    from contarm.planning._hybrid import densify
+
+    arm = contarm.Arm.paper()
+    path = np.stack([arm.start, np.clip(arm.start + 0.01, arm.lower, arm.upper)])
+    assert densify(arm, path, 1e-12, max_states=1000) is None
+    assert len(densify(arm, path, 1e-3, max_states=1000)) <= 1000
+    d = example_dict("paper-tube")
+    d["targets"] = d["targets"][:2]
+    f = tmp_path / "s.yaml"
+    f.write_text(yaml.safe_dump(d))
+    code, out, err = _cli(["run", f, "--backend", "numpy", "--set", "controller.dt=1e-12", "--out", tmp_path / "o"],
+                          capsys)  # fmt: skip
+    assert code == 1 and "takes more than controller.max_steps_per_target = 500 steps of dt = 1e-12 s" in out
+    assert (tmp_path / "o" / "summary.json").is_file()
+
+
+def test_an_output_name_too_long_for_its_temporary_is_refused_before_planning(tmp_path, capsys):
+    """A legal name of 245 bytes is written through a temporary 10-14 bytes longer, past the usual
+    255: refused up front (exit 2, naming the option), not after the plan with the temporary's name."""
+    long = "a" * 245
+    for opt, name in (("--plot", long + ".png"), ("--out", long)):
+        code, out, err = _cli(["run", "paper-tube", "--backend", "numpy", opt, tmp_path / name], capsys)
+        assert code == 2 and f"{opt}: the name of" in err and "is too long" in err and out == ""
+        assert list(tmp_path.iterdir()) == []

@@ -302,6 +302,32 @@ def _overlap(a: Path, b: Path) -> bool:
     return ra == rb or ra in rb.parents or rb in ra.parents
 
 
+def _input_files(sc) -> list[Path]:
+    """The files a scenario was read from: its own, and its points and mesh files."""
+    base = Path(sc.source).parent if sc.source else Path.cwd()
+    out = [Path(sc.source)] if sc.source else []
+    for ob in sc.obstacles:
+        src = getattr(ob, "source", None)
+        f = src.get("file") if isinstance(src, dict) else src
+        if isinstance(f, str) and f:
+            out.append(Path(f) if Path(f).is_absolute() else base / f)
+    return out
+
+
+def _output_over_input(sc, out, files, args) -> str:
+    """The error when an output (``--out``, a picture, ``--log``) would replace, or lie in a folder
+    replaced with, a file the scenario was read from; empty when none does."""
+    outputs = [("--out", args.out, out)] if out is not None else []
+    outputs += [(f"--{opt}", getattr(args, opt), p) for opt, p in files.items()]
+    if args.log:
+        outputs.append(("--log", args.log, Path(os.path.abspath(args.log))))
+    for f in _input_files(sc):
+        for opt, given, p in outputs:
+            if _overlap(Path(p), f):
+                return f"{opt}: {given} would overwrite {f}, which the scenario is read from"
+    return ""
+
+
 def _check_run_outputs(args):
     """Every output path of ``run``, validated before anything is planned."""
     from .io import OUTPUT_NAMES, OutputPathError, check_output_dir, check_output_file
@@ -365,8 +391,11 @@ def _run(args) -> int:
         log_file = check_output_file(args.log, "--log")
         if any(_overlap(log_file, other) for other in files.values()) or (out is not None and _overlap(log_file, out)):
             return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
-        if sc.source and _overlap(log_file, Path(sc.source)):  # (--out refuses a folder holding it)
+        if sc.source and _overlap(log_file, Path(sc.source)):
             return _bad(f"--log: {args.log} is the scenario file itself")
+    clash = _output_over_input(sc, out, files, args)
+    if clash:
+        return _bad(clash)
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):
             sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")
@@ -465,9 +494,9 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
         mc_s = "n/a (no obstacles)" if mc is None else f"{mc * 1000:.1f} mm"
         _print(
             f"{_one_line(sc.name)}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} "
-            f"targets, min clearance {mc_s}, {res.restarts} restarts, "
+            f"targets, min clearance {mc_s}, {res.restarts} restart{'' if res.restarts == 1 else 's'}, "
             + (
-                f"{res.global_plans} global plans ({res.planning_time:.2f} s), "
+                f"{res.global_plans} global plan{'' if res.global_plans == 1 else 's'} ({res.planning_time:.2f} s), "
                 if summary["planning"] != "reactive"
                 else ""
             )
@@ -720,9 +749,61 @@ class _NeverRaised(Exception):
     """Stands for the input-error classes until they are imported (inside main's try)."""
 
 
+class _Stderr:
+    """``sys.stderr`` for the command's duration: a stderr that cannot be written (closed, ``2>&-``;
+    a full disk, ``2>/dev/full``) loses the messages, never the exit status (an ``OSError`` from a
+    warning or an error line would otherwise end the command with Python's own status 1)."""
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        if self._stream is not None:
+            try:
+                self._stream.write(text)
+                self._stream.flush()
+            except (OSError, ValueError):
+                self._drop()
+        return len(text)
+
+    def flush(self) -> None:
+        if self._stream is not None:
+            try:
+                self._stream.flush()
+            except (OSError, ValueError):
+                self._drop()
+
+    def _drop(self) -> None:
+        try:  # (what is left in its buffer would fail again at exit)
+            fd = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(fd, self._stream.fileno())
+            os.close(fd)
+        except (OSError, ValueError, AttributeError):
+            pass
+        self._stream = None
+
+    def isatty(self) -> bool:
+        try:
+            return self._stream is not None and self._stream.isatty()
+        except (OSError, ValueError, AttributeError):
+            return False
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def main(argv=None) -> int:
     """Run the command line; returns the exit status (argparse's own exits, ``--help``,
     ``--version`` and bad options, raise ``SystemExit`` as usual)."""
+    saved = sys.stderr
+    sys.stderr = _Stderr(saved)
+    try:
+        return _main(argv)
+    finally:
+        sys.stderr = saved
+
+
+def _main(argv=None) -> int:
     parser = _build()
     args = parser.parse_args(argv)
     debug = bool(getattr(args, "debug", False))

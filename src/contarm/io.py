@@ -17,6 +17,7 @@ staging every output of the command line goes through.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -89,11 +90,34 @@ def check_output_file(path, what: str) -> Path:
         raise OutputPathError(f"{what}: cannot use {path}: {e.strerror or e}") from None
 
 
+#: characters a staged temporary adds to an output's name (:class:`OutputSet`: ``.NAME.`` and
+#: 8 random ones, and the suffix again for a file; ``.NAME.old.`` and 8 for a folder replaced)
+STAGING_EXTRA_FILE, STAGING_EXTRA_FOLDER = 10, 14
+
+
+def _check_name_length(p: Path, given, what: str, extra: int) -> None:
+    """The name of ``p`` and of its staged temporary fit the file system's limit (a long name
+    would otherwise fail only after the plan, naming the temporary)."""
+    try:
+        limit = os.pathconf(_existing_ancestor(p.parent, what), "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    need = len(os.fsencode(p.name)) + extra
+    if len(os.fsencode(p.name)) > limit:  # (the name itself: the system's own words)
+        raise OutputPathError(f"{what}: cannot use {given}: {os.strerror(errno.ENAMETOOLONG)}")
+    if need > limit:
+        raise OutputPathError(
+            f"{what}: the name of {given} is too long: {len(os.fsencode(p.name))} bytes, expected at most "
+            f"{limit - extra} (the file system's {limit}, less the {extra} its temporary adds while it is written)"
+        )
+
+
 def _check_output_file(path, what: str) -> Path:
     try:
         p = Path(os.path.abspath(os.fspath(path)))
     except (TypeError, ValueError) as e:
         raise OutputPathError(f"{what}: not a usable path: {e}") from None
+    _check_name_length(p, path, what, STAGING_EXTRA_FILE + len(os.fsencode(p.suffix)))
     if p.is_dir():
         raise OutputPathError(f"{what}: {path} is a folder; expected a file name")
     if p.exists() and not p.is_file():
@@ -116,6 +140,7 @@ def _check_output_dir(path, what: str, names=()) -> Path:
         p = Path(os.path.abspath(os.fspath(path)))
     except (TypeError, ValueError) as e:
         raise OutputPathError(f"{what}: not a usable path: {e}") from None
+    _check_name_length(p, path, what, STAGING_EXTRA_FOLDER)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{what}: {path} is a file; expected a folder")
     if p.is_dir():

@@ -90,17 +90,22 @@ def ahead_clear(planner, dense: np.ndarray, i: int, t: float, margin: float) -> 
     return all(planner._clearance(dense[j], t + (j - i + 1) * dt) >= margin for j in idx if j >= i)
 
 
-def densify(arm, path: np.ndarray, step: float) -> np.ndarray:
+def densify(arm, path: np.ndarray, step: float, max_states: int | None = None) -> np.ndarray | None:
     """The states of ``path (m, dof)`` subdivided so that no backbone point moves more than about
-    ``step`` (m) between two successive states; the vertices are kept."""
+    ``step`` (m) between two successive states; the vertices are kept.  None when that takes more
+    than ``max_states`` states (a tiny ``dt`` or tip speed: each state is at least one step)."""
     n = arm.n_sections
     s = np.linspace(0.0, n, 4 * n + 1)
-    out = [path[0]]
+    counts = []
     for a, b in zip(path[:-1], path[1:], strict=True):
         u = np.linspace(0.0, 1.0, SUBSTEPS + 1)
         P = np.array([arm.positions_unchecked(a + (b - a) * x, s) for x in u])
         travel = float(np.sum(np.max(np.linalg.norm(np.diff(P, axis=0), axis=2), axis=1)))
-        m = max(1, math.ceil(travel / step))
+        counts.append(max(1, math.ceil(travel / step)))
+    if max_states is not None and 1 + sum(counts) > max_states:
+        return None
+    out = [path[0]]
+    for a, b, m in zip(path[:-1], path[1:], counts, strict=True):
         for j in range(1, m + 1):
             out.append(a + (b - a) * (j / m))
     return np.array(out)
@@ -211,7 +216,13 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
             else:
                 seg.message = f"no path to {label} found within {float(pl['time_limit']):g} s"
             return seg
-        dense = densify(p.arm, gp.q, c["max_tip_speed"] * dt)
+        dense = densify(p.arm, gp.q, c["max_tip_speed"] * dt, int(c["max_steps_per_target"]) + 1)
+        if dense is None:  # each state is a step at least: more than the target's step budget
+            seg.message = (
+                f"the path to {label} takes more than controller.max_steps_per_target = "
+                f"{int(c['max_steps_per_target'])} steps of dt = {dt:g} s at max_tip_speed = {c['max_tip_speed']:g} m/s"
+            )
+            return seg
         ev["states"] = len(dense)
         i = 1
         n_steps = 0
