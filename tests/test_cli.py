@@ -138,19 +138,21 @@ def test_an_empty_output_path_is_an_error_not_no_output(tmp_path, small_scene, o
 
 
 @pytest.mark.parametrize("redirect, why", [(">&-", "it is closed"), ("> /dev/full", "No space left on device")])
-def test_a_stdout_that_cannot_be_written_is_named(redirect, why):
+@pytest.mark.parametrize("command", ["list", "--version", "--help", "run --help"])
+def test_a_stdout_that_cannot_be_written_is_named(redirect, why, command):
     """Started with stdout closed, or on a full disk: the one-line error names stdout (exit 2),
-    no traceback; a reader that went away (``| head``) still ends the output quietly."""
+    no traceback -- argparse's own --help and --version too (it drops a failed write and exits
+    0); a reader that went away (``| head``) still ends the output quietly."""
     if redirect.endswith("/dev/full") and not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full")
-    cmd = f"{shlex.quote(sys.executable)} -m contarm.cli list {redirect}"
+    cmd = f"{shlex.quote(sys.executable)} -m contarm.cli {command} {redirect}"
     r = subprocess.run(["sh", "-c", cmd], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().splitlines()[-1] == f"contarm: error: cannot write stdout: {why}"
-    assert "Traceback" not in r.stderr and "Exception ignored" not in r.stderr
-    r = subprocess.run(["sh", "-c", f"{shlex.quote(sys.executable)} -m contarm.cli schema | head -c 10"],
-                       capture_output=True, text=True, timeout=120)  # fmt: skip
-    assert r.returncode == 0 and len(r.stdout) == 10 and r.stderr == ""
+    assert r.stderr.strip().splitlines() == [f"contarm: error: cannot write stdout: {why}"]
+    for command in ("schema", "--help", "--version"):
+        r = subprocess.run(["sh", "-c", f"{shlex.quote(sys.executable)} -m contarm.cli {command} | head -c 7"],
+                           capture_output=True, text=True, timeout=120)  # fmt: skip
+        assert r.returncode == 0 and len(r.stdout) == 7 and r.stderr == "", (command, r)
 
 
 def test_run_writes_outputs_that_agree_with_the_result(tmp_path, small_scene):

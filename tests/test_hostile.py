@@ -573,8 +573,27 @@ def test_a_tiny_time_step_ends_cleanly_instead_of_filling_the_memory(tmp_path, c
     f.write_text(yaml.safe_dump(d))
     code, out, err = _cli(["run", f, "--backend", "numpy", "--set", "controller.dt=1e-12", "--out", tmp_path / "o"],
                           capsys)  # fmt: skip
-    assert code == 1 and "takes more than controller.max_steps_per_target = 500 steps of dt = 1e-12 s" in out
+    assert code == 1 and "takes more than 10000 tracking steps (20 x controller.max_steps_per_target) of dt = 1e-12 s" in out
     assert (tmp_path / "o" / "summary.json").is_file()
+
+
+def test_a_tracked_global_path_may_be_longer_than_the_reactive_step_budget():
+    """A global path's tracking steps are not the reactive loop's ``max_steps_per_target`` (the
+    bound above is 20 times that): a plan of 334 states is tracked with a budget of 20 steps
+    (session 13's bound of 1 x the budget failed a trap scene of the bench)."""
+    from contarm.planning import plan
+
+    d = example_dict("paper-tube")
+    arm = contarm.Scenario.from_dict(d).arm
+    q = arm.lower + 0.8 * (arm.upper - arm.lower)
+    d["targets"] = [arm.position(q, float(arm.n_sections)).tolist()]
+    d["obstacles"] = [{"type": "sphere", "center": [5.0, 5.0, 5.0], "radius": 0.1}]
+    d["planning"] = {"mode": "global"}
+    d["controller"]["max_steps_per_target"] = 20
+    r = plan(contarm.Scenario.from_dict(d), backend="numpy")
+    states = [e["states"] for e in r.events if e["kind"] == "global-plan"]
+    assert r.success, r.message
+    assert len(states) == 1 and states[0] > 20 and len(r.t) >= states[0]
 
 
 def test_an_output_name_too_long_for_its_temporary_is_refused_before_planning(tmp_path, capsys):

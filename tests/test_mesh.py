@@ -752,3 +752,17 @@ def test_mesh_band_readings_beyond_the_lists_sizes():
         ref[M.distance(p)[0] < 0] = 0.0
         np.testing.assert_array_equal(got, ref)
     assert np.isfinite(got).any()
+
+
+def test_truncated_pcd_refused(tmp_path):
+    """A .pcd whose data holds fewer points than its header's POINTS is refused, naming both."""
+    pypcd4 = pytest.importorskip("pypcd4")
+    pts = np.random.default_rng(6).uniform(-0.1, 0.1, (10, 3)).astype(np.float32)
+    pypcd4.PointCloud.from_xyz_points(pts).save(tmp_path / "full.pcd")
+    raw = (tmp_path / "full.pcd").read_bytes()
+    (tmp_path / "cut.pcd").write_bytes(raw[:-12])  # one float32 point short
+    with pytest.raises(ScenarioError) as e:
+        Scenario.from_dict(_scene({"type": "points", "file": "cut.pcd"}), tmp_path)
+    msg = str(e.value)
+    assert "cut.pcd" in msg and "expected 10 points" in msg and "got 9" in msg, msg
+    assert len(Scenario.from_dict(_scene({"type": "points", "file": "full.pcd"}), tmp_path).obstacles[0].points) == 10

@@ -92,6 +92,14 @@ class _Parser(argparse.ArgumentParser):
         sys.stderr.write(f"contarm: error: {message}\n")
         raise SystemExit(2)
 
+    def _print_message(self, message, file=None):
+        # --help and --version on stdout: argparse drops a failed write and exits 0; through
+        # _print a stdout that cannot be written is an OSError (the one-line error, exit 2)
+        if message and (file is None or file is sys.stdout):  # (None: argparse's sys.stdout, closed)
+            _print(message, end="")
+        else:
+            super()._print_message(message, file)
+
 
 def _path(text: str) -> str:
     """A file or folder argument: not empty (an empty one would silently be no output at all)."""
@@ -805,7 +813,10 @@ def main(argv=None) -> int:
 
 def _main(argv=None) -> int:
     parser = _build()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except OSError as e:  # --help or --version to a stdout that cannot take it (_Parser)
+        return _bad(f"cannot write stdout: {e.strerror or e}")
     debug = bool(getattr(args, "debug", False))
     import signal
     import threading

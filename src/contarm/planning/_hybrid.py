@@ -90,6 +90,13 @@ def ahead_clear(planner, dense: np.ndarray, i: int, t: float, margin: float) -> 
     return all(planner._clearance(dense[j], t + (j - i + 1) * dt) >= margin for j in idx if j >= i)
 
 
+#: a global path is tracked in steps of ``max_tip_speed * dt`` (they do not count against the
+#: target's ``max_steps_per_target``, the reactive loop's budget); a path that needs more than
+#: this many times that budget fails the target (a tiny dt or tip speed would otherwise fill the
+#: memory with states: 10^10 of them at dt = 1e-12 s)
+TRACK_FACTOR = 20
+
+
 def densify(arm, path: np.ndarray, step: float, max_states: int | None = None) -> np.ndarray | None:
     """The states of ``path (m, dof)`` subdivided so that no backbone point moves more than about
     ``step`` (m) between two successive states; the vertices are kept.  None when that takes more
@@ -216,11 +223,12 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
             else:
                 seg.message = f"no path to {label} found within {float(pl['time_limit']):g} s"
             return seg
-        dense = densify(p.arm, gp.q, c["max_tip_speed"] * dt, int(c["max_steps_per_target"]) + 1)
-        if dense is None:  # each state is a step at least: more than the target's step budget
+        cap = TRACK_FACTOR * int(c["max_steps_per_target"])
+        dense = densify(p.arm, gp.q, c["max_tip_speed"] * dt, cap + 1)
+        if dense is None:  # each state is a step at least: a tiny dt or tip speed
             seg.message = (
-                f"the path to {label} takes more than controller.max_steps_per_target = "
-                f"{int(c['max_steps_per_target'])} steps of dt = {dt:g} s at max_tip_speed = {c['max_tip_speed']:g} m/s"
+                f"the path to {label} takes more than {cap} tracking steps ({TRACK_FACTOR} x "
+                f"controller.max_steps_per_target) of dt = {dt:g} s at max_tip_speed = {c['max_tip_speed']:g} m/s"
             )
             return seg
         ev["states"] = len(dense)

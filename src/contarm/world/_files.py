@@ -115,7 +115,13 @@ def points_from_bytes(raw: bytes, suffix: str, name: str = "points") -> np.ndarr
         missing = [c for c in ("x", "y", "z") if c not in pc.fields]
         if missing:
             raise ValueError(f"expected x, y, z fields in {name}, got {list(pc.fields)}")
-        return np.asarray(pc.numpy(("x", "y", "z")), dtype=float)
+        xyz = np.asarray(pc.numpy(("x", "y", "z")), dtype=float)
+        if len(xyz) != int(pc.metadata.points):
+            raise ValueError(
+                f"expected {pc.metadata.points} points in {name} (its header's POINTS), got {len(xyz)}: "
+                "the file is truncated or its header is wrong"
+            )
+        return xyz
     if suf not in (".ply", ".xyz"):
         raise ValueError(f"expected a points file ({', '.join(POINT_SUFFIXES)}), got {name}")
     trimesh = _trimesh()
