@@ -130,6 +130,25 @@ def test_bad_options_exit_2(tmp_path, small_scene, opt, val, msg):
     assert code == 2 and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["run", ""], "argument scenario: expected a path, got ''"),
+        (["run", " "], "argument scenario: expected a path, got ' '"),
+        (["replay", ""], "argument FILE.csv: expected a path, got ''"),
+        (["bench", "--families", ""], "--families: expected names among"),
+        (["bench", "--families", "near,"], "--families: expected names among"),
+        (["bench", "--variants", " "], "--variants: expected names among"),
+    ],
+)
+def test_an_empty_name_is_an_error_naming_the_argument(tmp_path, argv, msg):
+    """An empty scenario or log path, or an empty family or variant list, is refused naming the
+    argument (an empty --families had run every family)."""
+    code, out, err = run_cli(*argv, cwd=tmp_path)
+    assert code == 2 and msg in err and len(err.strip().splitlines()) == 1, err
+    assert out == "" and list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("opt", ["--out", "--plot", "--animate", "--html", "--log"])
 def test_an_empty_output_path_is_an_error_not_no_output(tmp_path, small_scene, opt):
     code, out, err = run_cli("run", small_scene, opt, "", cwd=tmp_path)
@@ -399,3 +418,53 @@ def test_an_output_never_replaces_a_file_the_scenario_is_read_from(tmp_path):
         code, out, err = run_cli("run", *argv, "--backend", "numpy", cwd=tmp_path)
         assert code == 2 and msg in err and "which the scenario is read from" in err, (argv, err)
         assert (tmp_path / kept).read_bytes() == before and sorted(p.name for p in tmp_path.rglob("*")) == listing
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["example", "paper-tube", "-o", "newdir/"], ["run", "paper-tube", "--log", "logs/"], ["run", "paper-tube", "--log", "x/.."]],
+)
+def test_a_file_output_named_as_a_folder_is_refused(tmp_path, argv):
+    """``-o newdir/`` had written a file ``newdir`` (the slash dropped): a file output whose name
+    ends in a separator (or is ``.``/``..``) is refused before anything is written."""
+    code, out, err = run_cli(*argv, cwd=tmp_path)
+    assert code == 2 and "names a folder; expected a file name" in err and len(err.strip().splitlines()) == 1, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_out_folder_given_as_a_link_keeps_the_link(tmp_path, small_scene):
+    """``--out link`` with ``link -> real``: the folder the link points to is replaced (it had been
+    the link, turned into a real folder while ``real`` kept the old set)."""
+    (tmp_path / "real").mkdir()
+    (tmp_path / "link").symlink_to(tmp_path / "real", target_is_directory=True)
+    for _ in range(2):  # the second run replaces the first one's set through the link
+        code, _, err = run_cli("run", small_scene, "--out", "link", "--quiet", cwd=tmp_path)
+        assert code == 0, err
+    assert (tmp_path / "link").is_symlink() and (tmp_path / "real" / "summary.json").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link", "real"]
+
+
+def test_a_warm_up_lock_of_a_dead_compiler_does_not_hold(tmp_path, monkeypatch):
+    """The background compile's lock names the compiler's process; a lock naming a process that
+    has ended (a compiler killed) no longer stops the next run from starting one (it held for 15
+    minutes, the runs meanwhile on the numpy twin); one naming a live process still does."""
+    from contarm._fast import warm
+
+    monkeypatch.setattr(warm, "marker", lambda: tmp_path / "contarm-warm-x.json")
+    started = []
+
+    class FakeProc:
+        pid = 424242
+
+        def __init__(self, *a, **k):
+            started.append(a)
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    monkeypatch.setattr(warm.subprocess, "Popen", FakeProc)
+    lock = tmp_path / "contarm-warm-x.lock"
+    lock.write_text(str(gone.pid))  # young, but its process has ended
+    assert warm.start_background_warmup() and len(started) == 1
+    assert lock.read_text() == "424242"  # the compiler's pid, not the launcher's
+    lock.write_text(str(os.getpid()))  # a live process holds it
+    assert not warm.start_background_warmup() and len(started) == 1

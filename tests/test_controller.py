@@ -251,6 +251,11 @@ def test_set_on_run_is_validated(tmp_path, capsys):
     assert len(err) == 1 and "controller.repel_gain" in err[0] and "expected" in err[0] and "got" in err[0]
     assert main(["run", "paper-tube", "--backend", "numpy", "--set", "sensing.bands=0", "--quiet"]) == 2
     assert "sensing.bands" in capsys.readouterr().err
+    # a key set twice: the last value is applied, and it is the one blamed
+    argv = ["run", "paper-tube", "--backend", "numpy", "--set", "sensing.bands=7", "--set", "sensing.bands=-3"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--set sensing.bands=-3" in err and "=7" not in err, err
 
 
 def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, capsys):

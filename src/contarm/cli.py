@@ -78,7 +78,7 @@ def _apply_sets(sets, blocks: dict) -> dict:
 def _set_error(sets, e) -> str:
     """A validation error of settings changed by ``--set``, naming the option and the key."""
     path = getattr(e, "path", "")
-    for section, name, v in sets:
+    for section, name, v in reversed(sets):  # the last --set of a key is the one applied
         if path in (f"{section}.{name}", f"{section}") or path.startswith(f"{section}.{name}"):
             return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
     return f"--set: {e}"
@@ -137,7 +137,7 @@ def _build() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
     fmt = argparse.RawDescriptionHelpFormatter
     r = sub.add_parser("run", help="plan a scenario", epilog=EXAMPLES["run"], formatter_class=fmt, parents=[common])
-    r.add_argument("scenario", help="a scenario YAML file or a built-in name (see `contarm list`)")
+    r.add_argument("scenario", type=_path, help="a scenario YAML file or a built-in name (see `contarm list`)")
     r.add_argument(
         "--out",
         metavar="DIR",
@@ -168,7 +168,7 @@ def _build() -> argparse.ArgumentParser:
         formatter_class=fmt,
         parents=[common],
     )
-    rp.add_argument("log", metavar="FILE.csv", help="a log written by `contarm run --log`")
+    rp.add_argument("log", metavar="FILE.csv", type=_path, help="a log written by `contarm run --log`")
     rp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", type=_setting, help=SET_HELP)
     rp.add_argument(
         "--backend", choices=("auto", "numba", "numpy"), default="auto", help="compiled path or its numpy twin"
@@ -639,7 +639,7 @@ def _bench(args) -> int:
     from .evaluation import FAMILIES, run_tasks, tasks_for, write_results
     from .io import OutputSet, check_output_dir
 
-    fams = FAMILIES if not args.families else tuple(f.strip() for f in args.families.split(","))
+    fams = FAMILIES if args.families is None else tuple(f.strip() for f in args.families.split(","))
     bad = [f for f in fams if f not in FAMILIES]
     if bad:
         return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {bad[0]!r}")
@@ -652,7 +652,7 @@ def _bench(args) -> int:
     from .planning import ompl_available
 
     if "traps" in fams and not ompl_available():  # trap scenes are accepted by the global planner
-        if args.families:
+        if args.families is not None:
             return _bad("--families: traps needs OMPL (pip install 'contarm[plan]')")
         fams = tuple(f for f in fams if f != "traps")
         sys.stderr.write("contarm: warning: OMPL is not installed (pip install 'contarm[plan]'): no traps family\n")
@@ -661,7 +661,7 @@ def _bench(args) -> int:
     from .evaluation import VARIANTS
 
     variants = None
-    if args.variants:
+    if args.variants is not None:
         variants = tuple(v.strip() for v in args.variants.split(","))
         bad = [v for v in variants if v not in VARIANTS]
         if bad:

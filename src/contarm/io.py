@@ -114,9 +114,15 @@ def _check_name_length(p: Path, given, what: str, extra: int) -> None:
 
 def _check_output_file(path, what: str) -> Path:
     try:
-        p = Path(os.path.abspath(os.fspath(path)))
+        raw = os.fspath(path)
+        p = Path(os.path.abspath(raw))
     except (TypeError, ValueError) as e:
         raise OutputPathError(f"{what}: not a usable path: {e}") from None
+    seps = (os.sep, os.altsep) if os.altsep else (os.sep,)
+    if (raw.endswith(seps) if isinstance(raw, str) else raw.endswith(tuple(os.fsencode(x) for x in seps))) or (
+        os.path.basename(raw) in (".", "..", b".", b"..")
+    ):  # (abspath would drop the slash and write a file of the folder's name)
+        raise OutputPathError(f"{what}: {path} names a folder; expected a file name")
     _check_name_length(p, path, what, STAGING_EXTRA_FILE + len(os.fsencode(p.suffix)))
     if p.is_dir():
         raise OutputPathError(f"{what}: {path} is a folder; expected a file name")
@@ -140,6 +146,8 @@ def _check_output_dir(path, what: str, names=()) -> Path:
         p = Path(os.path.abspath(os.fspath(path)))
     except (TypeError, ValueError) as e:
         raise OutputPathError(f"{what}: not a usable path: {e}") from None
+    if p.is_symlink():  # a link to a folder: the folder it points to is replaced, the link kept
+        p = Path(os.path.realpath(p))
     _check_name_length(p, path, what, STAGING_EXTRA_FOLDER)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{what}: {path} is a file; expected a folder")

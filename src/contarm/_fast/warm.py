@@ -80,14 +80,15 @@ def mark_warm(seconds: float | None = None) -> None:
 
 def start_background_warmup() -> bool:
     """Start ``python -m contarm._fast.warm`` detached, unless one is already running (a lock
-    file younger than 15 minutes).  Returns whether one was started."""
+    file younger than 15 minutes naming a live process: the compiler's own; a compiler that was
+    killed leaves a lock naming a dead one, which does not hold).  Returns whether one was started."""
     lock = marker().with_suffix(".lock")
     try:
         lock.parent.mkdir(parents=True, exist_ok=True)
-        if lock.exists() and time.time() - lock.stat().st_mtime < 900:
+        if lock.exists() and time.time() - lock.stat().st_mtime < 900 and _alive(lock):
             return False
-        lock.write_text(str(os.getpid()))
-        subprocess.Popen(
+        lock.write_text(str(os.getpid()))  # (this process until the compiler's is known)
+        proc = subprocess.Popen(
             [sys.executable, "-m", "contarm._fast.warm"],
             stdin=subprocess.DEVNULL,
             stdout=subprocess.DEVNULL,
@@ -95,8 +96,26 @@ def start_background_warmup() -> bool:
             start_new_session=True,
             env={**os.environ, "CONTARM_WARM_LOCK": str(lock)},
         )
+        lock.write_text(str(proc.pid))
     except OSError:
         return False
+    return True
+
+
+def _alive(lock: Path) -> bool:
+    """Whether the process a lock file names is running (an unreadable lock counts as held)."""
+    try:
+        pid = int(lock.read_text().strip())
+    except (OSError, ValueError):
+        return True
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # (another user's process: it exists)
+        return True
     return True
 
 
