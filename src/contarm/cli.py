@@ -37,7 +37,7 @@ EXAMPLES["run"] += (
 )
 EXAMPLES["replay"] = (
     "example:\n  contarm run paper-tube --log run.csv\n  contarm replay run.csv\n"
-    "  contarm replay run.csv --set controller.repel_gain=3\n\n"
+    "  contarm replay run.csv --set controller.critical_distance=0.03\n\n"
     "Re-runs contarm.Controller on the recorded readings and reports the largest difference from the\n"
     "recorded qdot (0 when nothing is changed; the log format is in docs/controller.md)."
 )
