@@ -228,6 +228,14 @@ def test_json_and_quiet_and_failure_exit_code(tmp_path, small_scene):
     p.write_text(yaml.safe_dump(d))
     code, stdout, _ = run_cli("run", p, "--quiet")
     assert code == 1 and "FAILED" in stdout and "collision" in stdout
+    if os.path.exists("/dev/full"):  # its line cannot be written: still 1 (the plan failed), and said
+        cmd = (
+            f"{shlex.quote(sys.executable)} -m contarm.cli run {shlex.quote(str(p))} --out {tmp_path / 'o'} > /dev/full"
+        )
+        r = subprocess.run(["sh", "-c", cmd], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 1, r.stderr
+        assert r.stderr.strip().splitlines()[-1] == "contarm: error: cannot write stdout: No space left on device"
+        assert (tmp_path / "o" / "summary.json").is_file()
 
 
 @pytest.mark.parametrize("name", ["paper-tube", "paper-dynamic"])
@@ -422,7 +430,11 @@ def test_an_output_never_replaces_a_file_the_scenario_is_read_from(tmp_path):
 
 @pytest.mark.parametrize(
     "argv",
-    [["example", "paper-tube", "-o", "newdir/"], ["run", "paper-tube", "--log", "logs/"], ["run", "paper-tube", "--log", "x/.."]],
+    [
+        ["example", "paper-tube", "-o", "newdir/"],
+        ["run", "paper-tube", "--log", "logs/"],
+        ["run", "paper-tube", "--log", "x/.."],
+    ],
 )
 def test_a_file_output_named_as_a_folder_is_refused(tmp_path, argv):
     """``-o newdir/`` had written a file ``newdir`` (the slash dropped): a file output whose name

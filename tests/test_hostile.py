@@ -573,7 +573,10 @@ def test_a_tiny_time_step_ends_cleanly_instead_of_filling_the_memory(tmp_path, c
     f.write_text(yaml.safe_dump(d))
     code, out, err = _cli(["run", f, "--backend", "numpy", "--set", "controller.dt=1e-12", "--out", tmp_path / "o"],
                           capsys)  # fmt: skip
-    assert code == 1 and "takes more than 10000 tracking steps (20 x controller.max_steps_per_target) of dt = 1e-12 s" in out
+    assert (
+        code == 1
+        and "takes more than 10000 tracking steps (20 x controller.max_steps_per_target) of dt = 1e-12 s" in out
+    )
     assert (tmp_path / "o" / "summary.json").is_file()
 
 

@@ -446,7 +446,7 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
     print the summary."""
     import warnings
 
-    from .io import OutputSet, dumps_json, write_outputs
+    from .io import OutputSet, write_outputs
     from .planning import OmplMissing, plan
 
     bar = _Progress(sc.name) if tty else None
@@ -495,6 +495,19 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
         if log is not None:
             log.write(staged.file(log_file))
     summary = res.summary()
+    try:
+        _report_run(args, sc, res, summary)
+    except OSError as e:  # stdout: the outputs are in place; a failed plan keeps its status 1
+        if res.success:
+            raise
+        _bad(f"cannot write stdout: {e.strerror or e}")
+    return 0 if res.success else 1
+
+
+def _report_run(args, sc, res, summary) -> None:
+    """The run's line (or its JSON summary) on stdout."""
+    from .io import dumps_json
+
     if args.json:
         _print(dumps_json(summary), end="")
     elif not args.quiet or not res.success:
@@ -513,7 +526,6 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
         )
         if not res.success:
             _print(f"  {res.message}")
-    return 0 if res.success else 1
 
 
 def _controller_settings(sc) -> dict:
