@@ -480,3 +480,35 @@ def test_a_warm_up_lock_of_a_dead_compiler_does_not_hold(tmp_path, monkeypatch):
     assert lock.read_text() == "424242"  # the compiler's pid, not the launcher's
     lock.write_text(str(os.getpid()))  # a live process holds it
     assert not warm.start_background_warmup() and len(started) == 1
+
+
+def test_an_out_folder_holding_a_folder_of_an_output_name_is_refused(tmp_path, small_scene):
+    """A folder where --out's set has a file (``o/trajectory.csv/mine.txt``) is refused, not deleted
+    with the folder (the check had looked at the names only)."""
+    out = tmp_path / "o"
+    assert run_cli("run", small_scene, "--out", out, "--quiet")[0] == 0
+    (out / "trajectory.csv").unlink()
+    (out / "trajectory.csv").mkdir()
+    (out / "trajectory.csv" / "mine.txt").write_text("precious")
+    code, _, err = run_cli("run", small_scene, "--out", out, "--quiet")
+    assert code == 2 and "holds a folder 'trajectory.csv' where contarm writes a file" in err, err
+    assert (out / "trajectory.csv" / "mine.txt").read_text() == "precious"
+
+
+@pytest.mark.parametrize("given", [".", "sub/..", ".."])
+def test_out_may_not_be_the_current_folder_or_hold_it(tmp_path, small_scene, given):
+    """``--out .`` in an empty folder had replaced the current folder itself (the shell left in a
+    deleted folder); ``--out ..`` is refused as well (it holds the current folder)."""
+    here = tmp_path / "a" / "b"
+    here.mkdir(parents=True)
+    code, _, err = run_cli("run", small_scene, "--out", given, "--quiet", cwd=here)
+    assert code == 2 and "is the current folder or holds it" in err, err
+    assert here.is_dir() and list(here.iterdir()) == []
+
+
+def test_a_builtin_scenario_name_is_not_a_file_of_the_current_folder(tmp_path):
+    """``run paper-tube --log paper-tube`` in an empty folder: no file named paper-tube is read,
+    so none is protected (it had been refused as "the scenario file itself")."""
+    code, _, err = run_cli("run", "paper-tube", "--backend", "numpy", "--log", "paper-tube", "--quiet", cwd=tmp_path)
+    assert code == 0, err
+    assert (tmp_path / "paper-tube").read_text().startswith("# contarm control log")

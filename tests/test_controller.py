@@ -4,6 +4,8 @@ ticks; run --log / replay."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -297,6 +299,19 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
     empty = tmp_path / "empty.csv"
     empty.write_text("\n".join(head) + "\n")
     cases.append((empty, "expected at least one tick"))
+    # the head of the log: each line's fault named (the helper's findings of session 14)
+    for name, text, words in [
+        ("one_line.csv", head[0] + "\n", "line 2: expected '# settings: {...}' (JSON), got ''"),
+        ("int_settings.csv", head[0] + "\n# settings: 1\n", "line 2: expected the settings as a JSON object, got int"),
+        ("no_arm.csv", head[0] + "\n# settings: {}\n", "line 2: expected the settings' arm, sensing"),
+        ("renamed.csv", "\n".join([head[0], head[1], head[2].replace("tick,", "tock,", 1)] + rows) + "\n",
+         "line 3: expected column 1 'tick', got 'tock'"),
+    ]:  # fmt: skip
+        (tmp_path / name).write_text(text)
+        cases.append((tmp_path / name, words))
+    if hasattr(os, "mkfifo"):  # not read (it would block): refused as what it is
+        os.mkfifo(tmp_path / "fifo.csv")
+        cases.append((tmp_path / "fifo.csv", "expected a regular file, got a FIFO"))
     for p, words in cases:
         capsys.readouterr()
         assert main(["replay", str(p), "--backend", "numpy"]) == 2, p.name
@@ -304,6 +319,11 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
         assert len(err) == 1 and p.name in err[0] and words in err[0], (p.name, err)
     # a NaN reading is "nothing in range" (SPEC section 3): accepted
     assert main(["replay", str(corrupt("nan.csv", "r0_2", "nan")), "--backend", "numpy", "--json"]) == 0
+    capsys.readouterr()
+    # a --set that changes the sensors' layout is blamed, not the log
+    assert main(["replay", str(log), "--backend", "numpy", "--set", "sensing.bands=3"]) == 2
+    err = capsys.readouterr().err
+    assert "--set sensing.bands=3" in err and "not the sensors that recorded the readings" in err, err
 
 
 def test_numbers_in_exponent_notation_are_numbers(tmp_path):

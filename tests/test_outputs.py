@@ -227,6 +227,7 @@ def _child(*args, **kw):
     # job inherits SIGINT ignored, and Python then leaves it ignored)
     def _default_sigint():
         signal.signal(signal.SIGINT, signal.SIG_DFL)
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)  # (not ignored as under nohup)
 
     return subprocess.Popen([sys.executable, "-m", "contarm.cli", *map(str, args)], preexec_fn=_default_sigint, **kw)
 
@@ -254,10 +255,12 @@ def _wait_until_running(p, settle: float = 1.5, timeout: float = 180.0) -> None:
         ("numba", signal.SIGINT, "contarm: interrupted\n"),
         ("numba-shared-cache", signal.SIGINT, "contarm: interrupted\n"),
         ("numpy", signal.SIGTERM, "contarm: interrupted (terminated)\n"),
+        ("numpy", signal.SIGHUP, "contarm: interrupted (terminated)\n"),
     ],
 )
 def test_sigint_exit_130_one_line_old_set_intact(tmp_path, backend, sig, line):
-    """Ctrl-C in the middle of a run: exit 130, one line, the old --out set as it was, nothing left."""
+    """Ctrl-C in the middle of a run: exit 130, one line, the old --out set as it was, nothing left;
+    SIGTERM and SIGHUP (a closed terminal) the same, said as a termination."""
     d = example_dict("paper-tube")
     d["obstacles"] = []
     d["targets"] = [[0.0, 0.0, 1.0]]

@@ -37,6 +37,8 @@ MAX_SCENARIO_BYTES = 1 << 20  # 1 MiB
 MAX_DATA_BYTES = 32 << 20  # 32 MiB
 #: Largest mesh file read, bytes (a binary STL of 10^6 triangles is 48 MiB).
 MAX_MESH_BYTES = 128 << 20  # 128 MiB
+#: the largest control log `contarm replay` reads (~1 MB per 500 ticks of a 12-joint arm)
+MAX_LOG_BYTES = 256 << 20  # 256 MiB
 #: Deepest nesting of YAML collections (a scenario needs 5).
 MAX_DEPTH = 32
 #: Most YAML aliases (``*name``) in one file.
@@ -79,7 +81,9 @@ def _check_stat(st: os.stat_result, max_bytes: int) -> None:
     if not stat.S_ISREG(st.st_mode):
         raise InputError(f"expected a regular file, got {_kind(st.st_mode)}")
     if st.st_size > max_bytes:
-        raise InputError(f"file too large: {_size_text(st.st_size)}, the limit is {_size_text(max_bytes)}")
+        raise InputError(
+            f"file too large: {st.st_size} bytes, the limit is {max_bytes} bytes ({_size_text(max_bytes)})"
+        )
 
 
 def check_input_file(path: str | Path, max_bytes: int = MAX_DATA_BYTES) -> Path:

@@ -310,10 +310,18 @@ def _overlap(a: Path, b: Path) -> bool:
     return ra == rb or ra in rb.parents or rb in ra.parents
 
 
+def _scenario_file(sc) -> Path | None:
+    """The file a scenario was read from; None for a built-in (its ``source`` is its name)."""
+    if not sc.source or not os.path.lexists(sc.source):
+        return None
+    return Path(sc.source)
+
+
 def _input_files(sc) -> list[Path]:
     """The files a scenario was read from: its own, and its points and mesh files."""
-    base = Path(sc.source).parent if sc.source else Path.cwd()
-    out = [Path(sc.source)] if sc.source else []
+    source = _scenario_file(sc)
+    base = source.parent if source else Path.cwd()
+    out = [source] if source else []
     for ob in sc.obstacles:
         src = getattr(ob, "source", None)
         f = src.get("file") if isinstance(src, dict) else src
@@ -399,7 +407,7 @@ def _run(args) -> int:
         log_file = check_output_file(args.log, "--log")
         if any(_overlap(log_file, other) for other in files.values()) or (out is not None and _overlap(log_file, out)):
             return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
-        if sc.source and _overlap(log_file, Path(sc.source)):
+        if _scenario_file(sc) and _overlap(log_file, _scenario_file(sc)):
             return _bad(f"--log: {args.log} is the scenario file itself")
     clash = _output_over_input(sc, out, files, args)
     if clash:
@@ -607,6 +615,16 @@ def _replay(args) -> int:
         return _bad(f"{args.log}: expected band sensing (sensing.mode: bands), got {ctl.mode}")
     expect = control_log_columns(arm.joint_names, ctl.readings_shape)
     if cols != expect:
+        shaped = [f"{sec}.{name}={v!r}" for sec, name, v in args.set if sec == "sensing"]
+        if shaped and len(cols) != len(expect):  # the log is as recorded: the change is the --set's
+            return _bad(
+                f"--set {shaped[-1]}: the log's readings have {len(cols)} columns in all, the changed "
+                f"sensing expects {len(expect)} ({ctl.readings_shape[0]} bands x {ctl.readings_shape[1]} sensors); "
+                "replay can change the control settings, not the sensors that recorded the readings"
+            )
+        if len(cols) == len(expect):
+            i = next(i for i, (a, b) in enumerate(zip(cols, expect, strict=True)) if a != b)
+            return _bad(f"{args.log}: line 3: expected column {i + 1} {expect[i]!r}, got {cols[i][:60]!r}")
         return _bad(
             f"{args.log}: line 3: expected {len(expect)} columns for {ctl.readings_shape[0]} bands x "
             f"{ctl.readings_shape[1]} sensors ({','.join(expect[:4])},...), got {len(cols)}"
@@ -762,7 +780,7 @@ def _interrupt_in_chain(e: BaseException) -> bool:
 
 
 class _Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that staged outputs are removed on the way out."""
+    """SIGTERM (or SIGHUP), raised in the main thread so that staged outputs are removed on the way out."""
 
 
 class _NeverRaised(Exception):
@@ -893,8 +911,13 @@ def _main(argv=None) -> int:
             return
         old_hook(u)
 
+    old_hup = None
     if threading.current_thread() is threading.main_thread():
         old_term = signal.signal(signal.SIGTERM, _on_term)
+        # a closed terminal or ssh session (SIGHUP) ends the run as SIGTERM does, its temporaries
+        # removed; unless SIGHUP is ignored (nohup), which it then stays
+        if hasattr(signal, "SIGHUP") and signal.getsignal(signal.SIGHUP) is signal.SIG_DFL:
+            old_hup = signal.signal(signal.SIGHUP, _on_term)
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
             old_int = signal.signal(signal.SIGINT, _on_sigint)
         sys.unraisablehook = _unraisable
@@ -951,6 +974,8 @@ def _main(argv=None) -> int:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
             sys.unraisablehook = old_hook
+        if old_hup is not None:
+            signal.signal(signal.SIGHUP, old_hup)
         if old_int is not None:
             signal.signal(signal.SIGINT, old_int)
 
@@ -969,7 +994,7 @@ def console(argv=None) -> int:
     import threading
 
     if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in (signal.SIGINT, signal.SIGTERM) + ((signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ()):
             signal.signal(sig, signal.SIG_IGN)
         if hasattr(signal, "alarm"):
             signal.signal(signal.SIGALRM, signal.SIG_DFL)

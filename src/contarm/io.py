@@ -151,6 +151,12 @@ def _check_output_dir(path, what: str, names=()) -> Path:
     _check_name_length(p, path, what, STAGING_EXTRA_FOLDER)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{what}: {path} is a file; expected a folder")
+    here = Path(os.path.realpath(os.getcwd()))
+    if here == Path(os.path.realpath(p)) or Path(os.path.realpath(p)) in here.parents:
+        raise OutputPathError(
+            f"{what}: {path} is the current folder or holds it; the folder is replaced as a whole, so give "
+            "a folder beside or below the current one"
+        )
     if p.is_dir():
         try:
             extra = sorted(set(os.listdir(p)) - set(names))
@@ -161,6 +167,13 @@ def _check_output_dir(path, what: str, names=()) -> Path:
                 f"{what}: {path} holds {extra[0]!r}, not an output of contarm; the folder is replaced "
                 "as a whole, so give a new or empty folder (or one a previous run wrote)"
             )
+        for name in sorted(set(os.listdir(p)) & set(names)):  # contarm writes files, never folders
+            q = p / name
+            if q.is_dir() and not q.is_symlink():
+                raise OutputPathError(
+                    f"{what}: {path} holds a folder {name!r} where contarm writes a file; the folder is "
+                    "replaced as a whole, so give a new or empty folder (or one a previous run wrote)"
+                )
     if p.parent == p:
         raise OutputPathError(f"{what}: cannot replace the root folder")
     _probe(_existing_ancestor(p.parent, what), what)
@@ -438,22 +451,29 @@ class ControlLog:
 def read_control_log(path):
     """A control log written by :class:`ControlLog`: ``(settings, columns, data (ticks, cols))``.
     Raises :class:`contarm._input.InputError` naming the file and what is wrong."""
-    from ._input import InputError
+    from ._input import MAX_LOG_BYTES, InputError, read_input_file
 
-    try:
-        with open(path) as f:
-            first = f.readline().rstrip("\n")
-            second = f.readline().rstrip("\n")
-            header = f.readline().rstrip("\n")
-            body = f.read()
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"{path}: cannot read: {getattr(e, 'strerror', None) or e}") from None
-    if first != LOG_MAGIC or not second.startswith("# settings: "):
+    try:  # a regular file of at most MAX_LOG_BYTES (not a FIFO, not /dev/zero)
+        text = read_input_file(path, MAX_LOG_BYTES).decode("utf-8")
+    except InputError as e:
+        raise InputError(f"{path}: {e}") from None
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: cannot read: {e}") from None
+    parts = text.split("\n", 3)
+    first, second, header, body = parts + [""] * (4 - len(parts))
+    if first != LOG_MAGIC:
         raise InputError(f"{path}: expected a control log (its first line {LOG_MAGIC!r}), got {first[:60]!r}")
+    if not second.startswith("# settings: "):
+        raise InputError(f"{path}: line 2: expected '# settings: {{...}}' (JSON), got {second[:60]!r}")
     try:
         settings = json.loads(second[len("# settings: ") :])
     except ValueError as e:
         raise InputError(f"{path}: line 2: expected the settings as JSON, got: {e}") from None
+    if not isinstance(settings, dict):
+        raise InputError(f"{path}: line 2: expected the settings as a JSON object, got {type(settings).__name__}")
+    missing = [k for k in ("arm", "sensing", "controller", "planning") if k not in settings]
+    if missing:
+        raise InputError(f"{path}: line 2: expected the settings' {', '.join(missing)}, got {sorted(settings)}")
     cols = header.split(",")
     rows = [ln for ln in body.splitlines() if ln.strip()]
     data = np.empty((len(rows), len(cols)))
