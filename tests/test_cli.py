@@ -139,6 +139,9 @@ def test_bad_options_exit_2(tmp_path, small_scene, opt, val, msg):
         (["bench", "--families", ""], "--families: expected names among"),
         (["bench", "--families", "near,"], "--families: expected names among"),
         (["bench", "--variants", " "], "--variants: expected names among"),
+        (["bench", "--families", "near,near"], "--families: expected each family once, got 'near' more than once"),
+        (["bench", "--variants", "paper,paper"], "--variants: expected each variant once, got 'paper' more than once"),
+        (["bench", "--scheduler", ""], "--scheduler: expected an address like tcp://HOST:PORT, got ''"),
     ],
 )
 def test_an_empty_name_is_an_error_naming_the_argument(tmp_path, argv, msg):
@@ -512,3 +515,19 @@ def test_a_builtin_scenario_name_is_not_a_file_of_the_current_folder(tmp_path):
     code, _, err = run_cli("run", "paper-tube", "--backend", "numpy", "--log", "paper-tube", "--quiet", cwd=tmp_path)
     assert code == 0, err
     assert (tmp_path / "paper-tube").read_text().startswith("# contarm control log")
+
+
+def test_a_name_in_a_script_the_font_lacks_draws_quietly(tmp_path, small_scene):
+    """A scenario named in CJK: the picture is written and a quiet run prints nothing (matplotlib
+    warned once per missing glyph on stderr)."""
+    d = yaml.safe_load(small_scene.read_text())
+    d["name"] = "名前"
+    f = tmp_path / "cjk.yaml"
+    f.write_text(yaml.safe_dump(d, allow_unicode=True), encoding="utf-8")
+    env = {**os.environ, "CONTARM_PICTURES": "inline", "CONTARM_WARMUP": "off"}
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "run", str(f), "--backend", "numpy", "--plot", str(tmp_path / "p.png"),
+         "--quiet"], capture_output=True, text=True, timeout=600, env=env,
+    )  # fmt: skip
+    assert r.returncode == 0 and r.stdout == "" and r.stderr == "", r.stderr
+    assert (tmp_path / "p.png").stat().st_size > 1000

@@ -258,6 +258,10 @@ def test_set_on_run_is_validated(tmp_path, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "--set sensing.bands=-3" in err and "=7" not in err, err
+    # a check across two fields blames the one set (damper_start > damper_stop: damper_stop set)
+    assert main(["run", "paper-tube", "--backend", "numpy", "--set", "controller.damper_stop=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("contarm: error: --set controller.damper_stop=1: expected damper_start"), err
 
 
 def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, capsys):

@@ -765,4 +765,12 @@ def test_truncated_pcd_refused(tmp_path):
         Scenario.from_dict(_scene({"type": "points", "file": "cut.pcd"}), tmp_path)
     msg = str(e.value)
     assert "cut.pcd" in msg and "expected 10 points" in msg and "got 9" in msg, msg
+    # cut inside a point, or more data than POINTS, or WIDTH x HEIGHT not POINTS: each named
+    (tmp_path / "mid.pcd").write_bytes(raw[:-17])
+    (tmp_path / "extra.pcd").write_bytes(raw + bytes(12))
+    (tmp_path / "wh.pcd").write_bytes(raw.replace(b"WIDTH 10", b"WIDTH 5", 1))
+    for f, words in [("mid.pcd", "got 8 and 7 bytes"), ("extra.pcd", "got 11"), ("wh.pcd", "got 5 x 1 against 10")]:
+        with pytest.raises(ScenarioError) as e:
+            Scenario.from_dict(_scene({"type": "points", "file": f}), tmp_path)
+        assert f in str(e.value) and words in str(e.value), str(e.value)
     assert len(Scenario.from_dict(_scene({"type": "points", "file": "full.pcd"}), tmp_path).obstacles[0].points) == 10

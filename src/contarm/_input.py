@@ -185,8 +185,9 @@ for _cls in {_Limited, _LOADER}:
 
 
 def yaml_value(text: str):
-    """One YAML value (a ``--set`` value) read as a scenario file's values are."""
-    return yaml.load(text, Loader=_LOADER)  # noqa: S506 - the safe constructor, limited composer
+    """One YAML value (a ``--set`` value) read as a scenario file's values are: the same limits,
+    duplicate keys refused (:class:`InputError`)."""
+    return load_yaml(text)
 
 
 _STR = "tag:yaml.org,2002:str"

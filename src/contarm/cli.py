@@ -16,6 +16,7 @@ import argparse
 import errno
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -58,12 +59,14 @@ def _setting(text: str):
         )
     import yaml
 
-    from ._input import yaml_value
+    from ._input import InputError, yaml_value
 
     try:
         v = yaml_value(value) if value.strip() else None
     except yaml.YAMLError:
         raise argparse.ArgumentTypeError(f"{key}: expected a YAML value, got {value!r}") from None
+    except InputError as e:  # the limits of scenario files (depth, aliases, duplicate keys...)
+        raise argparse.ArgumentTypeError(f"{key}: {e}") from None
     return section, name, v
 
 
@@ -80,6 +83,9 @@ def _set_error(sets, e) -> str:
     path = getattr(e, "path", "")
     for section, name, v in reversed(sets):  # the last --set of a key is the one applied
         if path in (f"{section}.{name}", f"{section}") or path.startswith(f"{section}.{name}"):
+            return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
+    for section, name, v in reversed(sets):  # a check across fields (d_i > d_s) names both
+        if re.search(rf"\b{re.escape(name)}\b", str(getattr(e, "reason", e))):
             return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
     return f"--set: {e}"
 
@@ -659,7 +665,7 @@ def _replay(args) -> int:
     else:
         sets = f" with {', '.join(report['set'])}" if args.set else ""
         _print(
-            f"{args.log}: {len(data)} ticks replayed{sets} ({ctl.backend}); largest |qdot - recorded| "
+            f"{args.log}: {len(data)} tick{'' if len(data) == 1 else 's'} replayed{sets} ({ctl.backend}); largest |qdot - recorded| "
             f"{worst:.3g} at tick {at_tick} ({report['joint']})"
         )
     return 0
@@ -672,12 +678,16 @@ def _bench(args) -> int:
     fams = FAMILIES if args.families is None else tuple(f.strip() for f in args.families.split(","))
     bad = [f for f in fams if f not in FAMILIES]
     if bad:
-        return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {bad[0]!r}")
+        got = f"{bad[0]!r}" + (f" in {args.families!r}" if args.families and bad[0] != args.families else "")
+        return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {got}")
+    twice = sorted({f for f in fams if fams.count(f) > 1})
+    if twice:
+        return _bad(f"--families: expected each family once, got {twice[0]!r} more than once")
     if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
         return _bad(f"--workers: expected 1 to {MAX_WORKERS}, got {args.workers}")
     if args.seeds is not None and not 1 <= args.seeds <= MAX_SEEDS:
         return _bad(f"--seeds: expected 1 to {MAX_SEEDS}, got {args.seeds}")
-    if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
         return _bad(f"--scheduler: expected an address like tcp://HOST:PORT, got {args.scheduler!r}")
     from .planning import ompl_available
 
@@ -696,6 +706,9 @@ def _bench(args) -> int:
         bad = [v for v in variants if v not in VARIANTS]
         if bad:
             return _bad(f"--variants: expected names among {', '.join(VARIANTS)}, got {_one_line(bad[0])!r}")
+        twice = sorted({v for v in variants if variants.count(v) > 1})
+        if twice:
+            return _bad(f"--variants: expected each variant once, got {twice[0]!r} more than once")
     tasks = tasks_for(args.suite, fams, args.seeds, variants)
     try:
         rows = run_tasks(tasks, args.workers, args.scheduler)

@@ -800,7 +800,7 @@ class Planner:
         collided = bool(np.any(clear_arr < c["collision_distance"]))
         if not failed:
             closest = float(np.linalg.norm(tips[-1] - targets[-1]))
-            message = f"all {len(targets)} targets reached"
+            message = f"all {len(targets)} targets reached" if len(targets) != 1 else "the target reached"
         if collided:
             i = int(np.argmin(clear_arr))
             message += f"; collision: clearance {clear_arr[i]:.4f} m at step {i}"

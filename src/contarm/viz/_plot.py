@@ -3,11 +3,26 @@ object interface on the Agg canvas, imported lazily: no pyplot, no global figure
 
 from __future__ import annotations
 
+import functools
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from ..io import OutputSet
+
+
+def _no_glyph_warnings(fn):
+    """A scenario's name in a script the font lacks (CJK, say) draws as boxes; matplotlib warns
+    once per glyph on stderr, which would break a quiet run's silence (the picture is still written)."""
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from font", category=UserWarning)
+            return fn(*args, **kwargs)
+
+    return wrapped
 
 
 def _set_equal_3d(ax, pts: np.ndarray) -> None:
@@ -72,6 +87,7 @@ def _legend_proxies(ax, obstacles) -> None:
         ax.plot([], [], ls="none", marker="o", ms=3, color="tab:blue", label="wall rings (sensed)")
 
 
+@_no_glyph_warnings
 def plot_result(result, scenario, path, snapshots: int = 6, dpi: int = 110) -> Path:
     """Write a PNG: 3-D arm snapshots with obstacles, tip path and targets, and panels of
     tip error, clearance (with the r_s and r_c lines) and joints against their limits."""
@@ -159,6 +175,7 @@ def mp4_available() -> bool:
     return True
 
 
+@_no_glyph_warnings
 def animate_result(result, scenario, path, frames: int = 60, fps: int = 15, dpi: int = 80, progress=None) -> Path:
     """Write a GIF (Pillow) or MP4 (imageio-ffmpeg) of the arm moving with the obstacles.
 

@@ -111,6 +111,7 @@ def points_from_bytes(raw: bytes, suffix: str, name: str = "points") -> np.ndarr
             from pypcd4 import PointCloud
         except ImportError:
             raise ValueError("reading .pcd scans needs pypcd4: pip install 'contarm[mesh]'") from None
+        _check_pcd_header(raw, name)
         pc = PointCloud.from_fileobj(io.BytesIO(raw))
         missing = [c for c in ("x", "y", "z") if c not in pc.fields]
         if missing:
@@ -132,3 +133,45 @@ def points_from_bytes(raw: bytes, suffix: str, name: str = "points") -> np.ndarr
         return np.asarray(kw["vertices"], dtype=float).reshape(-1, 3)
     obj = trimesh.load(io.BytesIO(raw), file_type="ply", process=False)
     return np.asarray(obj.vertices, dtype=float).reshape(-1, 3)
+
+
+def _check_pcd_header(raw: bytes, name: str) -> None:
+    """A ``.pcd`` header's counts against each other and against its data (uncompressed binary:
+    the data's length must be ``POINTS`` whole points), with messages that name both numbers."""
+    fields: dict[str, list[str]] = {}
+    start = 0
+    for line in raw.split(b"\n"):
+        start += len(line) + 1
+        words = line.decode("ascii", "replace").split()
+        if not words or words[0].startswith("#"):
+            continue
+        fields[words[0].upper()] = words[1:]
+        if words[0].upper() == "DATA":
+            break
+    else:
+        raise ValueError(f"expected a .pcd header ending in a DATA line in {name}, got none")
+    for key in ("SIZE", "COUNT", "POINTS"):
+        if key not in fields and not (key == "COUNT" and "SIZE" in fields):
+            raise ValueError(f"expected a {key} line in the header of {name}, got none")
+    try:
+        points = int(fields["POINTS"][0])
+        sizes = [int(x) for x in fields["SIZE"]]
+        counts = [int(x) for x in fields.get("COUNT", ["1"] * len(sizes))]
+        width, height = int(fields.get("WIDTH", [points])[0]), int(fields.get("HEIGHT", [1])[0])
+    except (ValueError, IndexError):
+        raise ValueError(
+            f"expected whole numbers in the POINTS, SIZE, COUNT, WIDTH and HEIGHT lines of {name}"
+        ) from None
+    if width * height != points:
+        raise ValueError(f"expected WIDTH x HEIGHT = POINTS in {name}, got {width} x {height} against {points}")
+    mode = (fields["DATA"] or ["?"])[0].lower()
+    if mode == "binary" and len(sizes) == len(counts):
+        step = sum(a * b for a, b in zip(sizes, counts, strict=True))
+        have = len(raw) - start
+        if step > 0 and have != points * step:
+            whole, rest = divmod(have, step)
+            extra = f" and {rest} bytes" if rest else ""
+            raise ValueError(
+                f"expected {points} points in {name} (its header's POINTS), got {whole}{extra} "
+                f"({have} bytes of data, {step} per point): the file is truncated or its header is wrong"
+            )
