@@ -72,6 +72,16 @@ BAD = {
         lambda d: d["obstacles"].append({"type": "sphere", "radius": 0.1}),
         "obstacles[1]: expected exactly one of center or path",
     ),
+    "sphere with centre and path": (
+        lambda d: d["obstacles"].append(
+            {"type": "sphere", "radius": 0.01, "center": [0.3, 0.3, 0.3], "path": [[0.3, 0.3, 0.3, 0.0]]}
+        ),
+        "obstacles[1]: expected exactly one of center or path, got center and path",
+    ),
+    "points given twice": (
+        lambda d: d["obstacles"].append({"type": "points", "points": [[0.3, 0.3, 0.3]], "file": "x.npy"}),
+        "obstacles[1]: expected exactly one of points or file, got points and file",
+    ),
     "one-point centerline": (
         lambda d: d["obstacles"][0].__setitem__("centerline", [[0, 0, 0]]),
         "obstacles[0].centerline: expected at least 2",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -774,3 +775,22 @@ def test_truncated_pcd_refused(tmp_path):
             Scenario.from_dict(_scene({"type": "points", "file": f}), tmp_path)
         assert f in str(e.value) and words in str(e.value), str(e.value)
     assert len(Scenario.from_dict(_scene({"type": "points", "file": "full.pcd"}), tmp_path).obstacles[0].points) == 10
+
+
+def test_truncated_or_foreign_stl_refused_naming_the_counts():
+    """A binary STL shorter than its header's triangle count says so (trimesh's reader had said
+    only ``'vertices'``); an ASCII STL cut short, or a few bytes of text, are refused too."""
+    from contarm.world._files import mesh_from_bytes
+
+    tri = trimesh.creation.icosphere(1)
+    raw = trimesh.exchange.stl.export_stl(tri)
+    asc = trimesh.exchange.stl.export_stl_ascii(tri).encode()
+    v, f = mesh_from_bytes(raw, ".stl", "ok.stl")
+    assert len(f) == 80 and len(mesh_from_bytes(asc, ".stl", "ascii.stl")[1]) == 80
+    for data, words in [
+        (raw[:-30], "expected 80 triangles in x.stl (its header's count: 4084 bytes), got 4054 bytes (79 triangles"),
+        (raw[:40], "expected an STL file in x.stl (84 bytes of header at least), got 40 bytes"),
+        (asc[: len(asc) // 2], "cannot read mesh x.stl: no vertices found: not a valid STL file"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(words)):
+            mesh_from_bytes(data, ".stl", "x.stl")

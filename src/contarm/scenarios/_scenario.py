@@ -212,6 +212,10 @@ def validate_dict(d: Any) -> None:
         err = sorted(ctx, key=lambda e: -len(e.absolute_path))[0]
     path = _path_str(err.absolute_path)
     inst = err.instance
+    if err.validator == "oneOf" and all(isinstance(s, dict) and set(s) == {"required"} for s in err.validator_value):
+        keys = [s["required"][0] for s in err.validator_value]  # (no context: more than one is given)
+        given = [k for k in keys if isinstance(inst, dict) and k in inst]
+        raise ScenarioError(f"expected exactly one of {' or '.join(keys)}, got {' and '.join(given) or 'none'}", path)
     if err.validator == "additionalProperties":
         extra = sorted(set(inst) - set(err.schema.get("properties", {})))
         raise ScenarioError(f"unknown key {extra[0]!r} (expected one of {sorted(err.schema['properties'])})", path)

@@ -36,6 +36,28 @@ def read_mesh(path: str | Path):
     return mesh_from_bytes(path.read_bytes(), path.suffix, path.name)
 
 
+class _StlError(ValueError):
+    pass
+
+
+def _check_binary_stl(raw: bytes, name: str) -> None:
+    """A binary STL's length against its header's triangle count (84 + 50 n bytes); an ASCII one
+    (``solid`` ... ``endsolid``) is left to the reader."""
+    if len(raw) >= 84:
+        n = int.from_bytes(raw[80:84], "little")
+        if len(raw) == 84 + 50 * n:
+            return
+        if raw.lstrip()[:5].lower() == b"solid":  # ASCII (or a binary whose header says solid)
+            return
+        whole, rest = divmod(len(raw) - 84, 50)
+        raise _StlError(
+            f"expected {n} triangles in {name} (its header's count: {84 + 50 * n} bytes), got {len(raw)} bytes "
+            f"({whole} triangles{f' and {rest} bytes' if rest else ''}): the file is truncated or not an STL"
+        )
+    if raw.lstrip()[:5].lower() != b"solid":
+        raise _StlError(f"expected an STL file in {name} (84 bytes of header at least), got {len(raw)} bytes")
+
+
 def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
     """Vertices and faces of a mesh file's bytes (``suffix`` one of :data:`MESH_SUFFIXES`).
 
@@ -50,13 +72,20 @@ def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
         if suffix == ".stl":  # trimesh's STL reader alone: no Trimesh object to cache
             from trimesh.exchange.stl import load_stl
 
+            _check_binary_stl(raw, name)
+
             kw = load_stl(io.BytesIO(raw))
             v, f = kw["vertices"], kw["faces"]
         else:
             m = trimesh.load(io.BytesIO(raw), file_type=suffix[1:], force="mesh", process=False)
             v, f = m.vertices, m.faces
+    except _StlError as e:
+        raise ValueError(str(e)) from None
     except Exception as e:  # noqa: BLE001 - any unreadable file is bad input
-        raise ValueError(f"cannot read mesh {name}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        if isinstance(e, KeyError):  # (a reader that found no vertices or faces at all)
+            why = f"no {why.strip(chr(39))} found: not a valid {suffix[1:].upper()} file"
+        raise ValueError(f"cannot read mesh {name}: {why}") from None
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if len(f) and np.all(np.isfinite(v)):
