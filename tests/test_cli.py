@@ -541,3 +541,21 @@ def test_a_name_in_a_script_the_font_lacks_draws_quietly(tmp_path, small_scene):
     )  # fmt: skip
     assert r.returncode == 0 and r.stdout == "" and r.stderr == "", r.stderr
     assert (tmp_path / "p.png").stat().st_size > 1000
+
+
+def test_a_full_disk_names_the_output(tmp_path, small_scene, monkeypatch, capsys):
+    """A write that fails without naming its file (numpy's, the CSV writer's, on a full disk) is
+    reported with the output's name; nothing is left behind."""
+    import errno
+
+    import contarm.io
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(contarm.io, "write_outputs", full)
+    out = tmp_path / "o"
+    assert main(["run", str(small_scene), "--backend", "numpy", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"contarm: error: cannot write {out}: No space left on device\n", err
+    assert list(tmp_path.iterdir()) == []

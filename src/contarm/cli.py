@@ -13,6 +13,7 @@ planning, and every output is staged and put in place together
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import math
 import os
@@ -491,7 +492,8 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
             warm.mark_warm()
     with OutputSet() as staged:
         if out is not None:
-            write_outputs(res, staged.folder(out), sc.arm)
+            with _naming(args.out):
+                write_outputs(res, staged.folder(out), sc.arm)
         jobs = []
         if "plot" in files:
             jobs.append(("plot", staged.file(files["plot"]), {}))
@@ -507,7 +509,8 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
 
             draw_jobs(res, sc, jobs)
         if log is not None:
-            log.write(staged.file(log_file))
+            with _naming(args.log):
+                log.write(staged.file(log_file))
     summary = res.summary()
     try:
         _report_run(args, sc, res, summary)
@@ -516,6 +519,18 @@ def _plan_and_write(args, sc, backend, files, out, log_file, tty, worker) -> int
             raise
         _bad(f"cannot write stdout: {e.strerror or e}")
     return 0 if res.success else 1
+
+
+@contextlib.contextmanager
+def _naming(given):
+    """An ``OSError`` of a write that does not say which file (a full disk, from numpy or the
+    CSV writer) is given the output's name."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename or isinstance(e, BrokenPipeError):
+            raise
+        raise OSError(e.errno, e.strerror or str(e), str(given)) from None
 
 
 def _report_run(args, sc, res, summary) -> None:
