@@ -78,6 +78,10 @@ BAD = {
         ),
         "obstacles[1]: expected exactly one of center or path, got center and path",
     ),
+    "empty points file name": (
+        lambda d: d["obstacles"].append({"type": "points", "file": " "}),
+        "obstacles[1].file: expected a file name, got ' '",
+    ),
     "points given twice": (
         lambda d: d["obstacles"].append({"type": "points", "points": [[0.3, 0.3, 0.3]], "file": "x.npy"}),
         "obstacles[1]: expected exactly one of points or file, got points and file",
@@ -488,10 +492,13 @@ def test_a_warm_up_lock_of_a_dead_compiler_does_not_hold(tmp_path, monkeypatch):
     gone.wait()
     monkeypatch.setattr(warm.subprocess, "Popen", FakeProc)
     lock = tmp_path / "contarm-warm-x.lock"
-    lock.write_text(str(gone.pid))  # young, but its process has ended
+    host = warm._host()
+    lock.write_text(f"{host}:{gone.pid}")  # young, but its process has ended
     assert warm.start_background_warmup() and len(started) == 1
-    assert lock.read_text() == "424242"  # the compiler's pid, not the launcher's
-    lock.write_text(str(os.getpid()))  # a live process holds it
+    assert lock.read_text() == f"{host}:424242"  # the compiler's pid, not the launcher's
+    lock.write_text(f"{host}:{os.getpid()}")  # a live process holds it
+    assert not warm.start_background_warmup() and len(started) == 1
+    lock.write_text(f"{host}-elsewhere:{gone.pid}")  # another host's (a shared cache): not checkable, held
     assert not warm.start_background_warmup() and len(started) == 1
 
 

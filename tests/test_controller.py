@@ -258,6 +258,10 @@ def test_set_on_run_is_validated(tmp_path, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert "--set sensing.bands=-3" in err and "=7" not in err, err
+    # an unknown key is blamed on its own --set, not on the section's last one
+    argv = ["run", "paper-tube", "--set", "controller.bogus=1", "--set", "controller.repel_gain=3"]
+    assert main(argv) == 2
+    assert capsys.readouterr().err.startswith("contarm: error: --set controller.bogus=1: unknown key 'bogus'")
     # a check across two fields blames the one set (damper_start > damper_stop: damper_stop set)
     assert main(["run", "paper-tube", "--backend", "numpy", "--set", "controller.damper_stop=1"]) == 2
     err = capsys.readouterr().err
@@ -323,6 +327,10 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
         assert len(err) == 1 and p.name in err[0] and words in err[0], (p.name, err)
     # a NaN reading is "nothing in range" (SPEC section 3): accepted
     assert main(["replay", str(corrupt("nan.csv", "r0_2", "nan")), "--backend", "numpy", "--json"]) == 0
+    capsys.readouterr()
+    crlf = tmp_path / "crlf.csv"  # a log that went through Windows (or git's autocrlf) is the same log
+    crlf.write_bytes(log.read_bytes().replace(b"\n", b"\r\n"))
+    assert main(["replay", str(crlf), "--backend", "numpy"]) == 0, capsys.readouterr().err
     capsys.readouterr()
     # a --set that changes the sensors' layout is blamed, not the log
     assert main(["replay", str(log), "--backend", "numpy", "--set", "sensing.bands=3"]) == 2

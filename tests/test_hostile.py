@@ -575,7 +575,8 @@ def test_a_tiny_time_step_ends_cleanly_instead_of_filling_the_memory(tmp_path, c
                           capsys)  # fmt: skip
     assert (
         code == 1
-        and "takes more than 10000 tracking steps (20 x controller.max_steps_per_target) of dt = 1e-12 s" in out
+        and "takes more than 10000 tracking steps (the least of 20 x controller.max_steps_per_target and 200000) of dt = 1e-12 s"
+        in out
     )
     assert (tmp_path / "o" / "summary.json").is_file()
 

@@ -770,7 +770,11 @@ def test_truncated_pcd_refused(tmp_path):
     (tmp_path / "mid.pcd").write_bytes(raw[:-17])
     (tmp_path / "extra.pcd").write_bytes(raw + bytes(12))
     (tmp_path / "wh.pcd").write_bytes(raw.replace(b"WIDTH 10", b"WIDTH 5", 1))
-    for f, words in [("mid.pcd", "got 8 and 7 bytes"), ("extra.pcd", "got 11"), ("wh.pcd", "got 5 x 1 against 10")]:
+    for f, words in [
+        ("mid.pcd", "got 8 and 7 bytes (103 bytes of data, 12 per point): the file is truncated"),
+        ("extra.pcd", "got 11 (132 bytes of data, 12 per point): more data than its POINTS"),
+        ("wh.pcd", "got 5 x 1 against 10"),
+    ]:
         with pytest.raises(ScenarioError) as e:
             Scenario.from_dict(_scene({"type": "points", "file": f}), tmp_path)
         assert f in str(e.value) and words in str(e.value), str(e.value)
@@ -787,6 +791,7 @@ def test_truncated_or_foreign_stl_refused_naming_the_counts():
     asc = trimesh.exchange.stl.export_stl_ascii(tri).encode()
     v, f = mesh_from_bytes(raw, ".stl", "ok.stl")
     assert len(f) == 80 and len(mesh_from_bytes(asc, ".stl", "ascii.stl")[1]) == 80
+    assert len(mesh_from_bytes(b"\xef\xbb\xbf" + asc, ".stl", "bom.stl")[1]) == 80  # a BOM before "solid"
     for data, words in [
         (raw[:-30], "expected 80 triangles in x.stl (its header's count: 4084 bytes), got 4054 bytes (79 triangles"),
         (raw[:40], "expected an STL file in x.stl (84 bytes of header at least), got 40 bytes"),

@@ -343,12 +343,12 @@ def _scan_reader(suffix: str):
         from .world._files import points_from_bytes
 
         try:
-            pts = points_from_bytes(raw, suffix)
+            pts = points_from_bytes(raw, suffix, "the file")  # (the caller names the file)
         except ValueError as e:
             msg = " ".join(str(e).split())
             if not msg.startswith(("expected", "reading")):  # a reader's own wording (pydantic, numpy)
                 msg = f"cannot read the {suffix} scan: {msg[:160]}"
-            raise InputError(msg[:200]) from None
+            raise InputError(msg[:300]) from None
         except Exception as e:  # noqa: BLE001 - a reader's failure on a malformed file is bad input
             raise InputError(
                 f"cannot read the {suffix} scan: {' '.join(str(e).split())[:160] or type(e).__name__}"

@@ -67,6 +67,8 @@ def _setting(text: str):
     except yaml.YAMLError:
         raise argparse.ArgumentTypeError(f"{key}: expected a YAML value, got {value!r}") from None
     except InputError as e:  # the limits of scenario files (depth, aliases, duplicate keys...)
+        if "not valid YAML" in str(e):  # (its line:column would be of a one-line value)
+            raise argparse.ArgumentTypeError(f"{key}: expected a YAML value, got {value!r}") from None
         raise argparse.ArgumentTypeError(f"{key}: {e}") from None
     return section, name, v
 
@@ -82,12 +84,26 @@ def _apply_sets(sets, blocks: dict) -> dict:
 def _set_error(sets, e) -> str:
     """A validation error of settings changed by ``--set``, naming the option and the key."""
     path = getattr(e, "path", "")
-    for section, name, v in reversed(sets):  # the last --set of a key is the one applied
-        if path in (f"{section}.{name}", f"{section}") or path.startswith(f"{section}.{name}"):
-            return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
+    reason = str(getattr(e, "reason", e))
+
+    def blame(section, name, v):
+        return f"--set {section}.{name}={v!r}: {reason}"
+
+    # the last --set of a key is the one applied: the key itself, or a value below it
+    for section, name, v in reversed(sets):
+        key = f"{section}.{name}"
+        if path == key or path.startswith((f"{key}.", f"{key}[")):
+            return blame(section, name, v)
+    unknown = re.match(r"unknown key '([^']*)'", reason)  # (its path is the section's)
+    for section, name, v in reversed(sets):
+        if unknown and path == section and name == unknown.group(1):
+            return blame(section, name, v)
     for section, name, v in reversed(sets):  # a check across fields (d_i > d_s) names both
-        if re.search(rf"\b{re.escape(name)}\b", str(getattr(e, "reason", e))):
-            return f"--set {section}.{name}={v!r}: {getattr(e, 'reason', e)}"
+        if re.search(rf"\b{re.escape(name)}\b", reason.split("(expected one of")[0]):
+            return blame(section, name, v)
+    for section, name, v in reversed(sets):
+        if path == section:
+            return blame(section, name, v)
     return f"--set: {e}"
 
 
@@ -637,7 +653,13 @@ def _replay(args) -> int:
     expect = control_log_columns(arm.joint_names, ctl.readings_shape)
     if cols != expect:
         shaped = [f"{sec}.{name}={v!r}" for sec, name, v in args.set if sec == "sensing"]
-        if shaped and len(cols) != len(expect):  # the log is as recorded: the change is the --set's
+        if shaped and len(cols) != len(expect):
+            try:  # the columns of the sensing recorded: if the log has those, the change is the --set's
+                rec = Controller(arm, blocks["sensing"], blocks["controller"], blocks["planning"], attractors, "numpy")
+                as_recorded = cols == control_log_columns(arm.joint_names, rec.readings_shape)
+            except (ScenarioError, ValueError):
+                as_recorded = False
+        if shaped and len(cols) != len(expect) and as_recorded:
             return _bad(
                 f"--set {shaped[-1]}: the log's readings have {len(cols)} columns in all, the changed "
                 f"sensing expects {len(expect)} ({ctl.readings_shape[0]} bands x {ctl.readings_shape[1]} sensors); "

@@ -151,8 +151,11 @@ def _check_output_dir(path, what: str, names=()) -> Path:
     _check_name_length(p, path, what, STAGING_EXTRA_FOLDER)
     if p.exists() and not p.is_dir():
         raise OutputPathError(f"{what}: {path} is a file; expected a folder")
-    here = Path(os.path.realpath(os.getcwd()))
-    if here == Path(os.path.realpath(p)) or Path(os.path.realpath(p)) in here.parents:
+    try:
+        here = Path(os.path.realpath(os.getcwd()))
+    except OSError:  # (the current folder was deleted: nothing of it to replace)
+        here = None
+    if here is not None and (here == Path(os.path.realpath(p)) or Path(os.path.realpath(p)) in here.parents):
         raise OutputPathError(
             f"{what}: {path} is the current folder or holds it; the folder is replaced as a whole, so give "
             "a folder beside or below the current one"
@@ -456,9 +459,10 @@ def read_control_log(path):
     try:  # a regular file of at most MAX_LOG_BYTES (not a FIFO, not /dev/zero)
         text = read_input_file(path, MAX_LOG_BYTES).decode("utf-8")
     except InputError as e:
-        raise InputError(f"{path}: {e}") from None
+        raise InputError(str(e) if str(path) in str(e) else f"{path}: {e}") from None
     except UnicodeDecodeError as e:
         raise InputError(f"{path}: cannot read: {e}") from None
+    text = text.replace("\r\n", "\n")  # (a log that went through Windows or git's autocrlf)
     parts = text.split("\n", 3)
     first, second, header, body = parts + [""] * (4 - len(parts))
     if first != LOG_MAGIC:

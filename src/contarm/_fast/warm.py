@@ -87,7 +87,7 @@ def start_background_warmup() -> bool:
         lock.parent.mkdir(parents=True, exist_ok=True)
         if lock.exists() and time.time() - lock.stat().st_mtime < 900 and _alive(lock):
             return False
-        lock.write_text(str(os.getpid()))  # (this process until the compiler's is known)
+        lock.write_text(f"{_host()}:{os.getpid()}")  # (this process until the compiler's is known)
         proc = subprocess.Popen(
             [sys.executable, "-m", "contarm._fast.warm"],
             stdin=subprocess.DEVNULL,
@@ -96,17 +96,27 @@ def start_background_warmup() -> bool:
             start_new_session=True,
             env={**os.environ, "CONTARM_WARM_LOCK": str(lock)},
         )
-        lock.write_text(str(proc.pid))
+        lock.write_text(f"{_host()}:{proc.pid}")
     except OSError:
         return False
     return True
 
 
+def _host() -> str:
+    import socket
+
+    return socket.gethostname().replace(":", "_")
+
+
 def _alive(lock: Path) -> bool:
-    """Whether the process a lock file names is running (an unreadable lock counts as held)."""
+    """Whether the process a lock file (``host:pid``) names is running; a lock of another host (a
+    cache folder shared between machines) or unreadable counts as held."""
     try:
-        pid = int(lock.read_text().strip())
+        host, _, pid_text = lock.read_text().strip().rpartition(":")
+        pid = int(pid_text)
     except (OSError, ValueError):
+        return True
+    if host and host != _host():
         return True
     if pid <= 0:
         return False

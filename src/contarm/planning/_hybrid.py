@@ -95,6 +95,8 @@ def ahead_clear(planner, dense: np.ndarray, i: int, t: float, margin: float) -> 
 #: this many times that budget fails the target (a tiny dt or tip speed would otherwise fill the
 #: memory with states: 10^10 of them at dt = 1e-12 s)
 TRACK_FACTOR = 20
+#: and never more than this many (a budget of 10^6 steps would otherwise allow 2 10^7 states, GBs)
+MAX_TRACK_STATES = 200_000
 
 
 def densify(arm, path: np.ndarray, step: float, max_states: int | None = None) -> np.ndarray | None:
@@ -223,12 +225,13 @@ def global_segment(planner, k: int, target: np.ndarray, q: np.ndarray, t: float,
             else:
                 seg.message = f"no path to {label} found within {float(pl['time_limit']):g} s"
             return seg
-        cap = TRACK_FACTOR * int(c["max_steps_per_target"])
+        cap = min(TRACK_FACTOR * int(c["max_steps_per_target"]), MAX_TRACK_STATES)
         dense = densify(p.arm, gp.q, c["max_tip_speed"] * dt, cap + 1)
         if dense is None:  # each state is a step at least: a tiny dt or tip speed
             seg.message = (
-                f"the path to {label} takes more than {cap} tracking steps ({TRACK_FACTOR} x "
-                f"controller.max_steps_per_target) of dt = {dt:g} s at max_tip_speed = {c['max_tip_speed']:g} m/s"
+                f"the path to {label} takes more than {cap} tracking steps (the least of {TRACK_FACTOR} x "
+                f"controller.max_steps_per_target and {MAX_TRACK_STATES}) of dt = {dt:g} s at max_tip_speed = "
+                f"{c['max_tip_speed']:g} m/s"
             )
             return seg
         ev["states"] = len(dense)

@@ -237,6 +237,8 @@ def validate_dict(d: Any) -> None:
         raise ScenarioError(f"expected at most {v} items, got {len(inst)}", path)
     if err.validator == "maxLength":
         raise ScenarioError(f"expected at most {v} characters, got {len(inst)}", path)
+    if err.validator == "minLength" or (err.validator == "pattern" and err.validator_value == "\\S"):
+        raise ScenarioError(f"expected a file name, got {_short(inst)}", path)
     if err.validator == "pattern":
         raise ScenarioError(f"expected text without control characters, got {_short(inst)}", path)
     if err.validator == "multipleOf":

@@ -245,7 +245,11 @@ OBSTACLE_SCHEMA = {
             "if": {"properties": {"type": {"const": "points"}}},
             "then": {
                 "additionalProperties": False,
-                "properties": {"type": {}, "points": POINTS, "file": {"type": "string", "maxLength": 4096}},
+                "properties": {
+                    "type": {},
+                    "points": POINTS,
+                    "file": {"type": "string", "minLength": 1, "pattern": "\\S", "maxLength": 4096},
+                },
                 "oneOf": [{"required": ["points"]}, {"required": ["file"]}],
             },
         },
@@ -292,7 +296,7 @@ OBSTACLE_SCHEMA = {
                 "required": ["file"],
                 "properties": {
                     "type": {},
-                    "file": {"type": "string", "maxLength": 4096},
+                    "file": {"type": "string", "minLength": 1, "pattern": "\\S", "maxLength": 4096},
                     "scale": _num(0, 1e3, exclusive_lo=True),
                     "transform": MATRIX4,
                 },

@@ -12,8 +12,8 @@ the run's process) to the drawing alone (0.44 s; BENCHMARKS.md, session 11).
 
 Only where ``os.fork`` is safe for this (Linux: macOS's system libraries are not fork-safe, and
 Windows has no fork); elsewhere, or with ``CONTARM_PICTURES=inline``, :func:`picture_worker`
-returns None and the caller draws in its own process.  SIGINT and SIGTERM are blocked across the
-fork; the child then ignores SIGINT and takes SIGTERM's default (the parent owns Ctrl-C).  The
+returns None and the caller draws in its own process.  SIGINT, SIGTERM and SIGHUP are blocked across
+the fork; the child then ignores SIGINT and takes SIGTERM's and SIGHUP's defaults (the parent owns Ctrl-C).  The
 parent kills the child (SIGKILL) when it stops waiting for it — an interrupt, an error, a plan
 that never came to its pictures — before its staging removes the temporaries, so nothing the
 child was writing is left; the child is also killed with its parent (``PR_SET_PDEATHSIG``).  The
@@ -77,6 +77,8 @@ def _child(scenario, job_fd: int, out_fd: int, kinds: tuple[str, ...], mask) -> 
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if signal.getsignal(signal.SIGHUP) not in (signal.SIG_IGN, None):  # (ignored under nohup: stays so)
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     _die_with_parent()
     from ..io import OutputSet
@@ -138,7 +140,7 @@ class PictureWorker:
                 stream.flush()
         # no SIGINT / SIGTERM between the fork and the child's own handlers (the parent's would
         # raise in the child); Python 3.12+ warns about forking beside native threads (above)
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", DeprecationWarning)

@@ -19,7 +19,7 @@ def _no_glyph_warnings(fn):
     @functools.wraps(fn)
     def wrapped(*args, **kwargs):
         with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from font", category=UserWarning)
+            warnings.filterwarnings("ignore", message=r"Glyph \d+ .*missing from", category=UserWarning)
             return fn(*args, **kwargs)
 
     return wrapped

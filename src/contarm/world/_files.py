@@ -43,18 +43,18 @@ class _StlError(ValueError):
 def _check_binary_stl(raw: bytes, name: str) -> None:
     """A binary STL's length against its header's triangle count (84 + 50 n bytes); an ASCII one
     (``solid`` ... ``endsolid``) is left to the reader."""
+    ascii_ = raw.removeprefix(b"\xef\xbb\xbf").lstrip()[:5].lower() == b"solid"  # (a BOM, spaces)
     if len(raw) >= 84:
         n = int.from_bytes(raw[80:84], "little")
-        if len(raw) == 84 + 50 * n:
-            return
-        if raw.lstrip()[:5].lower() == b"solid":  # ASCII (or a binary whose header says solid)
+        if len(raw) == 84 + 50 * n or ascii_:  # binary of the right length, or ASCII
             return
         whole, rest = divmod(len(raw) - 84, 50)
         raise _StlError(
-            f"expected {n} triangles in {name} (its header's count: {84 + 50 * n} bytes), got {len(raw)} bytes "
-            f"({whole} triangles{f' and {rest} bytes' if rest else ''}): the file is truncated or not an STL"
+            f"expected {n} triangle{'' if n == 1 else 's'} in {name} (its header's count: {84 + 50 * n} bytes), got "
+            f"{len(raw)} bytes ({whole} triangle{'' if whole == 1 else 's'}{f' and {rest} bytes' if rest else ''}): "
+            "the file is truncated or not an STL"
         )
-    if raw.lstrip()[:5].lower() != b"solid":
+    if not ascii_:
         raise _StlError(f"expected an STL file in {name} (84 bytes of header at least), got {len(raw)} bytes")
 
 
@@ -169,16 +169,15 @@ def _check_pcd_header(raw: bytes, name: str) -> None:
     the data's length must be ``POINTS`` whole points), with messages that name both numbers."""
     fields: dict[str, list[str]] = {}
     start = 0
-    for line in raw.split(b"\n"):
-        start += len(line) + 1
-        words = line.decode("ascii", "replace").split()
-        if not words or words[0].startswith("#"):
-            continue
-        fields[words[0].upper()] = words[1:]
-        if words[0].upper() == "DATA":
-            break
-    else:
-        raise ValueError(f"expected a .pcd header ending in a DATA line in {name}, got none")
+    while "DATA" not in fields:  # the header's lines only (not the whole file's)
+        if start >= len(raw) or len(fields) > 64:
+            raise ValueError(f"expected a .pcd header ending in a DATA line in {name}, got none")
+        end = raw.find(b"\n", start)
+        end = len(raw) if end < 0 else end
+        words = raw[start:end].decode("ascii", "replace").split()
+        start = end + 1
+        if words and not words[0].startswith("#"):
+            fields[words[0].upper()] = words[1:]
     for key in ("SIZE", "COUNT", "POINTS"):
         if key not in fields and not (key == "COUNT" and "SIZE" in fields):
             raise ValueError(f"expected a {key} line in the header of {name}, got none")
@@ -196,11 +195,12 @@ def _check_pcd_header(raw: bytes, name: str) -> None:
     mode = (fields["DATA"] or ["?"])[0].lower()
     if mode == "binary" and len(sizes) == len(counts):
         step = sum(a * b for a, b in zip(sizes, counts, strict=True))
-        have = len(raw) - start
+        have = max(0, len(raw) - start)
         if step > 0 and have != points * step:
             whole, rest = divmod(have, step)
             extra = f" and {rest} bytes" if rest else ""
+            why = "the file is truncated" if have < points * step else "more data than its POINTS"
             raise ValueError(
                 f"expected {points} points in {name} (its header's POINTS), got {whole}{extra} "
-                f"({have} bytes of data, {step} per point): the file is truncated or its header is wrong"
+                f"({have} bytes of data, {step} per point): {why}, or its header is wrong"
             )
