@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -678,3 +679,35 @@ def test_a_closed_stdout_does_not_stop_the_picture_worker(tmp_path, short):
     )  # fmt: skip
     assert r.returncode == 0 and r.stderr == "", r.stderr
     assert (tmp_path / "q.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_replaced_outputs_keep_their_permissions_and_links(tmp_path):
+    """An output written over an existing one keeps its permission bits (a 640 picture, a 750
+    folder and its 600 file); a new one takes the umask's, and so does one written over a symlink
+    (replaced, not followed: test_planted_symlinks_are_not_followed)."""
+    from contarm.io import OutputSet, _umask
+
+    f, d = tmp_path / "p.png", tmp_path / "o"
+    f.write_text("old")
+    d.mkdir()
+    (d / "summary.json").write_text("old")
+    os.chmod(f, 0o640)
+    os.chmod(d, 0o750)
+    os.chmod(d / "summary.json", 0o600)
+    target = tmp_path / "real.png"
+    target.write_text("old")
+    (tmp_path / "link.png").symlink_to(target)
+    with OutputSet() as out:
+        out.file(f).write_text("new")
+        folder = out.folder(d)
+        (folder / "summary.json").write_text("new")
+        (folder / "trajectory.csv").write_text("new")
+        out.file(tmp_path / "fresh.png").write_text("new")
+        out.file(tmp_path / "link.png").write_text("new")
+    mode = lambda p: stat.S_IMODE(os.lstat(p).st_mode)  # noqa: E731
+    assert f.read_text() == "new" and mode(f) == 0o640
+    assert mode(d) == 0o750 and mode(d / "summary.json") == 0o600
+    assert mode(d / "trajectory.csv") == 0o666 & ~_umask() and mode(tmp_path / "fresh.png") == 0o666 & ~_umask()
+    assert not (tmp_path / "link.png").is_symlink() and target.read_text() == "old"
+    assert mode(tmp_path / "link.png") == 0o666 & ~_umask()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fresh.png", "link.png", "o", "p.png", "real.png"]

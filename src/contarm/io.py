@@ -23,6 +23,7 @@ import math
 import os
 import shutil
 import signal
+import stat
 import tempfile
 import threading
 from pathlib import Path
@@ -220,6 +221,17 @@ def _umask() -> int:
     return m
 
 
+def _kept_mode(path: Path, default: int) -> int:
+    """The permission bits of an existing regular file or folder ``path`` (not a link's), else ``default``."""
+    try:
+        st = os.lstat(path)
+    except OSError:
+        return default
+    if stat.S_ISREG(st.st_mode) or stat.S_ISDIR(st.st_mode):
+        return stat.S_IMODE(st.st_mode) & 0o777
+    return default
+
+
 class OutputSet:
     """Outputs staged under temporary names and put in place together (see the module docstring).
 
@@ -252,7 +264,8 @@ class OutputSet:
 
     def file(self, path) -> Path:
         """A new empty temporary file beside ``path`` (same suffix) to write ``path``'s content to
-        (``path`` itself when :attr:`in_place`)."""
+        (``path`` itself when :attr:`in_place`).  A ``path`` that is a symlink is replaced by the
+        file, never followed (a link planted where an output goes cannot make it write elsewhere)."""
         final = Path(os.path.abspath(os.fspath(path)))
         if OutputSet.in_place:
             return final
@@ -275,13 +288,15 @@ class OutputSet:
         mode = 0o666 & ~_umask()
         with deferred_interrupt():
             for tmp, final, is_folder in self._staged:
+                # a replaced output keeps its permissions (a 640 picture stays 640); a new one
+                # takes the umask's
                 if not is_folder:
-                    os.chmod(tmp, mode)
+                    os.chmod(tmp, _kept_mode(final, mode))
                     os.replace(tmp, final)
                     continue
-                os.chmod(tmp, 0o777 & ~_umask())
+                os.chmod(tmp, _kept_mode(final, 0o777 & ~_umask()))
                 for f in tmp.iterdir():
-                    os.chmod(f, mode)
+                    os.chmod(f, _kept_mode(final / f.name, mode))
                 if final.is_dir() and not final.is_symlink():
                     if not _exchange(tmp, final):
                         old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old."))
