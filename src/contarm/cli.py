@@ -430,7 +430,8 @@ def _run(args) -> int:
         log_file = check_output_file(args.log, "--log")
         if any(_overlap(log_file, other) for other in files.values()) or (out is not None and _overlap(log_file, out)):
             return _bad(f"--log: {args.log} is also another output (or lies inside --out)")
-        if _scenario_file(sc) and _overlap(log_file, _scenario_file(sc)):
+        source = _scenario_file(sc)
+        if source and _overlap(log_file, source):
             return _bad(f"--log: {args.log} is the scenario file itself")
     clash = _output_over_input(sc, out, files, args)
     if clash:
@@ -653,13 +654,14 @@ def _replay(args) -> int:
     expect = control_log_columns(arm.joint_names, ctl.readings_shape)
     if cols != expect:
         shaped = [f"{sec}.{name}={v!r}" for sec, name, v in args.set if sec == "sensing"]
+        as_recorded = False  # the log has the recorded sensing's columns: the change is the --set's
         if shaped and len(cols) != len(expect):
-            try:  # the columns of the sensing recorded: if the log has those, the change is the --set's
+            try:
                 rec = Controller(arm, blocks["sensing"], blocks["controller"], blocks["planning"], attractors, "numpy")
                 as_recorded = cols == control_log_columns(arm.joint_names, rec.readings_shape)
             except (ScenarioError, ValueError):
-                as_recorded = False
-        if shaped and len(cols) != len(expect) and as_recorded:
+                pass
+        if as_recorded:
             return _bad(
                 f"--set {shaped[-1]}: the log's readings have {len(cols)} columns in all, the changed "
                 f"sensing expects {len(expect)} ({ctl.readings_shape[0]} bands x {ctl.readings_shape[1]} sensors); "
@@ -708,6 +710,11 @@ def _replay(args) -> int:
     return 0
 
 
+def _twice(names) -> str:
+    """The first (in order) of ``names`` given more than once, or ""."""
+    return next((n for i, n in enumerate(names) if n in names[:i]), "")
+
+
 def _bench(args) -> int:
     from .evaluation import FAMILIES, run_tasks, tasks_for, write_results
     from .io import OutputSet, check_output_dir
@@ -717,9 +724,8 @@ def _bench(args) -> int:
     if bad:
         got = f"{bad[0]!r}" + (f" in {args.families!r}" if args.families and bad[0] != args.families else "")
         return _bad(f"--families: expected names among {', '.join(FAMILIES)}, got {got}")
-    twice = sorted({f for f in fams if fams.count(f) > 1})
-    if twice:
-        return _bad(f"--families: expected each family once, got {twice[0]!r} more than once")
+    if _twice(fams):
+        return _bad(f"--families: expected each family once, got {_twice(fams)!r} more than once")
     if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
         return _bad(f"--workers: expected 1 to {MAX_WORKERS}, got {args.workers}")
     if args.seeds is not None and not 1 <= args.seeds <= MAX_SEEDS:
@@ -743,9 +749,8 @@ def _bench(args) -> int:
         bad = [v for v in variants if v not in VARIANTS]
         if bad:
             return _bad(f"--variants: expected names among {', '.join(VARIANTS)}, got {_one_line(bad[0])!r}")
-        twice = sorted({v for v in variants if variants.count(v) > 1})
-        if twice:
-            return _bad(f"--variants: expected each variant once, got {twice[0]!r} more than once")
+        if _twice(variants):
+            return _bad(f"--variants: expected each variant once, got {_twice(variants)!r} more than once")
     tasks = tasks_for(args.suite, fams, args.seeds, variants)
     try:
         rows = run_tasks(tasks, args.workers, args.scheduler)

@@ -163,15 +163,16 @@ def _check_output_dir(path, what: str, names=()) -> Path:
         )
     if p.is_dir():
         try:
-            extra = sorted(set(os.listdir(p)) - set(names))
+            held = set(os.listdir(p))
         except OSError as e:
             raise OutputPathError(f"{what}: cannot read {path}: {e.strerror or e}") from None
+        extra = sorted(held - set(names))
         if extra:
             raise OutputPathError(
                 f"{what}: {path} holds {extra[0]!r}, not an output of contarm; the folder is replaced "
                 "as a whole, so give a new or empty folder (or one a previous run wrote)"
             )
-        for name in sorted(set(os.listdir(p)) & set(names)):  # contarm writes files, never folders
+        for name in sorted(held & set(names)):  # contarm writes files, never folders
             q = p / name
             if q.is_dir() and not q.is_symlink():
                 raise OutputPathError(
