@@ -129,6 +129,15 @@ def test_unreadable_yaml_and_missing_file(tmp_path):
     assert code == 2 and "no such file" in err
 
 
+def test_terminal_codes_in_names_are_shown_escaped(tmp_path, small_scene):
+    """A file name or an argument with an ESC (or a right-to-left override) cannot recolour or rewrite
+    the terminal through contarm's messages: it is shown as \\x1b (\\u202e)."""
+    code, out, err = run_cli("run", tmp_path / "a\x1b[2Jb\u202ec.yaml")
+    assert code == 2 and "a\\x1b[2Jb\\u202ec.yaml: no such file" in err and "\x1b" not in err + out, err
+    code, out, err = run_cli("run", small_scene, "--bogus", "\x1b]0;title\x07")
+    assert code == 2 and "\\x1b]0;title\\x07" in err and "\x1b" not in err and "\x07" not in err, err
+
+
 @pytest.mark.parametrize(
     "opt, val, msg",
     [

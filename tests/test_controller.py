@@ -303,6 +303,9 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
         (corrupt("tick.csv", "tick", "4"), "tick: expected 5"),
         (corrupt("neg.csv", "r0_2", "-1"), "r0_2: expected a distance >= 0"),
         (corrupt("qd.csv", cols[-1], "inf"), f"{cols[-1]}: expected a finite number"),
+        # a pose outside the arm's box (by more than 1 % of a joint's range): another arm's log
+        (corrupt("box.csv", "l1_1", "5"), "line 9: l1_1: expected a value within the arm's limits [0, 0.06], got 5"),
+        (corrupt("box2.csv", "l1_1", "-0.0007"), "l1_1: expected a value within the arm's limits [0, 0.06], got -0.0007"),
     ]
     empty = tmp_path / "empty.csv"
     empty.write_text("\n".join(head) + "\n")
@@ -325,7 +328,8 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
         assert main(["replay", str(p), "--backend", "numpy"]) == 2, p.name
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and p.name in err[0] and words in err[0], (p.name, err)
-    # a NaN reading is "nothing in range" (SPEC section 3): accepted
+    # a NaN reading is "nothing in range" (SPEC section 3): accepted; so is a pose just outside the box
+    assert main(["replay", str(corrupt("edge.csv", "l1_1", "-0.0005")), "--backend", "numpy"]) == 0
     assert main(["replay", str(corrupt("nan.csv", "r0_2", "nan")), "--backend", "numpy", "--json"]) == 0
     capsys.readouterr()
     crlf = tmp_path / "crlf.csv"  # a log that went through Windows (or git's autocrlf) is the same log

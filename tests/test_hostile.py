@@ -6,6 +6,7 @@ measures peak memory over all of them."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -84,9 +85,17 @@ CASES: dict[str, tuple] = {
         BASE.replace("name: paper-tube", "name: !!binary aGVsbG8="),
         "name: expected numbers, text, lists or mappings, got bytes",
     ),
-    "a date": (
-        BASE.replace("rest_length: 0.15", "rest_length: 2020-01-01"),
+    "a date": (  # (a plain 2020-01-01 is text: YAML 1.2's core schema)
+        BASE.replace("rest_length: 0.15", "rest_length: !!timestamp 2020-01-01"),
         "arm.rest_length: expected numbers, text, lists or mappings, got date",
+    ),
+    "a plain date": (
+        BASE.replace("rest_length: 0.15", "rest_length: 2020-01-01"),
+        "arm.rest_length: expected a number or a list, got '2020-01-01'",
+    ),
+    "sexagesimal": (  # YAML 1.1 read 1:30 as 90
+        BASE.replace("  tolerance: 0.01\n", "  tolerance: 1:30\n"),
+        "controller.tolerance: expected number, got '1:30'",
     ),
     "a set": (BASE.replace("model: exact", "model: !!set {a, b}"), "arm.model"),
     # numbers and sizes
@@ -383,6 +392,54 @@ def test_yaml_loader_units():
     assert load_yaml("") is None
     with pytest.raises(InputError, match=r"^3:1: duplicate key 'a' \(first at 1:1\)$"):
         load_yaml("a: 1\nb: 2\na: 3\n")
+
+
+@pytest.mark.parametrize(
+    "text, value",
+    [
+        ("off", "off"), ("no", "no"), ("y", "y"), ("on", "on"),  # YAML 1.1's booleans: text here
+        ("true", True), ("False", False), ("TRUE", True), ("~", None), ("null", None), ("", None),
+        ("1:30", "1:30"), ("=", "="), ("2026-12-22", "2026-12-22"), ("0b101", "0b101"), ("1_000", "1_000"),
+        ("010", 10), ("+7", 7), ("0o17", 15), ("0x1f", 31),  # 1.1: 010 was 8, 1:30 was 90
+        ("1e-3", 1e-3), (".5", 0.5), ("5.", 5.0), ("1.5e3", 1500.0), ("-.inf", -math.inf), ("1e400", math.inf),
+    ],
+)  # fmt: skip
+def test_plain_scalars_follow_yaml_1_2_core_schema(text, value):
+    assert load_yaml(f"a: {text}")["a"] == value
+    assert type(load_yaml(f"a: {text}")["a"]) is type(value)
+
+
+def test_a_scenario_named_off_loads_and_written_names_read_back(tmp_path, capsys):
+    """``name: off`` was "expected string, got False" (YAML 1.1); a name that the core schema
+    would read as a number is written quoted by ``contarm example``-style dumps."""
+    from contarm.scenarios._scenario import dump_yaml
+
+    d = _scene()
+    d["name"] = "off"
+    f = tmp_path / "off.yaml"
+    f.write_text(_y(d).replace("name: 'off'", "name: off"))
+    assert "name: off\n" in f.read_text()
+    assert contarm.load_scenario(str(f)).name == "off"
+    code, _, err = _cli(["run", f, "--set", "sensing.tip_band=no"], capsys)
+    assert code == 2 and "--set sensing.tip_band='no': expected boolean, got 'no'" in err, err
+    for name in ("1e5", "0o7", "off", "1:30", "010"):
+        assert load_yaml(dump_yaml({"name": name}))["name"] == name
+
+
+def test_offsets_that_are_not_rigid_are_named_with_their_index():
+    from contarm.kinematics import Arm
+
+    good = np.eye(4)
+    bad = {
+        "a rotation part with max |R R^T - I| = 3": np.diag([1.0, 2.0, 1.0, 1.0]),
+        "a reflection (det R = -1)": np.diag([1.0, -1.0, 1.0, 1.0]),
+        "last row [0. , 0. , 0.5, 1. ]": np.vstack([np.eye(4)[:3], [0, 0, 0.5, 1]]),
+    }
+    for got, T in bad.items():
+        with pytest.raises(ValueError) as e:
+            Arm(3, offsets=[good, T])
+        assert str(e.value).startswith("offsets[1]: expected a rigid homogeneous transform") and got in str(e.value)
+    Arm(3, offsets=[good, good])  # and a rigid one loads
 
 
 def test_python_dicts_are_checked_too():

@@ -6,7 +6,8 @@
   even if the file grows meanwhile.  Scenario files are capped at
   :data:`MAX_SCENARIO_BYTES`, data files (point clouds, meshes, scans) at
   :data:`MAX_DATA_BYTES`.  Any loader of a new kind of data file calls these.
-* :func:`load_yaml` -- a YAML loader (PyYAML's safe loader) that rejects
+* :func:`load_yaml` -- a YAML loader (PyYAML's safe loader, plain scalars read by YAML 1.2's core
+  schema: ``off`` and ``no`` are text, ``010`` is 10, ``1e-3`` a number) that rejects
   duplicate keys and keys that are not strings, limits nesting
   (:data:`MAX_DEPTH`), aliases (:data:`MAX_ALIASES`) and the size of the
   document with aliases expanded (:data:`MAX_NODES`), refuses recursive aliases,
@@ -177,11 +178,45 @@ else:  # pragma: no cover - PyYAML built without LibYAML
     _LOADER = _Limited
 
 
-# YAML 1.1 (PyYAML) reads ``1e1`` or ``2E-3`` as strings (its floats need a dot); YAML 1.2 and
-# every user read them as numbers: so do these loaders (``1e400`` is then inf, refused as such).
-_SCIENTIFIC = re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$")
+# Plain scalars are resolved by YAML 1.2's core schema, as YAML 1.2 and most users read them,
+# not by PyYAML's YAML 1.1 rules: there ``off``, ``no``, ``y`` are booleans (a scenario named
+# ``off`` was "expected string, got False"), ``1:30`` is 90, ``010`` is 8, ``=`` a "value",
+# ``2026-12-22`` a date, while ``1e1`` is a string (its floats need a dot).  Here booleans are
+# ``true``/``false`` (also ``True``, ``TRUE``...), null is ``~``, ``null`` or nothing, integers are
+# decimal, ``0o17`` or ``0x1f``, floats ``1.5``, ``1e-3``, ``.5``, ``.inf``, ``.nan``; anything else
+# is a string (``1e400`` is inf, refused as such where a finite number is expected).
+_CORE_RESOLVERS = (
+    ("tag:yaml.org,2002:bool", r"^(?:true|True|TRUE|false|False|FALSE)$", "tTfF"),
+    ("tag:yaml.org,2002:null", r"^(?:~|null|Null|NULL|)$", ["~", "n", "N", ""]),
+    ("tag:yaml.org,2002:int", r"^(?:[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+)$", "-+0123456789"),
+    (
+        "tag:yaml.org,2002:float",
+        r"^(?:[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$",
+        "-+0123456789.",
+    ),
+    ("tag:yaml.org,2002:merge", r"^(?:<<)$", "<"),
+)
+
+
+def core_resolvers(cls, replace: bool = True) -> None:
+    """Give a PyYAML loader (``replace``) or dumper (``replace=False``: added to YAML 1.1's, so a
+    string either schema would read as something else is written quoted) the core schema."""
+    if replace:
+        cls.yaml_implicit_resolvers = {}
+    for tag, pattern, first in _CORE_RESOLVERS:
+        cls.add_implicit_resolver(tag, re.compile(pattern), list(first))
+
+
+def _core_int(loader, node) -> int:
+    v = loader.construct_scalar(node)
+    if v.startswith(("0o", "0x")):
+        return int(v[2:], 8 if v[1] == "o" else 16)
+    return int(v)  # decimal, leading zeros too (YAML 1.1 read 010 as 8)
+
+
 for _cls in {_Limited, _LOADER}:
-    _cls.add_implicit_resolver("tag:yaml.org,2002:float", _SCIENTIFIC, list("-+0123456789."))
+    core_resolvers(_cls)
+    _cls.add_constructor("tag:yaml.org,2002:int", _core_int)
 
 
 def yaml_value(text: str):

@@ -112,7 +112,7 @@ MAX_WORKERS = 256
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # bad option: exit 2 with one line
-        sys.stderr.write(f"contarm: error: {message}\n")
+        sys.stderr.write(f"contarm: error: {_one_line(message)}\n")
         raise SystemExit(2)
 
     def _print_message(self, message, file=None):
@@ -254,7 +254,7 @@ class _Progress:
         self.last, self.shown = now, True
         width = 30
         done = int(width * target / max(n, 1))
-        sys.stderr.write(f"\r{self.name} [{'#' * done}{'.' * (width - done)}] target {target + 1}/{n}, step {step}")
+        sys.stderr.write(f"\r{_shown(self.name)} [{'#' * done}{'.' * (width - done)}] target {target + 1}/{n}, step {step}")
         sys.stderr.flush()
 
     def close(self) -> None:
@@ -263,8 +263,22 @@ class _Progress:
             sys.stderr.flush()
 
 
+#: characters a terminal acts on (C0 and C1 controls, DEL; zero-width and bidirectional formatting),
+#: shown escaped in every line contarm writes about a name or a path: a file name with an ESC
+#: could otherwise recolour or rewrite the user's terminal, a right-to-left override reorder the line
+_TERMINAL_CODES = re.compile("[\x00-\x08\x0e-\x1f\x7f-\x9f\u200b-\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def _shown(text) -> str:
+    """``text`` with the characters of :data:`_TERMINAL_CODES` escaped (``\\x1b``, ``\\u202e``)."""
+    return _TERMINAL_CODES.sub(
+        lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text)
+    )
+
+
 def _one_line(msg: str) -> str:
-    return " ".join(str(msg).split())
+    """A message on one line (runs of white space one space), terminal codes escaped."""
+    return _shown(" ".join(str(msg).split()))
 
 
 def _bad(msg: str) -> int:
@@ -320,7 +334,7 @@ class _FrameProgress:
         self.path = path
 
     def __call__(self, i: int, n: int) -> None:
-        sys.stderr.write(f"\rwriting {self.path}: frame {i}/{n}")
+        sys.stderr.write(f"\rwriting {_shown(self.path)}: frame {i}/{n}")
         if i >= n:
             sys.stderr.write("\r" + " " * 79 + "\r")
         sys.stderr.flush()
@@ -438,7 +452,7 @@ def _run(args) -> int:
         return _bad(clash)
     if not args.quiet:
         for w in [str(c.message) for c in caught if not issubclass(c.category, RuntimeWarning)] + reach_warnings(sc):
-            sys.stderr.write(f"contarm: warning: {sc.source or sc.name}: {_one_line(w)}\n")
+            sys.stderr.write(f"contarm: warning: {_one_line(f'{sc.source or sc.name}: {w}')}\n")
     backend = args.backend
     if backend != "numpy":
         from . import _fast
@@ -571,7 +585,7 @@ def _report_run(args, sc, res, summary) -> None:
             f"{summary['sim_time']:.2f} s simulated in {res.wall_time:.2f} s"
         )
         if not res.success:
-            _print(f"  {res.message}")
+            _print(f"  {_one_line(res.message)}")
 
 
 def _controller_settings(sc) -> dict:
@@ -586,8 +600,14 @@ def _controller_settings(sc) -> dict:
     }
 
 
-def _bad_log_rows(data, cols, r0: int, r1: int) -> str:
-    """What is wrong with a control log's rows (``readings`` in columns ``r0:r1``), or ""."""
+#: replay refuses a logged pose outside the arm's joint box by more than this share of a joint's
+#: range (a log of another arm, a corrupted column); the controller steers a pose just outside back in
+LOG_BOX_SLACK = 0.01
+
+
+def _bad_log_rows(data, cols, r0: int, r1: int, lower, upper) -> str:
+    """What is wrong with a control log's rows (joints in columns ``2:2+dof`` with the box
+    ``lower, upper``, ``readings`` in columns ``r0:r1``), or ""."""
     import numpy as np
 
     if len(data) == 0:
@@ -608,6 +628,15 @@ def _bad_log_rows(data, cols, r0: int, r1: int) -> str:
     if len(back):
         i = int(back[0]) + 1
         return f"{line(i)}: t: expected more than {data[i - 1, 1]:g} (increasing), got {data[i, 1]:g}"
+    slack = LOG_BOX_SLACK * (upper - lower)
+    q = data[:, 2 : 2 + len(lower)]
+    rows, cs = np.nonzero((q < lower - slack) | (q > upper + slack))
+    if len(rows):
+        j = int(cs[0])
+        return (
+            f"{line(int(rows[0]))}: {cols[2 + j]}: expected a value within the arm's limits [{lower[j]:g}, "
+            f"{upper[j]:g}], got {q[rows[0], j]:g}"
+        )
     rows, cs = np.nonzero(data[:, r0:r1] < 0)
     if len(rows):
         c = r0 + int(cs[0])
@@ -675,7 +704,7 @@ def _replay(args) -> int:
             f"{ctl.readings_shape[1]} sensors ({','.join(expect[:4])},...), got {len(cols)}"
         )
     dof, nb, ns = arm.dof, *ctl.readings_shape
-    bad = _bad_log_rows(data, cols, 5 + dof, 5 + dof + nb * ns)
+    bad = _bad_log_rows(data, cols, 5 + dof, 5 + dof + nb * ns, arm.lower, arm.upper)
     if bad:
         return _bad(f"{args.log}: {bad}")
     t, q = data[:, 1], data[:, 2 : 2 + dof]
@@ -702,9 +731,9 @@ def _replay(args) -> int:
     if args.json:
         _print(dumps_json(report), end="")
     else:
-        sets = f" with {', '.join(report['set'])}" if args.set else ""
+        sets = _shown(f" with {', '.join(report['set'])}") if args.set else ""
         _print(
-            f"{args.log}: {len(data)} tick{'' if len(data) == 1 else 's'} replayed{sets} ({ctl.backend}); largest |qdot - recorded| "
+            f"{_shown(args.log)}: {len(data)} tick{'' if len(data) == 1 else 's'} replayed{sets} ({ctl.backend}); largest |qdot - recorded| "
             f"{worst:.3g} at tick {at_tick} ({report['joint']})"
         )
     return 0
@@ -763,7 +792,7 @@ def _bench(args) -> int:
     from .evaluation import markdown
 
     _print(markdown(summary), end="")
-    _print(f"{len(rows)} runs; results in {args.out}/")
+    _print(f"{len(rows)} runs; results in {_shown(args.out)}/")
     return 0
 
 

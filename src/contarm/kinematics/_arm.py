@@ -189,11 +189,21 @@ class Arm:
             off = np.asarray(offsets, dtype=float)
             if off.shape != (n - 1, 4, 4) or not np.all(np.isfinite(off)):
                 raise ValueError(f"Expected offsets with shape ({n - 1}, 4, 4), got shape {off.shape}")
-            R = off[:, :3, :3]
-            if not np.allclose(R @ np.swapaxes(R, 1, 2), np.eye(3), atol=1e-9) or not np.allclose(
-                off[:, 3], [0, 0, 0, 1]
-            ):
-                raise ValueError("Expected offsets as rigid homogeneous transforms")
+            for i, T in enumerate(off):  # a rigid motion: R orthonormal with det +1, last row 0 0 0 1
+                R = T[:3, :3]
+                err = float(np.max(np.abs(R @ R.T - np.eye(3))))
+                if err > 1e-9:
+                    got = f"a rotation part with max |R R^T - I| = {err:.3g}"
+                elif np.linalg.det(R) < 0:
+                    got = "a reflection (det R = -1)"
+                elif not np.allclose(T[3], [0, 0, 0, 1]):
+                    got = f"last row {np.array2string(T[3], separator=', ')}"
+                else:
+                    continue
+                raise ValueError(
+                    f"offsets[{i}]: expected a rigid homogeneous transform (R orthonormal with det +1, "
+                    f"last row [0, 0, 0, 1]), got {got}"
+                )
             self.offsets = off
             self._has_offsets = True
 

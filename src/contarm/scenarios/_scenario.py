@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .._input import MAX_SCENARIO_BYTES, InputError, load_yaml, read_input_file, read_points_file
+from .._input import MAX_SCENARIO_BYTES, InputError, core_resolvers, load_yaml, read_input_file, read_points_file
 from ..kinematics import Arm
 from ..world import Points, Sphere, Tube
 from ..world._obstacles import MAX_RING_POINTS, MAX_SPHERE_SAMPLES
@@ -578,6 +578,8 @@ def dump_yaml(d: dict[str, Any]) -> str:
 
     class _Dumper(yaml.SafeDumper):
         pass
+
+    core_resolvers(_Dumper, replace=False)  # a name "1e5" or "off" written quoted: it reads back as text
 
     def _list(dumper, data):
         flow = all(not isinstance(x, (list, dict)) for x in data)
