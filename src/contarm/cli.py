@@ -254,7 +254,9 @@ class _Progress:
         self.last, self.shown = now, True
         width = 30
         done = int(width * target / max(n, 1))
-        sys.stderr.write(f"\r{_shown(self.name)} [{'#' * done}{'.' * (width - done)}] target {target + 1}/{n}, step {step}")
+        sys.stderr.write(
+            f"\r{_shown(self.name)} [{'#' * done}{'.' * (width - done)}] target {target + 1}/{n}, step {step}"
+        )
         sys.stderr.flush()
 
     def close(self) -> None:
