@@ -275,6 +275,30 @@ def test_example_file_round_trip(tmp_path, name):
     assert contarm.Scenario.from_dict(copy.deepcopy(d)).to_dict() == d
 
 
+def test_example_mesh_airway_stands_alone_and_nothing_is_overwritten(tmp_path, capsys):
+    """The STL is copied beside the scenario and named relative to it (the folder can be moved);
+    an existing file (an edited template) is not replaced without --force."""
+
+    f = tmp_path / "a" / "air.yaml"
+    assert main(["example", "mesh-airway", "-o", str(f)]) == 0
+    text = f.read_text()
+    assert "file: airway.stl" in text and str(tmp_path) not in text
+    moved = shutil.move(str(tmp_path / "a"), str(tmp_path / "b"))
+    sc = load_scenario(Path(moved) / "air.yaml")
+    assert len(sc.obstacles) == 1 and sc.to_dict()["targets"] == example_dict("mesh-airway")["targets"]
+    f = Path(moved) / "air.yaml"
+    f.write_text("# edited\n" + text)
+    capsys.readouterr()
+    assert main(["example", "paper-tube", "-o", str(f)]) == 2
+    assert "exists (use --force to replace it)" in capsys.readouterr().err
+    assert f.read_text().startswith("# edited")
+    (Path(moved) / "other.yaml").unlink(missing_ok=True)
+    assert main(["example", "mesh-airway", "-o", str(Path(moved) / "other.yaml")]) == 2  # its STL is there
+    assert "airway.stl exists" in capsys.readouterr().err and not (Path(moved) / "other.yaml").exists()
+    assert main(["example", "paper-tube", "-o", str(f), "--force"]) == 0
+    assert load_scenario(f).name == "paper-tube"
+
+
 def test_list_schema_and_help(capsys):
     assert main(["list"]) == 0
     out = capsys.readouterr().out

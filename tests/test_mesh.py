@@ -249,7 +249,14 @@ def test_mesh_scenario_scale_transform_round_trip(tmp_path):
     "make, message",
     [
         (lambda p: None, "mesh file not found"),
-        (lambda p: p.write_text("solid empty\nendsolid empty\n"), "empty mesh"),
+        (
+            lambda p: p.write_text("solid empty\nendsolid empty\n"),
+            "expected a mesh with faces in m.obj, got no vertices and no faces",
+        ),
+        (
+            lambda p: p.write_text("v 0 0 0\nv 1 0 0\n"),
+            "expected a mesh with faces in m.obj, got 2 vertices and no faces",
+        ),
         (lambda p: _write_mesh(p, [[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]], [[0, 1, 2]]), "finite vertices"),
         (lambda p: _write_mesh(p, [[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0]], [[0, 1, 2], [0, 1, 3]]), "degenerate"),
         (

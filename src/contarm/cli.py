@@ -202,7 +202,11 @@ def _build() -> argparse.ArgumentParser:
         parents=[common],
     )  # fmt: skip
     e.add_argument("name")
-    e.add_argument("-o", "--output", metavar="FILE", type=_path, help="file to write (default: stdout)")
+    e.add_argument(
+        "-o", "--output", metavar="FILE", type=_path,
+        help="file to write (default: stdout); a scenario's data files (mesh-airway's STL) are copied beside it",
+    )  # fmt: skip
+    e.add_argument("--force", action="store_true", help="replace files that exist (default: refuse)")
     sub.add_parser(
         "list", help="list the built-in scenarios", epilog=EXAMPLES["list"], formatter_class=fmt, parents=[common]
     )
@@ -842,13 +846,27 @@ def _dispatch(args, parser) -> int:
 
         if args.name not in BUILTIN:
             return _bad(f"unknown built-in scenario {args.name!r} (expected one of {', '.join(BUILTIN)})")
-        text = dump_yaml(example_dict(args.name))
-        if args.output:
-            path = check_output_file(args.output, "--output")
-            with OutputSet() as staged, open(staged.file(path), "w") as f:
-                f.write(text)
-        else:
-            _print(text, end="")
+        d = example_dict(args.name)
+        if not args.output:  # on stdout: a data file is named where it is installed
+            _print(dump_yaml(d), end="")
+            return 0
+        path = check_output_file(args.output, "--output")
+        copies = []  # (installed data file, its copy beside the scenario): the scenario stands alone
+        for ob in d.get("obstacles", []):
+            if isinstance(ob.get("file"), str):
+                src = Path(ob["file"])
+                given = os.path.join(os.path.dirname(args.output), src.name)
+                copies.append((src, check_output_file(given, "--output's data file"), given))
+                ob["file"] = src.name  # relative: resolved against the scenario's folder
+        if not args.force:
+            there = [g for p, g in [(path, args.output)] + [c[1:] for c in copies] if os.path.lexists(p)]
+            if there:
+                return _bad(f"--output: {there[0]} exists (use --force to replace it)")
+        with OutputSet() as staged:
+            with open(staged.file(path), "w") as f:
+                f.write(dump_yaml(d))
+            for src, dst, _ in copies:
+                staged.file(dst).write_bytes(src.read_bytes())
         return 0
     return _run(args)
 

@@ -11,6 +11,7 @@ file once and hand them over; :func:`read_mesh` and :func:`read_points` read a p
 from __future__ import annotations
 
 import io
+import re
 from pathlib import Path
 
 import numpy as np
@@ -88,9 +89,24 @@ def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
         raise ValueError(f"cannot read mesh {name}: {why}") from None
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
-    if len(f) and np.all(np.isfinite(v)):
+    if len(f) == 0:  # trimesh drops vertices no face uses: count the file's own
+        raise ValueError(f"expected a mesh with faces in {name}, got {_vertices_without_faces(raw, suffix)}")
+    if np.all(np.isfinite(v)):
         v, f = merge_coincident(v, f)
     return v, f
+
+
+def _vertices_without_faces(raw: bytes, suffix: str) -> str:
+    """What a mesh file without faces holds, as the file states it ("2 vertices and no faces")."""
+    n = None
+    if suffix == ".obj":
+        n = sum(1 for line in raw.splitlines() if line.lstrip().startswith(b"v ") or line.strip() == b"v")
+    elif suffix == ".ply":
+        m = re.search(rb"^element\s+vertex\s+(\d+)", raw[:4096], re.MULTILINE)
+        n = int(m[1]) if m else None
+    if n is None:
+        return "no faces"
+    return f"{n or 'no'} vert{'ex' if n == 1 else 'ices'} and no faces"
 
 
 def merge_coincident(v: np.ndarray, f: np.ndarray):
