@@ -136,6 +136,12 @@ def test_terminal_codes_in_names_are_shown_escaped(tmp_path, small_scene):
     assert code == 2 and "a\\x1b[2Jb\\u202ec.yaml: no such file" in err and "\x1b" not in err + out, err
     code, out, err = run_cli("run", small_scene, "--bogus", "\x1b]0;title\x07")
     assert code == 2 and "\\x1b]0;title\\x07" in err and "\x1b" not in err and "\x07" not in err, err
+    d = yaml.safe_load(small_scene.read_text())
+    d["name"] = "  short  tube"  # white space that one-line messages would collapse: quoted
+    f = tmp_path / "spaced.yaml"
+    f.write_text(yaml.safe_dump(d))
+    code, out, err = run_cli("run", f, "--out", tmp_path / "o")
+    assert code == 0 and out.startswith("'  short  tube': success"), (out, err)
 
 
 @pytest.mark.parametrize(

@@ -287,6 +287,12 @@ def _one_line(msg: str) -> str:
     return _shown(" ".join(str(msg).split()))
 
 
+def _name(name: str) -> str:
+    """A scenario's name on its result line: quoted when white space at its ends or inside it
+    would otherwise be lost (``'  tube'``), terminal codes escaped."""
+    return _shown(name if name == " ".join(name.split()) else repr(name))
+
+
 def _bad(msg: str) -> int:
     msg = _one_line(msg)
     if len(msg) > 600:  # a very long path or value: keep both ends (the file, and the reason)
@@ -580,7 +586,7 @@ def _report_run(args, sc, res, summary) -> None:
         mc = summary["min_clearance"]
         mc_s = "n/a (no obstacles)" if mc is None else f"{mc * 1000:.1f} mm"
         _print(
-            f"{_one_line(sc.name)}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} "
+            f"{_name(sc.name)}: {'success' if res.success else 'FAILED'} - {res.reached}/{len(sc.targets)} "
             f"targets, min clearance {mc_s}, {res.restarts} restart{'' if res.restarts == 1 else 's'}, "
             + (
                 f"{res.global_plans} global plan{'' if res.global_plans == 1 else 's'} ({res.planning_time:.2f} s), "
