@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import csv
 import json
@@ -129,6 +130,16 @@ def test_unreadable_yaml_and_missing_file(tmp_path):
     assert code == 2 and "no such file" in err
 
 
+def test_hidden_characters_are_escaped_one_by_one():
+    from contarm.cli import _one_line, _shown
+
+    assert _shown("a\x1bb\rc\nd\te\u061cf\ufeffg\u2028h\u202ei\x7f\x85") == (
+        "a\\x1bb\\rc\\nd\\te\\u061cf\\ufeffg\\u2028h\\u202ei\\x7f\\x85"
+    )
+    assert _shown("é ü 中文 a\u00a0b") == "é ü 中文 a\u00a0b"  # printable, a no-break space kept
+    assert _one_line("a\n  b\x1b") == "a b\\x1b"  # a message's line breaks become one space
+
+
 def test_terminal_codes_in_names_are_shown_escaped(tmp_path, small_scene):
     """A file name or an argument with an ESC (or a right-to-left override) cannot recolour or rewrite
     the terminal through contarm's messages: it is shown as \\x1b (\\u202e)."""
@@ -142,6 +153,31 @@ def test_terminal_codes_in_names_are_shown_escaped(tmp_path, small_scene):
     f.write_text(yaml.safe_dump(d))
     code, out, err = run_cli("run", f, "--out", tmp_path / "o")
     assert code == 0 and out.startswith("'  short  tube': success"), (out, err)
+
+
+def test_no_terminal_codes_after_a_command_on_a_terminal():
+    """numba colours its errors with colorama when that is installed (here: another package's
+    dependency), and colorama's exit handler wrote ESC[0m to the terminal after any command that
+    loaded the kernels; contarm turns numba's highlighting off."""
+    import pty
+
+    pytest.importorskip("numba")
+    pytest.importorskip("colorama")
+    main_fd, sub_fd = pty.openpty()
+    env = {**os.environ, "CONTARM_WARMUP": "off"}
+    env.pop("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", None)
+    script = (
+        "import contarm; from contarm.planning import Planner; "
+        "Planner(contarm.example('paper-tube'), backend='numba'); print('planned')"
+    )
+    r = subprocess.run([sys.executable, "-c", script], stdout=sub_fd, stderr=sub_fd, env=env, timeout=600)
+    os.close(sub_fd)
+    out = b""
+    with contextlib.suppress(OSError):
+        while chunk := os.read(main_fd, 65536):
+            out += chunk
+    os.close(main_fd)
+    assert r.returncode == 0 and b"planned" in out and b"\x1b" not in out, out[-200:]
 
 
 @pytest.mark.parametrize(
@@ -298,9 +334,15 @@ def test_example_mesh_airway_stands_alone_and_nothing_is_overwritten(tmp_path, c
     assert main(["example", "paper-tube", "-o", str(f)]) == 2
     assert "exists (use --force to replace it)" in capsys.readouterr().err
     assert f.read_text().startswith("# edited")
-    (Path(moved) / "other.yaml").unlink(missing_ok=True)
-    assert main(["example", "mesh-airway", "-o", str(Path(moved) / "other.yaml")]) == 2  # its STL is there
-    assert "airway.stl exists" in capsys.readouterr().err and not (Path(moved) / "other.yaml").exists()
+    # a second scenario beside the same (identical) STL is fine; a different airway.stl is kept
+    assert main(["example", "mesh-airway", "-o", str(Path(moved) / "other.yaml")]) == 0
+    (Path(moved) / "airway.stl").write_bytes(b"solid mine\nendsolid mine\n")
+    assert main(["example", "mesh-airway", "-o", str(Path(moved) / "third.yaml")]) == 2
+    assert "airway.stl exists" in capsys.readouterr().err and not (Path(moved) / "third.yaml").exists()
+    assert (Path(moved) / "airway.stl").read_bytes().startswith(b"solid mine")
+    for force in ([], ["--force"]):  # the scenario where its STL goes: refused (one would be lost)
+        assert main(["example", "mesh-airway", "-o", str(Path(moved) / "airway.stl"), *force]) == 2
+        assert "is where the scenario's airway.stl is copied" in capsys.readouterr().err
     assert main(["example", "paper-tube", "-o", str(f), "--force"]) == 0
     assert load_scenario(f).name == "paper-tube"
 

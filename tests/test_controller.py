@@ -304,10 +304,13 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
         (corrupt("neg.csv", "r0_2", "-1"), "r0_2: expected a distance >= 0"),
         (corrupt("qd.csv", cols[-1], "inf"), f"{cols[-1]}: expected a finite number"),
         # a pose outside the arm's box (by more than 1 % of a joint's range): another arm's log
-        (corrupt("box.csv", "l1_1", "5"), "line 9: l1_1: expected a value within the arm's limits [0, 0.06], got 5"),
+        (
+            corrupt("box.csv", "l1_1", "5"),
+            "line 9: l1_1: expected a value within the arm's limits [0, 0.06] (or 1 % of that range beyond them), got 5",
+        ),
         (
             corrupt("box2.csv", "l1_1", "-0.0007"),
-            "l1_1: expected a value within the arm's limits [0, 0.06], got -0.0007",
+            "l1_1: expected a value within the arm's limits [0, 0.06] (or 1 % of that range beyond them), got -0.0007",
         ),
     ]
     empty = tmp_path / "empty.csv"

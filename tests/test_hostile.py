@@ -409,6 +409,29 @@ def test_plain_scalars_follow_yaml_1_2_core_schema(text, value):
     assert type(load_yaml(f"a: {text}")["a"]) is type(value)
 
 
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a: !!float 1:30", "1:4: expected a number (1.5, 1e-3, .inf), got '1:30'"),  # 1.1's constructors: 90
+        ("a: !!bool off", "1:4: expected true or false, got 'off'"),
+        ("a: !!int 1_000", "1:4: expected an integer (decimal, 0o17 or 0x1f), got '1_000'"),
+        ("%YAML 1.1\n---\na: 010\n", "1:1: a %YAML 1.1 document: contarm reads YAML 1.2"),
+        ("x: &b {c: 1}\na: {<<: *b, <<: {c: 2}}\n", "2:13: duplicate key '<<' (first at 2:5)"),
+    ],
+)
+def test_explicit_tags_directives_and_merges_keep_to_the_core_schema(text, message):
+    with pytest.raises(InputError) as e:
+        load_yaml(text)
+    assert str(e.value).startswith(message), str(e.value)
+    assert load_yaml("a: !!float 5\nb: !!int 010\nc: !!bool True\nd: !!str 010\n") == {
+        "a": 5.0,
+        "b": 10,
+        "c": True,
+        "d": "010",
+    }
+    assert load_yaml("%YAML 1.2\n---\na: 010\n") == {"a": 10}
+
+
 def test_a_scenario_named_off_loads_and_written_names_read_back(tmp_path, capsys):
     """``name: off`` was "expected string, got False" (YAML 1.1); a name that the core schema
     would read as a number is written quoted by ``contarm example``-style dumps."""
@@ -433,13 +456,24 @@ def test_offsets_that_are_not_rigid_are_named_with_their_index():
     bad = {
         "a rotation part with max |R R^T - I| = 3": np.diag([1.0, 2.0, 1.0, 1.0]),
         "a reflection (det R = -1)": np.diag([1.0, -1.0, 1.0, 1.0]),
-        "last row [0. , 0. , 0.5, 1. ]": np.vstack([np.eye(4)[:3], [0, 0, 0.5, 1]]),
+        "last row [0, 0, 0.5, 1]": np.vstack([np.eye(4)[:3], [0, 0, 0.5, 1]]),
     }
     for got, T in bad.items():
         with pytest.raises(ValueError) as e:
             Arm(3, offsets=[good, T])
         assert str(e.value).startswith("offsets[1]: expected a rigid homogeneous transform") and got in str(e.value)
-    Arm(3, offsets=[good, good])  # and a rigid one loads
+    Arm(3, offsets=[good, good])  # and a rigid one loads, to the tolerance (a rotation with 6 decimals)
+    c, s_ = 0.866025, 0.5
+    Arm(3, offsets=[good, [[1, 0, 0, 0], [0, c, -s_, 0], [0, s_, c, 0], [0, 0, 0, 1]]])
+    Arm(1, offsets=[])  # a one-section arm has no offsets: [] is its one value
+    for off, words in [
+        ([good, [[1, 0, 0], [0, 1, 0]]], "offsets: expected 2 4 x 4 transforms (one per joint between sections), got shape (2,)"),
+        ([good, [[1, 0, 0, 0], [0, 1, 0], [0, 0, 1, 0], [0, 0, 0, 1]]], "lists of uneven lengths"),
+        ([good, np.full((4, 4), np.nan)], "offsets[1][0][0]: expected a finite number, got nan"),
+    ]:  # fmt: skip
+        with pytest.raises(ValueError) as e:
+            Arm(3, offsets=off)
+        assert words in str(e.value), str(e.value)
 
 
 def test_python_dicts_are_checked_too():

@@ -275,6 +275,23 @@ def test_mesh_loading_checks(tmp_path, make, message):
     assert "\n" not in str(e.value) and "obstacles[0].file" in str(e.value)
 
 
+@pytest.mark.parametrize(
+    "raw, suffix, message",
+    [
+        (b"v\t0 0 0\nv\t1 0 0\nv 0 1 0\n", ".obj", "expected a mesh with faces in m, got 3 vertices and no faces"),
+        (b"OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n", ".off", "expected a mesh with faces in m, got 3 vertices and no faces"),
+        (b"", ".off", "cannot read mesh m: the file is empty"),
+        (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", ".obj", "cannot read mesh m: a face refers to vertex 4, the file has 3 vertices"),
+    ],
+)  # fmt: skip
+def test_mesh_files_without_usable_faces_say_what_they_hold(raw, suffix, message):
+    from contarm.world._files import mesh_from_bytes
+
+    with pytest.raises(ValueError) as e:
+        mesh_from_bytes(raw, suffix, "m")
+    assert str(e.value) == message
+
+
 def test_mesh_units_warning_and_bad_suffix(tmp_path):
     m = _sphere_mesh(1, 30.0, (0.0, 0.0, 400.0))
     _write_mesh(tmp_path / "mm.stl", m.vertices, m.faces)

@@ -166,6 +166,59 @@ def test_output_set_rolls_back_and_removes_made_folders(tmp_path):
     assert (tmp_path / "a/b/c.txt").read_text() == "x" and _listing(tmp_path) == ["a", "a/b", "a/b/c.txt"]
 
 
+@pytest.mark.parametrize("failing", ["second file", "folder", "third file"])
+def test_a_commit_that_fails_midway_puts_every_old_version_back(tmp_path, monkeypatch, failing):
+    """All or none: when a rename fails midway (another user's file in a sticky folder, an
+    immutable one), the outputs already in place are taken back and the old versions restored;
+    the error names the output, not its temporary; no temporary is left."""
+    (tmp_path / "a.txt").write_text("old a")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "x.txt").write_text("old x")
+    before = {p: (tmp_path / p).read_text() for p in ("a.txt", "run/x.txt")}
+    target = {"second file": "b.txt", "folder": "run", "third file": "c.txt"}[failing]
+    real_rename, real_replace = os.rename, os.replace
+
+    def refuse(fn):
+        def wrapped(src, dst, *a, **k):
+            if Path(dst).name == target and Path(src).name.startswith(f".{target}.") and ".old." not in Path(src).name:
+                raise PermissionError(1, "Operation not permitted", str(src))
+            return fn(src, dst, *a, **k)
+
+        return wrapped
+
+    monkeypatch.setattr(os, "rename", refuse(real_rename))
+    monkeypatch.setattr(os, "replace", refuse(real_replace))
+    monkeypatch.setattr("contarm.io._exchange", lambda a, b: False)  # the renames' path (the exchange: below)
+    with pytest.raises(PermissionError) as e, OutputSet() as s:
+        s.file(tmp_path / "a.txt").write_text("new a")
+        s.file(tmp_path / "b.txt").write_text("new b")
+        (s.folder(tmp_path / "run") / "x.txt").write_text("new x")
+        s.file(tmp_path / "c.txt").write_text("new c")
+    assert e.value.filename == str(tmp_path / target)
+    assert {p: (tmp_path / p).read_text() for p in ("a.txt", "run/x.txt")} == before
+    assert _listing(tmp_path) == ["a.txt", "run", "run/x.txt"]  # no b, no c, no temporary
+
+
+def test_a_commit_that_fails_after_a_folder_exchange_exchanges_it_back(tmp_path, monkeypatch):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "x.txt").write_text("old x")
+    real_replace = os.replace
+
+    def refuse(src, dst, *a, **k):
+        if Path(dst).name == "z.txt":
+            raise PermissionError(1, "Operation not permitted", str(src))
+        return real_replace(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(PermissionError), OutputSet() as s:
+        (s.folder(tmp_path / "run") / "x.txt").write_text("new x")
+        s.file(tmp_path / "z.txt").write_text("z")
+    assert (tmp_path / "run" / "x.txt").read_text() == "old x" and _listing(tmp_path) == ["run", "run/x.txt"]
+    with OutputSet() as s:  # and with nothing failing, the new set
+        (s.folder(tmp_path / "run") / "x.txt").write_text("new x")
+    assert (tmp_path / "run" / "x.txt").read_text() == "new x" and _listing(tmp_path) == ["run", "run/x.txt"]
+
+
 def test_ctrl_c_is_held_during_the_renames():
     with pytest.raises(KeyboardInterrupt):
         with deferred_interrupt():

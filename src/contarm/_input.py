@@ -207,16 +207,39 @@ def core_resolvers(cls, replace: bool = True) -> None:
         cls.add_implicit_resolver(tag, re.compile(pattern), list(first))
 
 
-def _core_int(loader, node) -> int:
+_CORE = {tag: re.compile(pattern) for tag, pattern, _ in _CORE_RESOLVERS}
+
+
+def _core_scalar(loader, node, tag: str, what: str) -> str:
+    """A scalar's text when it is a valid ``what`` of the core schema (an explicit ``!!int 1:30``
+    or ``!!bool off`` too: YAML 1.1's constructors would read 90 and false)."""
     v = loader.construct_scalar(node)
+    if not _CORE[tag].match(v):
+        raise InputError(f"{_where(node.start_mark)}: expected {what}, got {v!r}")
+    return v
+
+
+def _core_int(loader, node) -> int:
+    v = _core_scalar(loader, node, "tag:yaml.org,2002:int", "an integer (decimal, 0o17 or 0x1f)")
     if v.startswith(("0o", "0x")):
         return int(v[2:], 8 if v[1] == "o" else 16)
     return int(v)  # decimal, leading zeros too (YAML 1.1 read 010 as 8)
 
 
+def _core_float(loader, node) -> float:
+    v = _core_scalar(loader, node, "tag:yaml.org,2002:float", "a number (1.5, 1e-3, .inf)").lower()
+    return float(v.replace(".inf", "inf").replace(".nan", "nan"))
+
+
+def _core_bool(loader, node) -> bool:
+    return _core_scalar(loader, node, "tag:yaml.org,2002:bool", "true or false").lower() == "true"
+
+
 for _cls in {_Limited, _LOADER}:
     core_resolvers(_cls)
     _cls.add_constructor("tag:yaml.org,2002:int", _core_int)
+    _cls.add_constructor("tag:yaml.org,2002:float", _core_float)
+    _cls.add_constructor("tag:yaml.org,2002:bool", _core_bool)
 
 
 def yaml_value(text: str):
@@ -255,8 +278,12 @@ def _check_graph(root) -> None:
         if isinstance(node, yaml.MappingNode):
             seen: dict[str, Any] = {}
             children = []
+            merged = None
             for k, v in node.value:
                 if k.tag == _MERGE:
+                    if merged is not None:  # (PyYAML keeps the last of two, silently)
+                        raise InputError(f"{_where(k.start_mark)}: duplicate key '<<' (first at {_where(merged)})")
+                    merged = k.start_mark
                     children.append(v)
                     continue
                 if not isinstance(k, yaml.ScalarNode) or k.tag != _STR:
@@ -288,6 +315,20 @@ def _check_graph(root) -> None:
     visit(root)
 
 
+def _check_version(text: str) -> None:
+    """A ``%YAML 1.1`` directive is refused: its plain values would mean otherwise here."""
+    for i, line in enumerate(text.splitlines()[:100]):
+        if line.startswith("%YAML"):
+            version = line.split()[1] if len(line.split()) > 1 else ""
+            if version != "1.2":
+                raise InputError(
+                    f"{i + 1}:1: a %YAML {version} document: contarm reads YAML 1.2 (its core schema: off and no "
+                    "are text, 010 is 10), expected %YAML 1.2 or no %YAML line"
+                )
+        elif line.strip() and not line.startswith(("%", "#")):
+            return
+
+
 def load_yaml(data: bytes | str) -> Any:
     """Parse one YAML document safely (see the module docstring); ``None`` for an empty one.
 
@@ -303,6 +344,7 @@ def load_yaml(data: bytes | str) -> Any:
         text = data
     loader = None
     try:
+        _check_version(text)
         loader = _LOADER(text)
         node = loader.get_single_node()
         if node is None:

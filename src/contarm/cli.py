@@ -19,6 +19,7 @@ import math
 import os
 import re
 import sys
+import unicodedata
 from pathlib import Path
 
 EXAMPLES = {
@@ -269,17 +270,27 @@ class _Progress:
             sys.stderr.flush()
 
 
-#: characters a terminal acts on (C0 and C1 controls, DEL; zero-width and bidirectional formatting),
-#: shown escaped in every line contarm writes about a name or a path: a file name with an ESC
-#: could otherwise recolour or rewrite the user's terminal, a right-to-left override reorder the line
-_TERMINAL_CODES = re.compile("[\x00-\x08\x0e-\x1f\x7f-\x9f\u200b-\u200f\u202a-\u202e\u2066-\u2069]")
+#: Unicode categories a terminal acts on or does not show (controls, ESC and CR among them;
+#: formatting: zero-width and bidirectional marks; line and paragraph separators), shown escaped
+#: in every line contarm writes about a name or a path: a file name with an ESC could otherwise
+#: recolour or rewrite the user's terminal, a CR overwrite the line, a right-to-left mark reorder it
+_HIDDEN = frozenset({"Cc", "Cf", "Zl", "Zp", "Cs", "Co", "Cn"})
+
+
+def _escaped(ch: str) -> str:
+    o = ord(ch)
+    if ch in "\t\n\r":
+        return {"\t": "\\t", "\n": "\\n", "\r": "\\r"}[ch]
+    return f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}" if o < 0x10000 else f"\\U{o:08x}"
 
 
 def _shown(text) -> str:
-    """``text`` with the characters of :data:`_TERMINAL_CODES` escaped (``\\x1b``, ``\\u202e``)."""
-    return _TERMINAL_CODES.sub(
-        lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text)
-    )
+    """``text`` with every character of the :data:`_HIDDEN` categories escaped (``\\x1b``,
+    ``\\r``, ``\\u202e``)."""
+    text = str(text)
+    if text.isprintable():  # (the common case: nothing to escape)
+        return text
+    return "".join(_escaped(c) if c != " " and unicodedata.category(c) in _HIDDEN else c for c in text)
 
 
 def _one_line(msg: str) -> str:
@@ -640,14 +651,14 @@ def _bad_log_rows(data, cols, r0: int, r1: int, lower, upper) -> str:
     if len(back):
         i = int(back[0]) + 1
         return f"{line(i)}: t: expected more than {data[i - 1, 1]:g} (increasing), got {data[i, 1]:g}"
-    slack = LOG_BOX_SLACK * (upper - lower)
+    slack = LOG_BOX_SLACK * (upper - lower) + 1e-9  # (and rounding, for a joint without range)
     q = data[:, 2 : 2 + len(lower)]
     rows, cs = np.nonzero((q < lower - slack) | (q > upper + slack))
     if len(rows):
         j = int(cs[0])
         return (
-            f"{line(int(rows[0]))}: {cols[2 + j]}: expected a value within the arm's limits [{lower[j]:g}, "
-            f"{upper[j]:g}], got {q[rows[0], j]:g}"
+            f"{line(int(rows[0]))}: {cols[2 + j]}: expected a value within the arm's limits [{lower[j]:.10g}, "
+            f"{upper[j]:.10g}] (or {100 * LOG_BOX_SLACK:g} % of that range beyond them), got {q[rows[0], j]:.10g}"
         )
     rows, cs = np.nonzero(data[:, r0:r1] < 0)
     if len(rows):
@@ -862,9 +873,16 @@ def _dispatch(args, parser) -> int:
             if isinstance(ob.get("file"), str):
                 src = Path(ob["file"])
                 given = os.path.join(os.path.dirname(args.output), src.name)
-                copies.append((src, check_output_file(given, "--output's data file"), given))
+                dst = check_output_file(given, "--output's data file")
+                if os.path.normcase(os.path.abspath(dst)) == os.path.normcase(os.path.abspath(path)):
+                    return _bad(
+                        f"--output: {args.output} is where the scenario's {src.name} is copied (name it otherwise)"
+                    )
+                copies.append((src, dst, given))
                 ob["file"] = src.name  # relative: resolved against the scenario's folder
         if not args.force:
+            same = [c for c in copies if os.path.isfile(c[1]) and _same_bytes(c[0], c[1])]  # already there
+            copies = [c for c in copies if c not in same]
             there = [g for p, g in [(path, args.output)] + [c[1:] for c in copies] if os.path.lexists(p)]
             if there:
                 return _bad(f"--output: {there[0]} exists (use --force to replace it)")
@@ -875,6 +893,17 @@ def _dispatch(args, parser) -> int:
                 staged.file(dst).write_bytes(src.read_bytes())
         return 0
     return _run(args)
+
+
+def _same_bytes(a, b) -> bool:
+    """Whether files ``a`` and ``b`` hold the same bytes (``b`` a regular file, not a link)."""
+    try:
+        if os.path.islink(b) or os.path.getsize(a) != os.path.getsize(b):
+            return False
+        with open(a, "rb") as fa, open(b, "rb") as fb:
+            return fa.read() == fb.read()
+    except OSError:
+        return False
 
 
 def _interrupt_in_chain(e: BaseException) -> bool:

@@ -285,31 +285,58 @@ class OutputSet:
         return tmp
 
     def commit(self) -> None:
-        """Rename every staged output into place (Ctrl-C deferred meanwhile)."""
+        """Put every staged output in place, all or none (Ctrl-C deferred meanwhile).
+
+        A file replaces its old version atomically (``os.replace``; the old one kept under a hard
+        link, or moved aside where links fail), a folder is exchanged with its old version
+        (``renameat2``) or the old one moved aside.  When any step fails (a file another user owns
+        in a sticky folder, an immutable one) the outputs already in place are taken back and
+        their old versions restored, and the error names the output, not its temporary.  The old
+        versions are deleted once every output is in place."""
         mode = 0o666 & ~_umask()
+        done: list[tuple[Path, Path, Path | None, bool]] = []  # (temporary, final, old version, folder)
         with deferred_interrupt():
             for tmp, final, is_folder in self._staged:
                 # a replaced output keeps its permissions (a 640 picture stays 640); a new one
                 # takes the umask's
-                if not is_folder:
-                    os.chmod(tmp, _kept_mode(final, mode))
-                    os.replace(tmp, final)
-                    continue
-                os.chmod(tmp, _kept_mode(final, 0o777 & ~_umask()))
-                for f in tmp.iterdir():
-                    os.chmod(f, _kept_mode(final / f.name, mode))
-                if final.is_dir() and not final.is_symlink():
-                    if not _exchange(tmp, final):
-                        old = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.old."))
-                        os.rmdir(old)
-                        os.rename(final, old)
-                        os.rename(tmp, final)
-                        tmp = old
-                    shutil.rmtree(tmp, ignore_errors=True)  # now the old set
-                else:
-                    if final.is_symlink() or final.exists():
-                        os.unlink(final)
-                    os.rename(tmp, final)
+                os.chmod(tmp, _kept_mode(final, (0o777 if is_folder else 0o666) & ~_umask()))
+                if is_folder:
+                    for f in tmp.iterdir():
+                        os.chmod(f, _kept_mode(final / f.name, mode))
+            try:
+                for tmp, final, is_folder in self._staged:
+                    old = None
+                    try:
+                        if is_folder and final.is_dir() and not final.is_symlink() and _exchange(tmp, final):
+                            done.append((tmp, final, tmp, True))  # tmp holds the old set now
+                            continue
+                        if final.is_symlink() or final.exists():
+                            old = _kept_aside(final, link=not is_folder)
+                        os.replace(tmp, final) if not is_folder else os.rename(tmp, final)
+                    except OSError as e:
+                        if old is not None and not os.path.lexists(final):
+                            with contextlib.suppress(OSError):
+                                os.rename(old, final)
+                        raise OSError(e.errno, e.strerror, str(final)) from None
+                    done.append((tmp, final, old, is_folder))
+            except BaseException:
+                for tmp, final, old, is_folder in reversed(done):
+                    with contextlib.suppress(OSError):
+                        if old == tmp:  # an exchanged folder: exchange back (tmp then holds the new set)
+                            if not _exchange(tmp, final):
+                                os.rename(final, _free_name(final, "new"))
+                                os.rename(tmp, final)
+                            continue
+                        new = _free_name(final, "new")
+                        os.rename(final, new)  # the new output out of the way (rollback's to remove)
+                        shutil.rmtree(new) if is_folder else os.unlink(new)
+                        if old is not None:
+                            os.replace(old, final)
+                raise
+            for _, _, old, _ in done:  # every output in place: the old versions go
+                if old is not None:
+                    with contextlib.suppress(OSError):
+                        shutil.rmtree(old) if old.is_dir() and not old.is_symlink() else os.unlink(old)
             self._staged.clear()
             self._made.clear()
             self.committed = True
@@ -342,6 +369,27 @@ class OutputSet:
                 raise
         else:
             self.rollback()
+
+
+def _free_name(final: Path, tag: str) -> Path:
+    """A name beside ``final`` that nothing has (``.NAME.TAG.XXXXXXXX``)."""
+    p = Path(tempfile.mkdtemp(dir=final.parent, prefix=f".{final.name}.{tag}."))
+    os.rmdir(p)
+    return p
+
+
+def _kept_aside(final: Path, link: bool) -> Path:
+    """Keep the old version of an output under a free name beside it: a second hard link to a
+    file (``link``: the output is then replaced atomically), else the output moved there."""
+    old = _free_name(final, "old")
+    if link and not final.is_symlink() and final.is_file():
+        try:
+            os.link(final, old)
+            return old
+        except OSError:
+            pass
+    os.rename(final, old)
+    return old
 
 
 def _atomic(path: Path, write_to) -> None:

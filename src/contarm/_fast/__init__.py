@@ -21,7 +21,14 @@ before testing or measuring an edit.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+
+# numba colours its error messages with colorama when that is installed (another package's
+# dependency), and colorama's exit handler then writes ESC[0m to the terminal after every contarm
+# command that loaded the kernels (`contarm list` too): numba's own switch turns it off
+os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
 
 
 def available() -> bool:

@@ -40,6 +40,24 @@ class _Eval:
     J: FloatArray | None  # (m, 6, dof)
 
 
+#: how far an offset may be from a rigid transform (|R R^T - I| and the last row, per entry): a
+#: rotation written with 6 decimals (0.866025) is 7e-7 from orthonormal
+RIGID_TOLERANCE = 1e-5
+
+
+def _shape_of(x) -> str:
+    """What a value that is no array of numbers is, in words."""
+    try:
+        np.asarray(x, dtype=float)
+    except ValueError as e:
+        if "inhomogeneous" in str(e):
+            return "lists of uneven lengths"
+        return "values that are not numbers"
+    except TypeError:
+        return "values that are not numbers"
+    return type(x).__name__
+
+
 def _rigid_inverse(T: FloatArray) -> FloatArray:
     out = np.zeros_like(T)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
@@ -186,23 +204,36 @@ class Arm:
             self.offsets = np.tile(np.eye(4), (max(n - 1, 0), 1, 1))
             self._has_offsets = False
         else:
-            off = np.asarray(offsets, dtype=float)
-            if off.shape != (n - 1, 4, 4) or not np.all(np.isfinite(off)):
-                raise ValueError(f"Expected offsets with shape ({n - 1}, 4, 4), got shape {off.shape}")
+            try:
+                off = np.asarray(offsets, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"offsets: expected {n - 1} 4 x 4 transforms of numbers, got {_shape_of(offsets)}"
+                ) from None
+            if off.size == 0 and n == 1:
+                off = off.reshape(0, 4, 4)  # (a one-section arm has none: [] is its only value)
+            if off.shape != (n - 1, 4, 4):
+                raise ValueError(
+                    f"offsets: expected {n - 1} 4 x 4 transforms (one per joint between sections), got shape {off.shape}"
+                )
+            bad = np.argwhere(~np.isfinite(off))
+            if len(bad):
+                i, r, c = (int(x) for x in bad[0])
+                raise ValueError(f"offsets[{i}][{r}][{c}]: expected a finite number, got {off[i, r, c]}")
             for i, T in enumerate(off):  # a rigid motion: R orthonormal with det +1, last row 0 0 0 1
                 R = T[:3, :3]
                 err = float(np.max(np.abs(R @ R.T - np.eye(3))))
-                if err > 1e-9:
+                if err > RIGID_TOLERANCE:
                     got = f"a rotation part with max |R R^T - I| = {err:.3g}"
                 elif np.linalg.det(R) < 0:
                     got = "a reflection (det R = -1)"
-                elif not np.allclose(T[3], [0, 0, 0, 1]):
-                    got = f"last row {np.array2string(T[3], separator=', ')}"
+                elif np.max(np.abs(T[3] - [0, 0, 0, 1])) > RIGID_TOLERANCE:
+                    got = f"last row [{', '.join(f'{x:g}' for x in T[3])}]"
                 else:
                     continue
                 raise ValueError(
-                    f"offsets[{i}]: expected a rigid homogeneous transform (R orthonormal with det +1, "
-                    f"last row [0, 0, 0, 1]), got {got}"
+                    f"offsets[{i}]: expected a rigid homogeneous transform (R orthonormal with det +1 and last row "
+                    f"[0, 0, 0, 1], each to {RIGID_TOLERANCE:g}), got {got}"
                 )
             self.offsets = off
             self._has_offsets = True

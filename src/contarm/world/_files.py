@@ -86,11 +86,22 @@ def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
         if isinstance(e, KeyError):  # (a reader that found no vertices or faces at all)
             why = f"no {why.strip(chr(39))} found: not a valid {suffix[1:].upper()} file"
+        elif not raw.strip():
+            why = "the file is empty"
+        elif isinstance(e, IndexError):  # (trimesh indexing the vertices with a face's numbers)
+            m = re.search(r"index (-?\d+) is out of bounds for axis 0 with size (\d+)", why)
+            if m:
+                why = f"a face refers to vertex {int(m[1]) + 1}, the file has {m[2]} vertices"
         raise ValueError(f"cannot read mesh {name}: {why}") from None
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
     if len(f) == 0:  # trimesh drops vertices no face uses: count the file's own
         raise ValueError(f"expected a mesh with faces in {name}, got {_vertices_without_faces(raw, suffix)}")
+    if f.min() < 0 or f.max() >= len(v):
+        k = int(np.argmax((f < 0).any(axis=1) | (f >= len(v)).any(axis=1)))
+        raise ValueError(
+            f"face {k + 1} of {name}: expected vertex numbers 1 to {len(v)}, got {', '.join(str(int(x) + 1) for x in f[k])}"
+        )
     if np.all(np.isfinite(v)):
         v, f = merge_coincident(v, f)
     return v, f
@@ -100,10 +111,14 @@ def _vertices_without_faces(raw: bytes, suffix: str) -> str:
     """What a mesh file without faces holds, as the file states it ("2 vertices and no faces")."""
     n = None
     if suffix == ".obj":
-        n = sum(1 for line in raw.splitlines() if line.lstrip().startswith(b"v ") or line.strip() == b"v")
+        n = sum(1 for line in raw.splitlines() if line.split()[:1] == [b"v"])
     elif suffix == ".ply":
         m = re.search(rb"^element\s+vertex\s+(\d+)", raw[:4096], re.MULTILINE)
         n = int(m[1]) if m else None
+    elif suffix == ".off":  # OFF, then the counts: vertices faces edges
+        words = [w for line in raw[:4096].splitlines() if not line.lstrip().startswith(b"#") for w in line.split()]
+        if words[:1] == [b"OFF"] and len(words) > 1 and words[1].isdigit():
+            n = int(words[1])
     if n is None:
         return "no faces"
     return f"{n or 'no'} vert{'ex' if n == 1 else 'ices'} and no faces"
