@@ -307,6 +307,10 @@ def test_recovery_and_failure_paths_equal():
     d = contarm.scenarios.example_dict("paper-tube")
     d["obstacles"], d["targets"] = [], [[1.0, 0.0, 0.3]]
     d["planning"] = {"mode": "reactive"}  # the reactive loop's failure path
+    # the budget this test was written with (the default since session 15 is 1000: beyond 500
+    # steps pressed against the limits the twins' paths part by rounding and their closest poses
+    # differ by centimetres; the rounding's growth is what is held below)
+    d["controller"] = {**d.get("controller", {}), "max_steps_per_target": 500}
     sc = contarm.Scenario.from_dict(d)
     a, b = contarm.plan(sc, backend="numba"), contarm.plan(sc, backend="numpy")
     # with the step's motion bound (the default): it binds on 180 of the first 300 steps of this run

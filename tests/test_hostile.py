@@ -89,6 +89,10 @@ CASES: dict[str, tuple] = {
         BASE.replace("rest_length: 0.15", "rest_length: !!timestamp 2020-01-01"),
         "arm.rest_length: expected numbers, text, lists or mappings, got date",
     ),
+    "a number for a name": (
+        BASE.replace("name: paper-tube", "name: 010"),
+        "name: expected string, got 10 (YAML reads it as a number, true/false or null: text that looks like one",
+    ),
     "a plain date": (
         BASE.replace("rest_length: 0.15", "rest_length: 2020-01-01"),
         "arm.rest_length: expected a number or a list, got '2020-01-01'",
@@ -125,7 +129,10 @@ CASES: dict[str, tuple] = {
     "dt": (_y(_scene(controller__dt=100.0)), "controller.dt"),
     "zero weight": (_y(_scene(controller__weights=[0.0] * 12)), "controller.weights[0]"),
     "malformed offsets": (_y(_scene(arm__offsets=[1, 2])), "arm.offsets[0]"),
-    "offsets of the wrong count": (_y(_scene(arm__offsets=[RIGID])), "arm: Expected offsets with shape (2, 4, 4)"),
+    "offsets of the wrong count": (
+        _y(_scene(arm__offsets=[RIGID])),
+        "arm: offsets: expected 2 4 x 4 transforms (one per joint between sections), got shape (1, 4, 4)",
+    ),
     "offsets not rigid": (
         _y(_scene(arm__offsets=[[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], RIGID])),
         "rigid",
@@ -467,7 +474,7 @@ def test_offsets_that_are_not_rigid_are_named_with_their_index():
     Arm(3, offsets=[good, [[1, 0, 0, 0], [0, c, -s_, 0], [0, s_, c, 0], [0, 0, 0, 1]]])
     Arm(1, offsets=[])  # a one-section arm has no offsets: [] is its one value
     for off, words in [
-        ([good, [[1, 0, 0], [0, 1, 0]]], "offsets: expected 2 4 x 4 transforms (one per joint between sections), got shape (2,)"),
+        ([good], "offsets: expected 2 4 x 4 transforms (one per joint between sections), got shape (1, 4, 4)"),
         ([good, [[1, 0, 0, 0], [0, 1, 0], [0, 0, 1, 0], [0, 0, 0, 1]]], "lists of uneven lengths"),
         ([good, np.full((4, 4), np.nan)], "offsets[1][0][0]: expected a finite number, got nan"),
     ]:  # fmt: skip
@@ -666,7 +673,7 @@ def test_a_tiny_time_step_ends_cleanly_instead_of_filling_the_memory(tmp_path, c
                           capsys)  # fmt: skip
     assert (
         code == 1
-        and "takes more than 10000 tracking steps (the least of 20 x controller.max_steps_per_target and 200000) of dt = 1e-12 s"
+        and "takes more than 20000 tracking steps (the least of 20 x controller.max_steps_per_target and 200000) of dt = 1e-12 s"
         in out
     )
     assert (tmp_path / "o" / "summary.json").is_file()

@@ -77,7 +77,11 @@ def _base(name: str, targets) -> dict:
 #: motion bound (``max_point_speed``, session 10) binds in some obstacle-free runs and would move
 #: the spheres placed along them, and the tip damper's stop (r_s before session 10) acts in the
 #: traps' global plans' final approach: so the families stay the scenes they were
-SCENE_RUNS = {"max_point_speed": None, "tip_damper_stop": 0.005}  # (then collision_distance, R_S)
+SCENE_RUNS = {
+    "max_point_speed": None,
+    "tip_damper_stop": 0.005,  # (then collision_distance, R_S)
+    "max_steps_per_target": 500,  # (the default until session 15: it decides which scenes are kept)
+}
 
 
 def feasible(d: dict) -> tuple[bool, object]:

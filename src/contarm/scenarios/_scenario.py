@@ -223,7 +223,10 @@ def validate_dict(d: Any) -> None:
         raise ScenarioError(err.message, path)
     if err.validator in ("type", "enum", "const"):
         want = err.schema.get("type") or err.schema.get("enum") or err.schema.get("const")
-        raise ScenarioError(f"expected {want}, got {_short(inst)}", path)
+        hint = ""
+        if want == "string" and (inst is None or isinstance(inst, (bool, int, float))):
+            hint = " (YAML reads it as a number, true/false or null: text that looks like one goes in quotes, '010')"
+        raise ScenarioError(f"expected {want}, got {_short(inst)}{hint}", path)
     v = err.validator_value
     if err.validator == "minimum":
         raise ScenarioError(f"expected >= {v}, got {_short(inst)}", path)

@@ -105,7 +105,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "dt": 0.02,  # s
     "weights": None,  # default: 1 for actuators, alpha 70, beta 70, z 10
     "damping": 0.01,
-    "max_steps_per_target": 500,
+    "max_steps_per_target": 1000,  # room for max_restarts restarts (a stall, a detour and back: ~250 steps each)
     "stall_window": 50,  # steps
     "stall_progress": 0.002,  # m of progress expected over the window
     "recovery": True,
