@@ -138,6 +138,7 @@ def test_hidden_characters_are_escaped_one_by_one():
     )
     assert _shown("é ü 中文 a\u00a0b") == "é ü 中文 a\u00a0b"  # printable, a no-break space kept
     assert _one_line("a\n  b\x1b") == "a b\\x1b"  # a message's line breaks become one space
+    assert _one_line("no\rsuch\t.yaml \x85 \u2028") == "no\\rsuch\\t.yaml \\x85 \\u2028"  # a name's are escaped
 
 
 def test_terminal_codes_in_names_are_shown_escaped(tmp_path, small_scene):

@@ -423,6 +423,7 @@ def test_plain_scalars_follow_yaml_1_2_core_schema(text, value):
         ("a: !!bool off", "1:4: expected true or false, got 'off'"),
         ("a: !!int 1_000", "1:4: expected an integer (decimal, 0o17 or 0x1f), got '1_000'"),
         ("%YAML 1.1\n---\na: 010\n", "1:1: a %YAML 1.1 document: contarm reads YAML 1.2"),
+        ("  # a comment\n%YAML 1.1\n---\na: off\n", "2:1: a %YAML 1.1 document: contarm reads YAML 1.2"),
         ("x: &b {c: 1}\na: {<<: *b, <<: {c: 2}}\n", "2:13: duplicate key '<<' (first at 2:5)"),
     ],
 )

@@ -282,6 +282,9 @@ def test_mesh_loading_checks(tmp_path, make, message):
         (b"OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n", ".off", "expected a mesh with faces in m, got 3 vertices and no faces"),
         (b"", ".off", "cannot read mesh m: the file is empty"),
         (b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", ".obj", "cannot read mesh m: a face refers to vertex 4, the file has 3 vertices"),
+        (b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+         b"element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 3\n",
+         ".ply", "face 1 of m: expected vertex numbers 0 to 2, got 0, 1, 3"),  # PLY counts from 0
     ],
 )  # fmt: skip
 def test_mesh_files_without_usable_faces_say_what_they_hold(raw, suffix, message):

@@ -199,6 +199,45 @@ def test_a_commit_that_fails_midway_puts_every_old_version_back(tmp_path, monkey
     assert _listing(tmp_path) == ["a.txt", "run", "run/x.txt"]  # no b, no c, no temporary
 
 
+def test_a_file_output_never_takes_a_folder_with_it(tmp_path):
+    """A folder where a file output goes (appeared during the run, or a writer called without
+    check_output_file) is refused at the commit, untouched; so is a file where a folder goes."""
+    from contarm.io import write_summary
+
+    class R:
+        def summary(self):
+            return {"ok": 1}
+
+    (tmp_path / "summary.json" / "data").mkdir(parents=True)
+    (tmp_path / "summary.json" / "data" / "x").write_text("precious")
+    with pytest.raises(IsADirectoryError):
+        write_summary(R(), tmp_path / "summary.json")
+    (tmp_path / "run").write_text("a file")
+    with pytest.raises(NotADirectoryError), OutputSet() as s:
+        (s.folder(tmp_path / "run") / "x.txt").write_text("x")
+    assert (tmp_path / "summary.json" / "data" / "x").read_text() == "precious"
+    assert (tmp_path / "run").read_text() == "a file"
+    assert _listing(tmp_path) == ["run", "summary.json", "summary.json/data", "summary.json/data/x"]
+
+
+def test_a_failed_replace_leaves_no_kept_link(tmp_path, monkeypatch):
+    """The old version is kept under a hard link while the set is put in place; when the replace
+    itself fails (a file another user owns in a sticky folder) the link goes, the file stays."""
+    (tmp_path / "a.txt").write_text("old")
+    real = os.replace
+
+    def refuse(src, dst, *a, **k):
+        if Path(dst).name == "a.txt":
+            raise PermissionError(1, "Operation not permitted", str(src))
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(PermissionError) as e, OutputSet() as s:
+        s.file(tmp_path / "a.txt").write_text("new")
+    assert e.value.filename == str(tmp_path / "a.txt")
+    assert _listing(tmp_path) == ["a.txt"] and (tmp_path / "a.txt").read_text() == "old"
+
+
 def test_a_commit_that_fails_after_a_folder_exchange_exchanges_it_back(tmp_path, monkeypatch):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "x.txt").write_text("old x")

@@ -325,7 +325,7 @@ def _check_version(text: str) -> None:
                     f"{i + 1}:1: a %YAML {version} document: contarm reads YAML 1.2 (its core schema: off and no "
                     "are text, 010 is 10), expected %YAML 1.2 or no %YAML line"
                 )
-        elif line.strip() and not line.startswith(("%", "#")):
+        elif line.strip() and not line.lstrip().startswith("#") and not line.startswith("%"):
             return
 
 

@@ -284,18 +284,21 @@ def _escaped(ch: str) -> str:
     return f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}" if o < 0x10000 else f"\\U{o:08x}"
 
 
-def _shown(text) -> str:
-    """``text`` with every character of the :data:`_HIDDEN` categories escaped (``\\x1b``,
-    ``\\r``, ``\\u202e``)."""
+def _shown(text, keep: str = "") -> str:
+    """``text`` with every character of the :data:`_HIDDEN` categories but those in ``keep``
+    escaped (``\\x1b``, ``\\r``, ``\\u202e``)."""
     text = str(text)
     if text.isprintable():  # (the common case: nothing to escape)
         return text
-    return "".join(_escaped(c) if c != " " and unicodedata.category(c) in _HIDDEN else c for c in text)
+    return "".join(
+        _escaped(c) if c != " " and c not in keep and unicodedata.category(c) in _HIDDEN else c for c in text
+    )
 
 
 def _one_line(msg: str) -> str:
-    """A message on one line (runs of white space one space), terminal codes escaped."""
-    return _shown(" ".join(str(msg).split()))
+    """A message on one line: terminal codes escaped (a CR or a TAB in a name too), then the line
+    breaks of a multi-line reason and runs of spaces one space."""
+    return " ".join(_shown(msg, keep="\n").split())
 
 
 def _name(name: str) -> str:

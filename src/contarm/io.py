@@ -92,7 +92,8 @@ def check_output_file(path, what: str) -> Path:
 
 
 #: characters a staged temporary adds to an output's name (:class:`OutputSet`: ``.NAME.`` and
-#: 8 random ones, and the suffix again for a file; ``.NAME.old.`` and 8 for a folder replaced)
+#: 8 random ones, and the suffix again for a file; ``.NAME.old.`` and 8 for an old version kept
+#: while the set is put in place, file or folder)
 STAGING_EXTRA_FILE, STAGING_EXTRA_FOLDER = 10, 14
 
 
@@ -124,7 +125,7 @@ def _check_output_file(path, what: str) -> Path:
         os.path.basename(raw) in (".", "..", b".", b"..")
     ):  # (abspath would drop the slash and write a file of the folder's name)
         raise OutputPathError(f"{what}: {path} names a folder; expected a file name")
-    _check_name_length(p, path, what, STAGING_EXTRA_FILE + len(os.fsencode(p.suffix)))
+    _check_name_length(p, path, what, max(STAGING_EXTRA_FILE + len(os.fsencode(p.suffix)), STAGING_EXTRA_FOLDER))
     if p.is_dir():
         raise OutputPathError(f"{what}: {path} is a folder; expected a file name")
     if p.exists() and not p.is_file():
@@ -296,6 +297,16 @@ class OutputSet:
         mode = 0o666 & ~_umask()
         done: list[tuple[Path, Path, Path | None, bool]] = []  # (temporary, final, old version, folder)
         with deferred_interrupt():
+            for _, final, is_folder in self._staged:  # (checked before anything is moved)
+                if not final.is_symlink() and final.exists() and final.is_dir() != is_folder:
+                    # a file output where a folder is (or the reverse) would take its whole content
+                    # with it: refused (check_output_file says so before a run; this is the last guard)
+                    err = IsADirectoryError if final.is_dir() else NotADirectoryError
+                    raise err(
+                        errno.EISDIR if final.is_dir() else errno.ENOTDIR,
+                        "it is a folder" if final.is_dir() else "it is a file",
+                        str(final),
+                    )
             for tmp, final, is_folder in self._staged:
                 # a replaced output keeps its permissions (a 640 picture stays 640); a new one
                 # takes the umask's
@@ -314,9 +325,9 @@ class OutputSet:
                             old = _kept_aside(final, link=not is_folder)
                         os.replace(tmp, final) if not is_folder else os.rename(tmp, final)
                     except OSError as e:
-                        if old is not None and not os.path.lexists(final):
-                            with contextlib.suppress(OSError):
-                                os.rename(old, final)
+                        if old is not None:
+                            with contextlib.suppress(OSError):  # (a hard link: final is still there)
+                                os.unlink(old) if os.path.lexists(final) else os.rename(old, final)
                         raise OSError(e.errno, e.strerror, str(final)) from None
                     done.append((tmp, final, old, is_folder))
             except BaseException:

@@ -91,7 +91,9 @@ def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
         elif isinstance(e, IndexError):  # (trimesh indexing the vertices with a face's numbers)
             m = re.search(r"index (-?\d+) is out of bounds for axis 0 with size (\d+)", why)
             if m:
-                why = f"a face refers to vertex {int(m[1]) + 1}, the file has {m[2]} vertices"
+                why = (
+                    f"a face refers to vertex {int(m[1]) + _FIRST_VERTEX.get(suffix, 0)}, the file has {m[2]} vertices"
+                )
         raise ValueError(f"cannot read mesh {name}: {why}") from None
     v = np.asarray(v, dtype=float).reshape(-1, 3)
     f = np.asarray(f, dtype=np.int64).reshape(-1, 3)
@@ -99,12 +101,18 @@ def mesh_from_bytes(raw: bytes, suffix: str, name: str = "mesh"):
         raise ValueError(f"expected a mesh with faces in {name}, got {_vertices_without_faces(raw, suffix)}")
     if f.min() < 0 or f.max() >= len(v):
         k = int(np.argmax((f < 0).any(axis=1) | (f >= len(v)).any(axis=1)))
+        one = _FIRST_VERTEX.get(suffix, 0)  # the file's own numbering: OBJ counts from 1, PLY and OFF from 0
         raise ValueError(
-            f"face {k + 1} of {name}: expected vertex numbers 1 to {len(v)}, got {', '.join(str(int(x) + 1) for x in f[k])}"
+            f"face {k + 1} of {name}: expected vertex numbers {one} to {len(v) - 1 + one}, got "
+            f"{', '.join(str(int(x) + one) for x in f[k])}"
         )
     if np.all(np.isfinite(v)):
         v, f = merge_coincident(v, f)
     return v, f
+
+
+#: the number a mesh format gives its first vertex in a face
+_FIRST_VERTEX = {".obj": 1, ".ply": 0, ".off": 0}
 
 
 def _vertices_without_faces(raw: bytes, suffix: str) -> str:
