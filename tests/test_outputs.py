@@ -220,18 +220,23 @@ def test_a_file_output_never_takes_a_folder_with_it(tmp_path):
     assert _listing(tmp_path) == ["run", "summary.json", "summary.json/data", "summary.json/data/x"]
 
 
-def test_a_failed_replace_leaves_no_kept_link(tmp_path, monkeypatch):
-    """The old version is kept under a hard link while the set is put in place; when the replace
-    itself fails (a file another user owns in a sticky folder) the link goes, the file stays."""
-    (tmp_path / "a.txt").write_text("old")
+def _refuse_replacing(monkeypatch, name: str) -> None:
+    """``os.replace`` onto a file called ``name`` fails as for another user's file in a sticky folder."""
     real = os.replace
 
     def refuse(src, dst, *a, **k):
-        if Path(dst).name == "a.txt":
+        if Path(dst).name == name:
             raise PermissionError(1, "Operation not permitted", str(src))
         return real(src, dst, *a, **k)
 
     monkeypatch.setattr(os, "replace", refuse)
+
+
+def test_a_failed_replace_leaves_no_kept_link(tmp_path, monkeypatch):
+    """The old version is kept under a hard link while the set is put in place; when the replace
+    itself fails (a file another user owns in a sticky folder) the link goes, the file stays."""
+    (tmp_path / "a.txt").write_text("old")
+    _refuse_replacing(monkeypatch, "a.txt")
     with pytest.raises(PermissionError) as e, OutputSet() as s:
         s.file(tmp_path / "a.txt").write_text("new")
     assert e.value.filename == str(tmp_path / "a.txt")
@@ -241,14 +246,7 @@ def test_a_failed_replace_leaves_no_kept_link(tmp_path, monkeypatch):
 def test_a_commit_that_fails_after_a_folder_exchange_exchanges_it_back(tmp_path, monkeypatch):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "x.txt").write_text("old x")
-    real_replace = os.replace
-
-    def refuse(src, dst, *a, **k):
-        if Path(dst).name == "z.txt":
-            raise PermissionError(1, "Operation not permitted", str(src))
-        return real_replace(src, dst, *a, **k)
-
-    monkeypatch.setattr(os, "replace", refuse)
+    _refuse_replacing(monkeypatch, "z.txt")
     with pytest.raises(PermissionError), OutputSet() as s:
         (s.folder(tmp_path / "run") / "x.txt").write_text("new x")
         s.file(tmp_path / "z.txt").write_text("z")
