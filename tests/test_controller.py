@@ -313,6 +313,9 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
             "l1_1: expected a value within the arm's limits [0, 0.06] (or 1 % of that range beyond them), got -0.0007",
         ),
     ]
+    blank = tmp_path / "blank.csv"  # an empty line inside the rows: named (it shifted later lines' numbers)
+    blank.write_text("\n".join(head + rows[:3] + [""] + rows[3:]) + "\n\n")
+    cases.append((blank, "line 7: expected a tick's row, got an empty line"))
     empty = tmp_path / "empty.csv"
     empty.write_text("\n".join(head) + "\n")
     cases.append((empty, "expected at least one tick"))

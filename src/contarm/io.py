@@ -554,7 +554,12 @@ def read_control_log(path):
     if missing:
         raise InputError(f"{path}: line 2: expected the settings' {', '.join(missing)}, got {sorted(settings)}")
     cols = header.split(",")
-    rows = [ln for ln in body.splitlines() if ln.strip()]
+    rows = body.split("\n")
+    while rows and not rows[-1].strip():  # (the file's final line break, or a few)
+        rows.pop()
+    gap = next((i for i, ln in enumerate(rows) if not ln.strip()), None)
+    if gap is not None:  # (every later message names lines as rows + 4: no row may be skipped)
+        raise InputError(f"{path}: line {gap + 4}: expected a tick's row, got an empty line")
     data = np.empty((len(rows), len(cols)))
     for i, ln in enumerate(rows):
         parts = ln.split(",")
