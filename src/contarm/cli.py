@@ -900,11 +900,10 @@ def _dispatch(args, parser) -> int:
 
 def _same_bytes(a, b) -> bool:
     """Whether files ``a`` and ``b`` hold the same bytes (``b`` a regular file, not a link)."""
+    import filecmp
+
     try:
-        if os.path.islink(b) or os.path.getsize(a) != os.path.getsize(b):
-            return False
-        with open(a, "rb") as fa, open(b, "rb") as fb:
-            return fa.read() == fb.read()
+        return not os.path.islink(b) and filecmp.cmp(a, b, shallow=False)
     except OSError:
         return False
 

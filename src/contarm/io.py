@@ -333,16 +333,13 @@ class OutputSet:
             except BaseException:
                 for tmp, final, old, is_folder in reversed(done):
                     with contextlib.suppress(OSError):
-                        if old == tmp:  # an exchanged folder: exchange back (tmp then holds the new set)
-                            if not _exchange(tmp, final):
-                                os.rename(final, _free_name(final, "new"))
-                                os.rename(tmp, final)
+                        if old == tmp and _exchange(tmp, final):  # an exchanged folder: back (tmp: the new set)
                             continue
                         new = _free_name(final, "new")
-                        os.rename(final, new)  # the new output out of the way (rollback's to remove)
-                        shutil.rmtree(new) if is_folder else os.unlink(new)
+                        os.rename(final, new)  # the new output out of the way, then removed
                         if old is not None:
                             os.replace(old, final)
+                        shutil.rmtree(new) if is_folder else os.unlink(new)
                 raise
             for _, _, old, _ in done:  # every output in place: the old versions go
                 if old is not None:

@@ -45,19 +45,6 @@ class _Eval:
 RIGID_TOLERANCE = 1e-5
 
 
-def _shape_of(x) -> str:
-    """What a value that is no array of numbers is, in words."""
-    try:
-        np.asarray(x, dtype=float)
-    except ValueError as e:
-        if "inhomogeneous" in str(e):
-            return "lists of uneven lengths"
-        return "values that are not numbers"
-    except TypeError:
-        return "values that are not numbers"
-    return type(x).__name__
-
-
 def _rigid_inverse(T: FloatArray) -> FloatArray:
     out = np.zeros_like(T)
     Rt = np.swapaxes(T[..., :3, :3], -1, -2)
@@ -206,10 +193,9 @@ class Arm:
         else:
             try:
                 off = np.asarray(offsets, dtype=float)
-            except (TypeError, ValueError):
-                raise ValueError(
-                    f"offsets: expected {n - 1} 4 x 4 transforms of numbers, got {_shape_of(offsets)}"
-                ) from None
+            except (TypeError, ValueError) as e:
+                got = "lists of uneven lengths" if "inhomogeneous" in str(e) else "values that are not numbers"
+                raise ValueError(f"offsets: expected {n - 1} 4 x 4 transforms of numbers, got {got}") from None
             if off.size == 0 and n == 1:
                 off = off.reshape(0, 4, 4)  # (a one-section arm has none: [] is its only value)
             if off.shape != (n - 1, 4, 4):
