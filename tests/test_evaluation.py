@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,6 +26,7 @@ from contarm.evaluation import (
     tasks_for,
     wilson,
 )
+from contarm.evaluation._families import NEAR_KINDS, TRAP_KINDS
 from contarm.planning import PlanResult
 
 TIMING = {"step_time_median", "step_time_p99", "wall_time", "planning_time"}
@@ -144,6 +148,8 @@ def test_bench_command_smoke_suite(tmp_path):
         >= {"paper", "qp", "qp-ideal", "no-avoidance", "hybrid", "hybrid-ideal", "reactive"}
     )
     assert {r["family"] for r in rows} == set(FAMILIES) and {"traps", "near"} <= set(FAMILIES)
+    kinds = {r["family"]: r["scene"] for r in rows}
+    assert kinds["traps"].split(": ")[1] in TRAP_KINDS and kinds["near"].split(": ")[1] in NEAR_KINDS
     summary = json.loads((out / "summary.json").read_text())
     for fam in FAMILIES:
         for var in ("paper", "no-avoidance"):
@@ -159,3 +165,61 @@ def test_bench_command_smoke_suite(tmp_path):
         [sys.executable, "-m", "contarm.cli", "bench", "--variants", "paper,lava"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "--variants" in bad.stderr and "'lava'" in bad.stderr
+
+
+def _children(pid: int) -> set[int]:
+    kids = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.add(int(stat.parent.name))
+    return kids
+
+
+def _running(pid: int) -> bool:
+    """``pid`` exists and is not a zombie (an orphan's is reaped by whatever runs as pid 1)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in "ZX"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_terminated_bench_ends_its_workers(tmp_path):
+    """SIGTERM to a bench running on a pool: exit 130 within seconds, no worker left running (a
+    terminated bench left them computing on), nothing written; a log (not a terminal) gets a line
+    per tenth of the runs."""
+    out = tmp_path / "b"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "contarm.cli", "bench", "--families", "tube", "--variants", "paper",
+         "--seeds", "400", "--workers", "2", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    t0 = time.monotonic()
+    kids: set[int] = set()
+    while len(kids) < 2 and time.monotonic() - t0 < 300 and p.poll() is None:
+        time.sleep(0.2)
+        kids = _children(p.pid)
+    assert len(kids) >= 2, p.communicate()
+    time.sleep(1.0)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    time.sleep(0.5)
+    assert not [k for k in kids if _running(k)]
+    assert not out.exists() and "Traceback" not in err
+
+
+def test_bench_progress_lines_in_a_log(tmp_path):
+    out = tmp_path / "b"
+    r = subprocess.run(
+        [sys.executable, "-m", "contarm.cli", "bench", "--families", "spheres", "--variants", "paper",
+         "--seeds", "10", "--workers", "2", "--out", str(out)],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("bench: ")]
+    assert len(lines) == 10 and lines[-1].startswith("bench: 10/10 runs")

@@ -150,7 +150,8 @@ def test_head_on_approach_comes_to_rest_at_the_damper_stop(backend, stop):
     tip damper's stop, never below it (ideal sensing: the readings are the true distances); by
     default that stop is one step of the tip's own motion above r_s (r_s + max_tip_speed dt)."""
     d = _plate_dict(0.03, "distance", "ideal")
-    d["controller"] = {**d.get("controller", {}), "tip_damper_stop": stop}
+    # tip_stop_behind 0: the same stop for every surface (the goal lies behind this one)
+    d["controller"] = {**d.get("controller", {}), "tip_damper_stop": stop, "tip_stop_behind": 0.0}
     sc = Scenario.from_dict(d)
     p = Planner(sc, backend=backend)
     pts = np.asarray(d["obstacles"][0]["points"])
@@ -169,6 +170,57 @@ def test_head_on_approach_comes_to_rest_at_the_damper_stop(backend, stop):
     assert dist.min() >= rs - 2e-4  # no overshoot below the stop (0.2 mm: the tip is not the only point)
     assert abs(dist[-1] - rs) < 1e-3  # at rest at the stop
     assert np.all(np.diff(dist[:200]) <= 1e-6)  # a monotone approach
+
+
+@pytest.mark.parametrize("law", ["distance", "qp"])
+@pytest.mark.parametrize("behind", [None, 0.04])
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_goal_behind_a_plate_stops_the_tip_at_the_stop_behind(backend, behind, law):
+    """The goal lies beyond a plate, straight ahead: approaching the plate brings the tip no nearer
+    its goal, so the tip's damper brings it to rest at ``tip_stop_behind`` (default r_c), never
+    below it, in a monotone approach (true distances: ideal sensing, checked independently)."""
+    d = _plate_dict(0.03, law, "ideal")
+    d["controller"] = {**d.get("controller", {}), "tip_stop_behind": behind}
+    sc = Scenario.from_dict(d)
+    p = Planner(sc, backend=backend)
+    pts = np.asarray(d["obstacles"][0]["points"])
+    d_b = sc.controller["critical_distance"] if behind is None else behind
+    q = sc.arm.start.copy()
+    tip = sc.arm.position(q, 3.0)
+    goal = np.array([tip[0], tip[1], 0.7])  # 17 cm beyond the plate
+    dist = []
+    for k in range(600):
+        q = p.step(q, 0.02 * k, goal)[0] if backend == "numpy" else p.fast.step(q, 0.02 * k, goal)[0]
+        dist.append(float(np.min(np.linalg.norm(pts - sc.arm.position(q, 3.0), axis=1))))
+    dist = np.array(dist)
+    assert dist.min() >= d_b - 2e-4
+    assert abs(dist[-1] - d_b) < 1e-3
+    assert np.all(np.diff(dist[:200]) <= 1e-6)
+
+
+def test_tip_distance_behind_twins_agree():
+    """The distance the tip's damper acts on, numpy and compiled, on random and edge inputs: a goal
+    in front (h >= 0) leaves d; behind, d maps [d_b, d_i] onto [d_s, d_i] (continuous at both
+    ends), below d_b no approach (min(d, d_s)); d_b <= d_s changes nothing."""
+    from contarm._fast.qp import tip_distance_behind as fast
+    from contarm.planning._planner import tip_distance_behind as twin
+
+    rng = np.random.default_rng(7)
+    d_s, d_b, d_i = 0.007, 0.025, 0.05
+    for _ in range(2000):
+        d, h = rng.uniform(0.0, 0.07), rng.uniform(-0.1, 0.1)
+        s, b, i = (d_s, d_b, d_i) if rng.random() < 0.7 else tuple(rng.uniform(0.0, 0.06, 3))  # any order
+        if rng.random() < 0.1:
+            b = s * rng.uniform(0.0, 1.0)  # at or below the stop: no change
+        assert fast(d, h, s, b, i) == twin(d, h, s, b, i)
+    assert twin(0.03, 0.01, d_s, d_b, d_i) == 0.03  # in front
+    assert twin(0.06, -0.01, d_s, d_b, d_i) == 0.06  # beyond d_i
+    assert twin(d_b, -0.01, d_s, d_b, d_i) == pytest.approx(d_s)  # rest at d_b
+    assert twin(d_i - 1e-12, -0.01, d_s, d_b, d_i) == pytest.approx(d_i)  # continuous at d_i
+    assert twin(0.015, -0.01, d_s, d_b, d_i) == d_s  # between d_s and d_b: no approach
+    assert twin(0.004, -0.01, d_s, d_b, d_i) == 0.004  # below d_s: the damper's push away
+    assert twin(0.03, -0.01, d_s, 0.005, d_i) == 0.03  # d_b <= d_s: the one stop
+    assert twin(0.03, -0.01, d_s, 0.06, d_i) == d_s  # d_b >= d_i: no approach inside d_i
 
 
 @pytest.mark.parametrize("law", ["distance", "paper", "qp"])

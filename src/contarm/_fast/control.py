@@ -20,7 +20,7 @@ from . import obstacles as ob_
 from ._jit import nrt_free, nrt_kept
 from .kinematics import base_frames_into, kinematics, kinematics_into, point, positions, positions_into
 from .laws import PROMOTE_TOL, saturate_limits  # noqa: F401 (PROMOTE_TOL: a test reads it here)
-from .qp import damper_least, qp_law_into
+from .qp import damper_least, qp_law_into, tip_distance_behind
 from .scratch import carve, sizes
 
 TWO_PI = 2.0 * math.pi
@@ -888,6 +888,12 @@ def _first_pass(q, t, goal, ds_, dd_, du_, dv_, src_, A, S, C, AT, ST, SW):
     if sp > vmax:
         for a_ in range(3):
             ve[a_] *= vmax / sp
+    if C.tip_stop_behind > C.tip_damper_stop:  # a goal behind a surface at the tip (Planner.control)
+        for i in range(kt):
+            h = tip_d[i]
+            for a_ in range(3):
+                h += (goal[a_] - T[0, a_, 3]) * tip_u[i, a_]
+            tip_d[i] = tip_distance_behind(tip_d[i], h, C.tip_damper_stop, C.tip_stop_behind, C.damper_start)
     n_active = 0
     for i in range(ko):
         if alpha_n(body_d[i], rc, r0) > 0:

@@ -94,6 +94,18 @@ def damper_least(d, d_s, uu, vv, C):
 
 
 @njit(cache=True)
+def tip_distance_behind(d, h, d_s, d_b, d_i):
+    """The distance the tip's damper acts on (``contarm.planning._planner.tip_distance_behind``):
+    ``d``, or for a goal behind the sensed surface (``h < 0``) ``d`` mapped from ``[d_b, d_i]``
+    onto ``[d_s, d_i]`` (rest at ``d_b``), ``min(d, d_s)`` below ``d_b``."""
+    if h >= 0.0 or d_b <= d_s or d >= d_i:
+        return d
+    if d_b < d_i and d >= d_b:
+        return d_s + (d - d_b) * (d_i - d_s) / (d_i - d_b)
+    return min(d, d_s)
+
+
+@njit(cache=True)
 def qp_law(Je, ve, Ak, body_u, body_d, body_v, tip_u, tip_d, tip_v, att_u, att_sp, C, lo, hi, ST):
     """``(qdot, n_at_bounds)`` of the qp law (``contarm.planning.Planner._qp_step``).
 

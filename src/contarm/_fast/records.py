@@ -25,7 +25,7 @@ from collections import namedtuple
 
 import numpy as np
 
-from ..scenarios._schema import SENSING_DEFAULTS, tip_damper_stop
+from ..scenarios._schema import SENSING_DEFAULTS, tip_damper_stop, tip_stop_behind
 
 Sensing = namedtuple(
     "Sensing",
@@ -34,7 +34,7 @@ Sensing = namedtuple(
 Controller = namedtuple(
     "Controller",
     "law rc k2 repel_speed obstacle_velocity tip_gain max_tip_speed dt winv damping clearance_samples avoidance "
-    "tolerance stall_progress max_steps damper_gain damper_start tip_damper_stop damper_stop qp_tip_weight "
+    "tolerance stall_progress max_steps damper_gain damper_start tip_damper_stop tip_stop_behind damper_stop qp_tip_weight "
     "qp_attractor_weight qp_fn vmax promote max_point_speed",
 )
 Attractors = namedtuple("Attractors", "centers radius gain max_speed")
@@ -81,6 +81,7 @@ def pack_controller(c: dict, winv: np.ndarray, rng: float, vmax: np.ndarray) -> 
         damper_gain=float(c["damper_gain"]),
         damper_start=float(rng) if c["damper_start"] is None else float(c["damper_start"]),
         tip_damper_stop=tip_damper_stop(c),
+        tip_stop_behind=tip_stop_behind(c),
         damper_stop=float(c["critical_distance"]) if c["damper_stop"] is None else float(c["damper_stop"]),
         qp_tip_weight=float(c["qp_tip_weight"]),
         qp_attractor_weight=float(c["qp_attractor_weight"]),

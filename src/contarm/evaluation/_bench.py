@@ -53,7 +53,7 @@ SUITES = {
 COLUMNS = [
     "family", "seed", "variant", "success", "reached", "targets", "collided", "min_clearance", "steps",
     "step_time_median", "step_time_p99", "restarts", "time_below_rc", "rms_tip_error", "max_tip_error",
-    "tip_path_length", "peak_joint_speed", "sim_time", "wall_time", "global_plans", "planning_time", "message",
+    "tip_path_length", "peak_joint_speed", "sim_time", "wall_time", "global_plans", "planning_time", "message", "scene",
 ]  # fmt: skip
 
 
@@ -110,7 +110,7 @@ def run_task(task: tuple[str, int, str], base: dict | None = None) -> dict[str, 
     family, seed, variant = task
     sc = scenario_for(family, seed, variant, base)
     res = plan(sc, timing=True)
-    return {"family": family, "seed": int(seed), "variant": variant, **metrics(res, sc)}
+    return {"family": family, "seed": int(seed), "variant": variant, **metrics(res, sc), "scene": sc.description}
 
 
 def run_scene(tasks: list[tuple[str, int, str]]) -> list[dict[str, Any]]:
@@ -134,17 +134,33 @@ def tasks_for(suite: str, families=FAMILIES, seeds: int | None = None, variants=
     return [(f, s, v) for f in families for s in range(n) for v in vs]
 
 
-def _progress(done: int, total: int, t0: float) -> None:
-    if not sys.stderr.isatty():
-        return
+def _progress(done: int, total: int, t0: float, seen: dict | None = None) -> None:
+    """A bar on a terminal; elsewhere (a log file) one line per tenth of the runs, given ``seen``
+    (the caller's dict: the last tenth said)."""
     el = time.perf_counter() - t0
     eta = el / max(done, 1) * (total - done)
+    if not sys.stderr.isatty():
+        tenth = 10 * done // max(total, 1)
+        if seen is not None and tenth > seen.get("tenth", 0):
+            seen["tenth"] = tenth
+            sys.stderr.write(f"bench: {done}/{total} runs, {el:.0f} s, ~{eta:.0f} s left\n")
+            sys.stderr.flush()
+        return
     w = 30
     k = int(w * done / max(total, 1))
     sys.stderr.write(f"\rbench [{'#' * k}{'.' * (w - k)}] {done}/{total} runs, {el:.0f} s, ~{eta:.0f} s left ")
     sys.stderr.flush()
     if done == total:
         sys.stderr.write("\n")
+
+
+def _worker_init() -> None:
+    """A bench worker leaves Ctrl-C to the command (which ends the pool), and SIGTERM, by which the
+    pool ends it, to its default action."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -> list[dict[str, Any]]:
@@ -154,6 +170,7 @@ def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -
     groups = _by_scene(tasks)
     total = len(tasks)
     rows: list[dict[str, Any]] = []
+    seen: dict[str, int] = {}
     if scheduler:
         from dask.distributed import Client, as_completed
 
@@ -161,21 +178,23 @@ def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -
             futures = client.map(run_scene, groups, pure=False)
             for fut in as_completed(futures):
                 rows.extend(fut.result())
-                _progress(len(rows), total, t0)
+                _progress(len(rows), total, t0, seen)
     else:
         workers = workers or os.cpu_count() or 1
         if workers <= 1:
             for g in groups:
                 rows.extend(run_scene(g))
-                _progress(len(rows), total, t0)
+                _progress(len(rows), total, t0, seen)
         else:
-            from concurrent.futures import ProcessPoolExecutor, as_completed
+            import multiprocessing
 
-            with ProcessPoolExecutor(max_workers=workers) as ex:
-                futs = [ex.submit(run_scene, g) for g in groups]
-                for fut in as_completed(futs):
-                    rows.extend(fut.result())
-                    _progress(len(rows), total, t0)
+            # a Pool, not a ProcessPoolExecutor: leaving the block by an error, Ctrl-C or SIGTERM
+            # terminates the workers (the executor's exit waited for every queued scene, and a
+            # terminated bench left its workers running on)
+            with multiprocessing.Pool(workers, initializer=_worker_init) as pool:
+                for rs in pool.imap_unordered(run_scene, groups):
+                    rows.extend(rs)
+                    _progress(len(rows), total, t0, seen)
     order = {t: i for i, t in enumerate(tasks)}
     rows.sort(key=lambda r: order[(r["family"], r["seed"], r["variant"])])
     return rows

@@ -75,11 +75,13 @@ def _base(name: str, targets) -> dict:
 #: the controller settings of the runs that define and accept the scenes (the obstacle-free runs,
 #: the global plans of the traps), pinned where a later default would change them: the step's
 #: motion bound (``max_point_speed``, session 10) binds in some obstacle-free runs and would move
-#: the spheres placed along them, and the tip damper's stop (r_s before session 10) acts in the
-#: traps' global plans' final approach: so the families stay the scenes they were
+#: the spheres placed along them, and the tip damper's stops (r_s before session 10; one stop for
+#: every surface before session 16) act in the traps' global plans' final approach: so the
+#: families stay the scenes they were
 SCENE_RUNS = {
     "max_point_speed": None,
     "tip_damper_stop": 0.005,  # (then collision_distance, R_S)
+    "tip_stop_behind": 0.0,  # (0: tip_damper_stop for every surface, as before session 16)
     "max_steps_per_target": 500,  # (the default until session 15: it decides which scenes are kept)
 }
 
@@ -390,6 +392,7 @@ def _near(rng, seed):
         P = np.asarray(obs[0]["points"])
         nearest = np.sqrt(np.min(((targets[:, None, :] - P[None]) ** 2).sum(axis=2), axis=1))
     d["obstacles"] = obs if float(nearest.min()) >= 0.01 else []  # empty: drawn again
+    d["description"] = f"near: {kind}"
     return d, None
 
 

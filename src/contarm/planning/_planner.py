@@ -60,7 +60,7 @@ from typing import Any
 
 import numpy as np
 
-from ..scenarios._schema import tip_damper_stop
+from ..scenarios._schema import tip_damper_stop, tip_stop_behind
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
@@ -77,6 +77,23 @@ REWIND_MAX = 1000  # rows a plan under way may retrace (the clearest among the t
 MOTION_POINTS = 2  # per section: the backbone points whose motion max_point_speed bounds
 MOTION_ITERATIONS = 8  # evaluations of a step's motion at most (Planner._limit_motion)
 MOTION_AIM = 0.98  # each rescaling aims this far below the bound (no decision on a rounding's edge)
+
+
+def tip_distance_behind(d, h, d_s, d_b, d_i):
+    """The distance the tip's damper acts on (``contarm._fast.qp.tip_distance_behind`` is its twin).
+
+    ``d`` sensed at the tip along the away-direction ``u``, ``h = (goal - p_e) . u + d`` the goal's
+    height over the plane through the sensed point normal to ``u``.  A goal in front (``h >= 0``):
+    ``d`` (the damper comes to rest at ``d_s``).  A goal behind (``h < 0``: approaching that surface
+    brings the tip no nearer its goal): from ``d_i`` the damper brings the tip to rest at ``d_b``
+    instead, ``-xi (d - d_b)/(d_i - d_b)``, as ``d`` mapped linearly from ``[d_b, d_i]`` onto
+    ``[d_s, d_i]``; below ``d_b`` no approach, ``min(d, d_s)`` (below ``d_s`` the damper's own
+    push away).  ``d_b <= d_s``: ``d`` always; ``d_b >= d_i``: no approach inside ``d_i``."""
+    if h >= 0.0 or d_b <= d_s or d >= d_i:
+        return d
+    if d_b < d_i and d >= d_b:
+        return d_s + (d - d_b) * (d_i - d_s) / (d_i - d_b)
+    return min(d, d_s)
 
 
 def joint_speed_limits(arm, setting) -> np.ndarray:
@@ -210,6 +227,7 @@ class Planner:
         rc = float(c["critical_distance"])
         self.d_s_body = rc if c["damper_stop"] is None else float(c["damper_stop"])
         self.d_s_tip = tip_damper_stop(c)
+        self.d_b_tip = tip_stop_behind(c)
         self.qp_failures = 0
         self._qp_failed = False
         # ideal sensing's secant rows (docs/sensing.md) for the laws whose rows are distance rates
@@ -418,6 +436,13 @@ class Planner:
         T, J6 = arm.kinematics(q, s_tasks)
         p_e, J_e = T[0, :3, 3], J6[0, :3]
         A = J6[1:, :3]
+        if at_tip.any() and self.d_b_tip > self.d_s_tip:  # a goal behind a surface at the tip
+            rel = goal - p_e
+            dd = [
+                tip_distance_behind(float(d), float(rel @ u) + float(d), self.d_s_tip, self.d_b_tip, self.d_i)
+                for d, u in zip(tip_det.distance, tip_det.direction, strict=True)
+            ]
+            tip_det = Detections(tip_det.s, np.array(dd), tip_det.direction, tip_det.velocity, tip_det.band)
 
         v_e0 = c["tip_gain"] * (goal - p_e)
         sp = np.linalg.norm(v_e0)

@@ -116,6 +116,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "damper_start": None,  # d_i, m: where a damper starts acting (default: the sensing range r_0)
     "damper_stop": None,  # d_s, m: where a body damper (qp law) allows no approach (default: r_c)
     "tip_damper_stop": None,  # d_s at the tip (every law), m (default: collision_distance + max_tip_speed * dt)
+    "tip_stop_behind": None,  # m: the tip's stop from a surface its target lies behind (default: critical_distance)
     "qp_tip_weight": 1.0e4,  # mu: weight of the tip-task slack in the qp law (1/damping^2)
     "qp_attractor_weight": 100.0,  # mu_a: weight of the attractor terms in the qp law
     "max_joint_speed": None,  # m/s or rad/s: one bound for every joint, or one per joint (default: none)
@@ -210,6 +211,7 @@ CONTROLLER_SCHEMA = {
         "damper_start": {"oneOf": [{"type": "null"}, POS]},
         "damper_stop": {"oneOf": [{"type": "null"}, NONNEG]},
         "tip_damper_stop": {"oneOf": [{"type": "null"}, NONNEG]},
+        "tip_stop_behind": {"oneOf": [{"type": "null"}, NONNEG]},
         "qp_tip_weight": _num(0, L["weight"], exclusive_lo=True),
         "qp_attractor_weight": _num(0, L["weight"]),
         "max_joint_speed": {
@@ -350,3 +352,12 @@ def tip_damper_stop(c: dict) -> float:
     if c["tip_damper_stop"] is not None:
         return float(c["tip_damper_stop"])
     return float(c["collision_distance"]) + float(c["max_tip_speed"]) * float(c["dt"])
+
+
+def tip_stop_behind(c: dict) -> float:
+    """``controller.tip_stop_behind``, by default ``critical_distance``: where the tip's velocity
+    damper brings the tip to rest from a surface its target lies behind (the target on the far side
+    of the plane through the sensed surface point, normal to the sensed direction); never below
+    :func:`tip_damper_stop` (a value at or below it: the same stop for every surface)."""
+    d_b = float(c["critical_distance"]) if c.get("tip_stop_behind") is None else float(c["tip_stop_behind"])
+    return max(d_b, tip_damper_stop(c))
