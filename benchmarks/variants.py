@@ -11,7 +11,7 @@ import contarm
 def main() -> None:
     print("| scenario | law | sensing | success | reached | collided | min clearance (mm) | steps | restarts |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for name in contarm.BUILTIN:
+    for name in ("paper-tube", "paper-dynamic"):  # (contarm.BUILTIN has more: the mesh airway)
         sc = contarm.example(name)
         variants = [
             (law, mode, True) for law in ("distance", "paper", "chiaverini", "qp") for mode in ("bands", "ideal")
@@ -23,7 +23,7 @@ def main() -> None:
             s = r.summary()
             label = law if avoid else "no avoidance"
             print(
-                f"| {name} | {label} | {mode} | {'yes' if s['success'] else 'no'} | {s['reached']}/20 | "
+                f"| {name} | {label} | {mode} | {'yes' if s['success'] else 'no'} | {s['reached']}/{len(sc.targets)} | "
                 f"{'yes' if s['collided'] else 'no'} | {s['min_clearance'] * 1000:.1f} | {s['steps']} | {s['restarts']} |"
             )
 

@@ -76,14 +76,31 @@ def test_motion_bound_is_tight_for_the_base_translation():
     assert MotionBound(arm)(dq) == pytest.approx(0.01)
 
 
+def _one_stop(d: dict) -> dict:
+    """``d`` with the tip's one stop for every surface (``tip_stop_behind: 0``, as before session
+    16): the scenes below were built as traps of that reactive law."""
+    d["controller"] = {**d["controller"], "tip_stop_behind": 0.0}
+    return d
+
+
+@needs_ompl
+def test_the_farther_stop_gets_the_reactive_law_round_the_wall():
+    """With the default stop from a surface the goal lies behind (r_c), the reactive law alone goes
+    round this wall without coming near it (with the one stop it collides: the next test)."""
+    sc = Scenario.from_dict(wall_scene("reactive"))
+    res = contarm.plan(sc)
+    assert res.success and res.global_plans == 0, res.message
+    assert independent_clearance(sc.arm, res.q, WALL) >= 0.5 * sc.controller["critical_distance"]
+
+
 @needs_ompl
 def test_a_trap_the_reactive_law_fails_and_hybrid_solves():
-    reactive = contarm.plan(Scenario.from_dict(wall_scene("reactive")))
+    reactive = contarm.plan(Scenario.from_dict(_one_stop(wall_scene("reactive"))))
     # the reactive law alone fails: it pushes the body through the wall's points (the promoted
     # critical rows, docs/evaluation.md) or, with the rows below the tip task, stalls before it
     assert not reactive.success and reactive.global_plans == 0
     assert reactive.collided or reactive.reached == 0
-    sc = Scenario.from_dict(wall_scene("hybrid"))
+    sc = Scenario.from_dict(_one_stop(wall_scene("hybrid")))
     res = contarm.plan(sc)
     assert res.success, res.message
     assert res.global_plans >= 1 and res.planning_time > 0 and res.tracked.any()
@@ -126,6 +143,7 @@ def test_the_guard_refuses_a_step_into_the_plate_and_plans_from_a_clear_pose(bac
     # the tip's stop at r_s (the default before session 10): with the default stop, one step above
     # r_s, the reactive law keeps this plate's margin by itself and no step is refused
     d["controller"] = {**d["controller"], "tip_damper_stop": rs}
+    _one_stop(d)
     unguarded = copy.deepcopy(d)
     unguarded["planning"]["guard"] = False
     if backend == "numba":  # the premise: without the guard the body comes within r_s
@@ -402,7 +420,7 @@ def test_a_dome_over_the_tip_is_left_from_the_clearest_pose_with_ideal_sensing()
 
     d = generate("traps", 55)
     assert d["description"] == "trap: dome"
-    sc = scenario_for("traps", 55, "hybrid-ideal", d)
+    sc = scenario_for("traps", 55, "hybrid-ideal", _one_stop(d))  # (the default stop rests 25 mm off)
     res = contarm.plan(sc)
     assert res.success and not res.collided, res.message
     kinds = [e["kind"] for e in res.events]

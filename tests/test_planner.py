@@ -474,7 +474,14 @@ def _grid_plate_scene(max_neighbours: int, offset):
     d["targets"] = [(p + 0.08 * ax).tolist()]
     d["sensing"] = {**d["sensing"], "mode": "ideal", "max_neighbours": max_neighbours}
     d["planning"] = REACTIVE
-    d["controller"] = {**d.get("controller", {}), "max_steps_per_target": 400, "recovery": False}
+    # the one stop for every surface (tip_stop_behind 0): the tip rests 7 mm off the grid, where
+    # the neighbours matter (the default stop from a surface the goal lies behind is 25 mm)
+    d["controller"] = {
+        **d.get("controller", {}),
+        "max_steps_per_target": 400,
+        "recovery": False,
+        "tip_stop_behind": 0.0,
+    }
     return contarm.Scenario.from_dict(d), pts
 
 

@@ -200,8 +200,9 @@ def test_a_goal_behind_a_plate_stops_the_tip_at_the_stop_behind(backend, behind,
 
 def test_tip_distance_behind_twins_agree():
     """The distance the tip's damper acts on, numpy and compiled, on random and edge inputs: a goal
-    in front (h >= 0) leaves d; behind, d maps [d_b, d_i] onto [d_s, d_i] (continuous at both
-    ends), below d_b no approach (min(d, d_s)); d_b <= d_s changes nothing."""
+    in front (h >= 0) leaves d; behind, d maps [d_b', d_i] onto [d_s, d_i] with the rest point
+    d_b' = min(d_b, d_s - h) (continuous at both ends, and in h: at h = 0 it is d), below d_b' no
+    approach (min(d, d_s)); d_b <= d_s changes nothing."""
     from contarm._fast.qp import tip_distance_behind as fast
     from contarm.planning._planner import tip_distance_behind as twin
 
@@ -213,14 +214,19 @@ def test_tip_distance_behind_twins_agree():
         if rng.random() < 0.1:
             b = s * rng.uniform(0.0, 1.0)  # at or below the stop: no change
         assert fast(d, h, s, b, i) == twin(d, h, s, b, i)
+    deep = -0.05  # d_s - h > d_b: the rest point is d_b
     assert twin(0.03, 0.01, d_s, d_b, d_i) == 0.03  # in front
-    assert twin(0.06, -0.01, d_s, d_b, d_i) == 0.06  # beyond d_i
-    assert twin(d_b, -0.01, d_s, d_b, d_i) == pytest.approx(d_s)  # rest at d_b
-    assert twin(d_i - 1e-12, -0.01, d_s, d_b, d_i) == pytest.approx(d_i)  # continuous at d_i
-    assert twin(0.015, -0.01, d_s, d_b, d_i) == d_s  # between d_s and d_b: no approach
-    assert twin(0.004, -0.01, d_s, d_b, d_i) == 0.004  # below d_s: the damper's push away
-    assert twin(0.03, -0.01, d_s, 0.005, d_i) == 0.03  # d_b <= d_s: the one stop
-    assert twin(0.03, -0.01, d_s, 0.06, d_i) == d_s  # d_b >= d_i: no approach inside d_i
+    assert twin(0.06, deep, d_s, d_b, d_i) == 0.06  # beyond d_i
+    assert twin(d_b, deep, d_s, d_b, d_i) == pytest.approx(d_s)  # rest at d_b
+    assert twin(d_i - 1e-12, deep, d_s, d_b, d_i) == pytest.approx(d_i)  # continuous at d_i
+    assert twin(0.015, deep, d_s, d_b, d_i) == d_s  # between d_s and d_b: no approach
+    assert twin(0.004, deep, d_s, d_b, d_i) == 0.004  # below d_s: the damper's push away
+    assert twin(0.03, deep, d_s, 0.005, d_i) == 0.03  # d_b <= d_s: the one stop
+    assert twin(0.03, deep, d_s, 0.06, d_i) == d_s  # d_b >= d_i: no approach inside d_i
+    # a shallow goal: rest at d_s - h (here 12 mm), and no jump as h crosses 0
+    assert twin(0.012, -0.005, d_s, d_b, d_i) == pytest.approx(d_s)
+    assert twin(0.011, -0.005, d_s, d_b, d_i) == d_s and twin(0.02, -0.005, d_s, d_b, d_i) > d_s
+    assert twin(0.02, -1e-9, d_s, d_b, d_i) == pytest.approx(0.02, abs=1e-8)
 
 
 @pytest.mark.parametrize("law", ["distance", "paper", "qp"])

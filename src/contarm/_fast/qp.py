@@ -96,10 +96,11 @@ def damper_least(d, d_s, uu, vv, C):
 @njit(cache=True)
 def tip_distance_behind(d, h, d_s, d_b, d_i):
     """The distance the tip's damper acts on (``contarm.planning._planner.tip_distance_behind``):
-    ``d``, or for a goal behind the sensed surface (``h < 0``) ``d`` mapped from ``[d_b, d_i]``
-    onto ``[d_s, d_i]`` (rest at ``d_b``), ``min(d, d_s)`` below ``d_b``."""
+    ``d``, or for a goal behind the sensed surface (``h < 0``) ``d`` mapped from ``[d_b', d_i]``
+    onto ``[d_s, d_i]`` (rest at ``d_b' = min(d_b, d_s - h)``), ``min(d, d_s)`` below ``d_b'``."""
     if h >= 0.0 or d_b <= d_s or d >= d_i:
         return d
+    d_b = min(d_b, d_s - h)
     if d_b < d_i and d >= d_b:
         return d_s + (d - d_b) * (d_i - d_s) / (d_i - d_b)
     return min(d, d_s)
