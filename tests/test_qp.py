@@ -143,6 +143,21 @@ def test_damper_rates():
 
 
 # ------------------------------------------------------------------ the tip's damper
+def _head_on_distances(d: dict, sc, backend: str) -> np.ndarray:
+    """The tip's distance to the plate of ``d`` (every point, independently) over 600 steps toward
+    a goal 17 cm beyond it, straight ahead."""
+    p = Planner(sc, backend=backend)
+    pts = np.asarray(d["obstacles"][0]["points"])
+    q = sc.arm.start.copy()
+    tip = sc.arm.position(q, 3.0)
+    goal = np.array([tip[0], tip[1], 0.7])
+    dist = []
+    for k in range(600):
+        q = p.step(q, 0.02 * k, goal)[0] if backend == "numpy" else p.fast.step(q, 0.02 * k, goal)[0]
+        dist.append(float(np.min(np.linalg.norm(pts - sc.arm.position(q, 3.0), axis=1))))
+    return np.array(dist)
+
+
 @pytest.mark.parametrize("stop", [None, 0.005])
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
 def test_head_on_approach_comes_to_rest_at_the_damper_stop(backend, stop):
@@ -153,20 +168,10 @@ def test_head_on_approach_comes_to_rest_at_the_damper_stop(backend, stop):
     # tip_stop_behind 0: the same stop for every surface (the goal lies behind this one)
     d["controller"] = {**d.get("controller", {}), "tip_damper_stop": stop, "tip_stop_behind": 0.0}
     sc = Scenario.from_dict(d)
-    p = Planner(sc, backend=backend)
-    pts = np.asarray(d["obstacles"][0]["points"])
     c = sc.controller
     rs = c["collision_distance"] + c["max_tip_speed"] * c["dt"] if stop is None else stop
     assert rs > c["collision_distance"] or stop is not None
-    q = sc.arm.start.copy()
-    tip = sc.arm.position(q, 3.0)
-    goal = np.array([tip[0], tip[1], 0.7])  # 17 cm beyond the plate
-    dist = []
-    for k in range(600):
-        q = p.step(q, 0.02 * k, goal)[0] if backend == "numpy" else p.fast.step(q, 0.02 * k, goal)[0]
-        tip = sc.arm.position(q, 3.0)
-        dist.append(float(np.min(np.linalg.norm(pts - tip, axis=1))))
-    dist = np.array(dist)
+    dist = _head_on_distances(d, sc, backend)
     assert dist.min() >= rs - 2e-4  # no overshoot below the stop (0.2 mm: the tip is not the only point)
     assert abs(dist[-1] - rs) < 1e-3  # at rest at the stop
     assert np.all(np.diff(dist[:200]) <= 1e-6)  # a monotone approach
@@ -182,17 +187,8 @@ def test_a_goal_behind_a_plate_stops_the_tip_at_the_stop_behind(backend, behind,
     d = _plate_dict(0.03, law, "ideal")
     d["controller"] = {**d.get("controller", {}), "tip_stop_behind": behind}
     sc = Scenario.from_dict(d)
-    p = Planner(sc, backend=backend)
-    pts = np.asarray(d["obstacles"][0]["points"])
     d_b = sc.controller["critical_distance"] if behind is None else behind
-    q = sc.arm.start.copy()
-    tip = sc.arm.position(q, 3.0)
-    goal = np.array([tip[0], tip[1], 0.7])  # 17 cm beyond the plate
-    dist = []
-    for k in range(600):
-        q = p.step(q, 0.02 * k, goal)[0] if backend == "numpy" else p.fast.step(q, 0.02 * k, goal)[0]
-        dist.append(float(np.min(np.linalg.norm(pts - sc.arm.position(q, 3.0), axis=1))))
-    dist = np.array(dist)
+    dist = _head_on_distances(d, sc, backend)
     assert dist.min() >= d_b - 2e-4
     assert abs(dist[-1] - d_b) < 1e-3
     assert np.all(np.diff(dist[:200]) <= 1e-6)
