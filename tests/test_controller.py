@@ -266,6 +266,9 @@ def test_set_on_run_is_validated(tmp_path, capsys):
     assert main(["run", "paper-tube", "--backend", "numpy", "--set", "controller.damper_stop=1"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("contarm: error: --set controller.damper_stop=1: expected damper_start"), err
+    assert main(["run", "paper-tube", "--backend", "numpy", "--set", "controller.tip_stop_behind=0.05"]) == 2
+    err = capsys.readouterr().err
+    assert "tip_stop_behind=0.05: expected damper_start (0.05" in err and "> tip_stop_behind (0.05" in err, err
 
 
 def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, capsys):

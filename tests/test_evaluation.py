@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -21,6 +22,7 @@ from contarm.evaluation import (
     feasible,
     generate,
     metrics,
+    read_results,
     run_tasks,
     summarise,
     tasks_for,
@@ -150,6 +152,9 @@ def test_bench_command_smoke_suite(tmp_path):
     assert {r["family"] for r in rows} == set(FAMILIES) and {"traps", "near"} <= set(FAMILIES)
     kinds = {r["family"]: r["scene"] for r in rows}
     assert kinds["traps"].split(": ")[1] in TRAP_KINDS and kinds["near"].split(": ")[1] in NEAR_KINDS
+    back = read_results(out / "results.csv")  # the rows with their types back, the scene column a string
+    assert len(back) == len(rows) and {r["scene"] for r in back} == {r["scene"] for r in rows}
+    assert isinstance(back[0]["steps"], int) and isinstance(back[0]["min_clearance"], float)
     summary = json.loads((out / "summary.json").read_text())
     for fam in FAMILIES:
         for var in ("paper", "no-avoidance"):
@@ -190,8 +195,7 @@ def _running(pid: int) -> bool:
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
 def test_a_terminated_bench_ends_its_workers(tmp_path):
     """SIGTERM to a bench running on a pool: exit 130 within seconds, no worker left running (a
-    terminated bench left them computing on), nothing written; a log (not a terminal) gets a line
-    per tenth of the runs."""
+    terminated bench left them computing on), nothing written."""
     out = tmp_path / "b"
     p = subprocess.Popen(
         [sys.executable, "-m", "contarm.cli", "bench", "--families", "tube", "--variants", "paper",
@@ -211,6 +215,32 @@ def test_a_terminated_bench_ends_its_workers(tmp_path):
     time.sleep(0.5)
     assert not [k for k in kids if _running(k)]
     assert not out.exists() and "Traceback" not in err
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_killed_worker_ends_the_bench(tmp_path):
+    """A worker killed under the bench (SIGKILL: the out-of-memory killer) ends it with an error
+    within seconds, not a hang waiting for that worker's scene; nothing written."""
+    out = tmp_path / "b"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "contarm.cli", "bench", "--families", "tube", "--variants", "paper",
+         "--seeds", "400", "--workers", "2", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    t0 = time.monotonic()
+    kids: set[int] = set()
+    while len(kids) < 2 and time.monotonic() - t0 < 300 and p.poll() is None:
+        time.sleep(0.2)
+        kids = _children(p.pid)
+    assert len(kids) >= 2, p.communicate()
+    time.sleep(1.0)
+    os.kill(min(kids), signal.SIGKILL)
+    _, err = p.communicate(timeout=60)
+    said = [ln for ln in err.splitlines() if ln and not ln.startswith("bench: ")]  # (progress lines aside)
+    assert p.returncode not in (0, 130) and len(said) == 1 and said[0].startswith("contarm: "), err
+    assert not out.exists()
+    time.sleep(0.5)
+    assert not [k for k in kids if _running(k)]
 
 
 def test_bench_progress_lines_in_a_log(tmp_path):

@@ -143,14 +143,14 @@ def test_damper_rates():
 
 
 # ------------------------------------------------------------------ the tip's damper
-def _head_on_distances(d: dict, sc, backend: str) -> np.ndarray:
+def _head_on_distances(d: dict, sc, backend: str, goal_z: float = 0.7) -> np.ndarray:
     """The tip's distance to the plate of ``d`` (every point, independently) over 600 steps toward
-    a goal 17 cm beyond it, straight ahead."""
+    a goal straight ahead at height ``goal_z`` (0.7: 17 cm beyond the plate)."""
     p = Planner(sc, backend=backend)
     pts = np.asarray(d["obstacles"][0]["points"])
     q = sc.arm.start.copy()
     tip = sc.arm.position(q, 3.0)
-    goal = np.array([tip[0], tip[1], 0.7])
+    goal = np.array([tip[0], tip[1], goal_z])
     dist = []
     for k in range(600):
         q = p.step(q, 0.02 * k, goal)[0] if backend == "numpy" else p.fast.step(q, 0.02 * k, goal)[0]
@@ -194,6 +194,21 @@ def test_a_goal_behind_a_plate_stops_the_tip_at_the_stop_behind(backend, behind,
     assert np.all(np.diff(dist[:200]) <= 1e-6)
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_goal_just_behind_a_plate_stops_the_tip_by_its_depth(backend):
+    """A goal 1 cm beyond the plate (h = -0.01): the stop moves out by the goal's depth only, to
+    d_s + 0.01 = 17 mm (below the default tip_stop_behind, 25 mm)."""
+    d = _plate_dict(0.03, "distance", "ideal")  # the plate at z = 0.53
+    sc = Scenario.from_dict(d)
+    c = sc.controller
+    d_s = c["collision_distance"] + c["max_tip_speed"] * c["dt"]
+    rest = d_s + 0.01
+    assert rest < c["critical_distance"] - 5e-3
+    dist = _head_on_distances(d, sc, backend, goal_z=0.54)
+    assert dist.min() >= rest - 2e-4
+    assert abs(dist[-1] - rest) < 1e-3
+
+
 def test_tip_distance_behind_twins_agree():
     """The distance the tip's damper acts on, numpy and compiled, on random and edge inputs: a goal
     in front (h >= 0) leaves d; behind, d maps [d_b', d_i] onto [d_s, d_i] with the rest point
@@ -211,18 +226,21 @@ def test_tip_distance_behind_twins_agree():
             b = s * rng.uniform(0.0, 1.0)  # at or below the stop: no change
         assert fast(d, h, s, b, i) == twin(d, h, s, b, i)
     deep = -0.05  # d_s - h > d_b: the rest point is d_b
-    assert twin(0.03, 0.01, d_s, d_b, d_i) == 0.03  # in front
-    assert twin(0.06, deep, d_s, d_b, d_i) == 0.06  # beyond d_i
-    assert twin(d_b, deep, d_s, d_b, d_i) == pytest.approx(d_s)  # rest at d_b
-    assert twin(d_i - 1e-12, deep, d_s, d_b, d_i) == pytest.approx(d_i)  # continuous at d_i
-    assert twin(0.015, deep, d_s, d_b, d_i) == d_s  # between d_s and d_b: no approach
-    assert twin(0.004, deep, d_s, d_b, d_i) == 0.004  # below d_s: the damper's push away
-    assert twin(0.03, deep, d_s, 0.005, d_i) == 0.03  # d_b <= d_s: the one stop
-    assert twin(0.03, deep, d_s, 0.06, d_i) == d_s  # d_b >= d_i: no approach inside d_i
-    # a shallow goal: rest at d_s - h (here 12 mm), and no jump as h crosses 0
-    assert twin(0.012, -0.005, d_s, d_b, d_i) == pytest.approx(d_s)
-    assert twin(0.011, -0.005, d_s, d_b, d_i) == d_s and twin(0.02, -0.005, d_s, d_b, d_i) > d_s
-    assert twin(0.02, -1e-9, d_s, d_b, d_i) == pytest.approx(0.02, abs=1e-8)
+    for f in (twin, fast):  # the edges, on both
+        assert f(0.03, 0.01, d_s, d_b, d_i) == 0.03  # in front
+        assert f(0.03, 0.0, d_s, d_b, d_i) == 0.03  # on the plane
+        assert f(0.06, deep, d_s, d_b, d_i) == 0.06  # beyond d_i
+        assert f(d_i, deep, d_s, d_b, d_i) == d_i  # at d_i
+        assert f(d_b, deep, d_s, d_b, d_i) == pytest.approx(d_s)  # rest at d_b
+        assert f(d_i - 1e-12, deep, d_s, d_b, d_i) == pytest.approx(d_i)  # continuous at d_i
+        assert f(0.015, deep, d_s, d_b, d_i) == d_s  # between d_s and d_b: no approach
+        assert f(0.004, deep, d_s, d_b, d_i) == 0.004  # below d_s: the damper's push away
+        assert f(0.03, deep, d_s, 0.005, d_i) == 0.03  # d_b <= d_s: the one stop
+        assert f(0.03, deep, d_s, 0.06, d_i) == d_s  # d_b >= d_i: no approach inside d_i
+        # a shallow goal: rest at d_s - h (here 12 mm), and no jump as h crosses 0
+        assert f(0.012, -0.005, d_s, d_b, d_i) == pytest.approx(d_s)
+        assert f(0.011, -0.005, d_s, d_b, d_i) == d_s and f(0.02, -0.005, d_s, d_b, d_i) > d_s
+        assert f(0.02, -1e-9, d_s, d_b, d_i) == pytest.approx(0.02, abs=1e-8)
 
 
 @pytest.mark.parametrize("law", ["distance", "paper", "qp"])

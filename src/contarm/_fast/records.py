@@ -10,7 +10,8 @@ so one compiled specialisation serves all of them).
 * :class:`Controller` -- ``law`` 0 paper, 1 chiaverini, 2 distance, 3 qp; ``rc, k2, repel_speed,
   obstacle_velocity, tip_gain, max_tip_speed, dt``; ``winv (dof,)`` the diagonal of W^-1;
   ``damping, clearance_samples, avoidance, tolerance, stall_progress, max_steps``; the tip's
-  velocity damper ``damper_gain`` (xi, m/s), ``damper_start`` (d_i), ``tip_damper_stop`` (d_s);
+  velocity damper ``damper_gain`` (xi, m/s), ``damper_start`` (d_i), ``tip_damper_stop`` (d_s),
+  ``tip_stop_behind`` (d_b: the stop from a surface the goal lies behind, qp.tip_distance_behind);
   ``max_point_speed`` (m/s, inf: none; the step's motion, control._limit_motion);
 * :class:`Attractors` -- ``centers (na, 3), radius, gain, max_speed (na,)``;
 * :class:`State` -- what a run carries from step to step: the band sensors' previous detections

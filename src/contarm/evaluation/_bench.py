@@ -155,12 +155,24 @@ def _progress(done: int, total: int, t0: float, seen: dict | None = None) -> Non
 
 
 def _worker_init() -> None:
-    """A bench worker leaves Ctrl-C to the command (which ends the pool), and SIGTERM, by which the
-    pool ends it, to its default action."""
+    """A bench worker leaves Ctrl-C to the command (which ends the pool), and SIGTERM and SIGHUP
+    (the command's handlers, inherited) to their default action: it ends."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for sig in (signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None:
+            signal.signal(sig, signal.SIG_DFL)
+
+
+def _end_workers(ex) -> None:
+    """End an executor's workers now (its own shutdown waits for the scene each is computing)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())  # (shutdown forgets them)
+    for proc in procs:
+        proc.terminate()
+    ex.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        proc.join(5)
 
 
 def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -> list[dict[str, Any]]:
@@ -186,15 +198,20 @@ def run_tasks(tasks, workers: int | None = None, scheduler: str | None = None) -
                 rows.extend(run_scene(g))
                 _progress(len(rows), total, t0, seen)
         else:
-            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            # a Pool, not a ProcessPoolExecutor: leaving the block by an error, Ctrl-C or SIGTERM
-            # terminates the workers (the executor's exit waited for every queued scene, and a
-            # terminated bench left its workers running on)
-            with multiprocessing.Pool(workers, initializer=_worker_init) as pool:
-                for rs in pool.imap_unordered(run_scene, groups):
-                    rows.extend(rs)
+            # leaving by an error, Ctrl-C or SIGTERM ends the workers (the executor's own exit
+            # waited for every queued scene, and a terminated bench left its workers running on);
+            # a worker that dies (killed, out of memory) breaks the pool: BrokenProcessPool, no hang
+            ex = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
+            try:
+                for fut in as_completed([ex.submit(run_scene, g) for g in groups]):
+                    rows.extend(fut.result())
                     _progress(len(rows), total, t0, seen)
+            except BaseException:
+                _end_workers(ex)
+                raise
+            ex.shutdown()
     order = {t: i for i, t in enumerate(tasks)}
     rows.sort(key=lambda r: order[(r["family"], r["seed"], r["variant"])])
     return rows
@@ -308,7 +325,7 @@ def read_results(path) -> list[dict[str, Any]]:
                     row[k] = int(v)
                 elif k in bools:
                     row[k] = v == "True"
-                elif k in ("family", "variant", "message"):
+                elif k in ("family", "variant", "message", "scene"):
                     row[k] = v
                 else:
                     row[k] = float(v)

@@ -332,6 +332,7 @@ class Scenario:
                 tip_damper_stop({**controller, "tip_damper_stop": None}),
                 "collision_distance + max_tip_speed * dt",
             ),
+            ("tip_stop_behind", controller["critical_distance"], "critical_distance"),
         ):
             d_s = default if controller[key] is None else controller[key]
             if d_i <= d_s:

@@ -116,7 +116,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "damper_start": None,  # d_i, m: where a damper starts acting (default: the sensing range r_0)
     "damper_stop": None,  # d_s, m: where a body damper (qp law) allows no approach (default: r_c)
     "tip_damper_stop": None,  # d_s at the tip (every law), m (default: collision_distance + max_tip_speed * dt)
-    "tip_stop_behind": None,  # m: the tip's stop from a surface its target lies behind (default: critical_distance)
+    "tip_stop_behind": None,  # m: the tip's stop from a surface its goal (target or detour point) lies behind (default: critical_distance)
     "qp_tip_weight": 1.0e4,  # mu: weight of the tip-task slack in the qp law (1/damping^2)
     "qp_attractor_weight": 100.0,  # mu_a: weight of the attractor terms in the qp law
     "max_joint_speed": None,  # m/s or rad/s: one bound for every joint, or one per joint (default: none)
