@@ -223,7 +223,7 @@ def test_compiled_bad_shape_and_out(tube):
         np.testing.assert_allclose(ctl.step(qq, rr, gg, 0.1), want, rtol=1e-6 if rr.dtype == np.float32 else 0)
 
 
-def test_log_and_replay(tmp_path, tube):
+def test_log_and_replay(tmp_path, tube, capsys):
     from contarm.cli import main
 
     log = tmp_path / "run.csv"
@@ -235,6 +235,14 @@ def test_log_and_replay(tmp_path, tube):
     f.write_text(yaml.safe_dump(sc))
     assert main(["run", str(f), "--backend", "numpy", "--log", str(log), "--quiet"]) == 0
     assert main(["replay", str(log), "--backend", "numpy", "--json"]) == 0
+    capsys.readouterr()
+    # the same backend gives the recorded commands back exactly: said so (not "0 at tick 0"); another
+    # setting differs somewhere, and the place is named
+    assert main(["replay", str(log), "--backend", "numpy"]) == 0
+    out = capsys.readouterr().out
+    assert "largest |qdot - recorded| 0 (the recorded commands, to the bit)" in out and "at tick" not in out, out
+    assert main(["replay", str(log), "--backend", "numpy", "--set", "controller.tip_gain=2.5"]) == 0
+    assert " at tick " in capsys.readouterr().out
     from contarm.io import read_control_log
 
     settings, cols, data = read_control_log(log)

@@ -758,9 +758,10 @@ def _replay(args) -> int:
         _print(dumps_json(report), end="")
     else:
         sets = _shown(f" with {', '.join(report['set'])}") if args.set else ""
+        where = f"at tick {at_tick} ({report['joint']})" if worst > 0 else "(the recorded commands, to the bit)"
         _print(
             f"{_shown(args.log)}: {len(data)} tick{'' if len(data) == 1 else 's'} replayed{sets} ({ctl.backend}); largest |qdot - recorded| "
-            f"{worst:.3g} at tick {at_tick} ({report['joint']})"
+            f"{worst:.3g} {where}"
         )
     return 0
 
