@@ -192,11 +192,8 @@ def _running(pid: int) -> bool:
         return False
 
 
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
-def test_a_terminated_bench_ends_its_workers(tmp_path):
-    """SIGTERM to a bench running on a pool: exit 130 within seconds, no worker left running (a
-    terminated bench left them computing on), nothing written."""
-    out = tmp_path / "b"
+def _bench_on_two_workers(out: Path):
+    """A long bench (400 scenes) started on 2 workers, once both workers run: ``(process, pids)``."""
     p = subprocess.Popen(
         [sys.executable, "-m", "contarm.cli", "bench", "--families", "tube", "--variants", "paper",
          "--seeds", "400", "--workers", "2", "--out", str(out)],
@@ -209,6 +206,15 @@ def test_a_terminated_bench_ends_its_workers(tmp_path):
         kids = _children(p.pid)
     assert len(kids) >= 2, p.communicate()
     time.sleep(1.0)
+    return p, kids
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_a_terminated_bench_ends_its_workers(tmp_path):
+    """SIGTERM to a bench running on a pool: exit 130 within seconds, no worker left running (a
+    terminated bench left them computing on), nothing written."""
+    out = tmp_path / "b"
+    p, kids = _bench_on_two_workers(out)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130, err
@@ -222,18 +228,7 @@ def test_a_killed_worker_ends_the_bench(tmp_path):
     """A worker killed under the bench (SIGKILL: the out-of-memory killer) ends it with an error
     within seconds, not a hang waiting for that worker's scene; nothing written."""
     out = tmp_path / "b"
-    p = subprocess.Popen(
-        [sys.executable, "-m", "contarm.cli", "bench", "--families", "tube", "--variants", "paper",
-         "--seeds", "400", "--workers", "2", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    t0 = time.monotonic()
-    kids: set[int] = set()
-    while len(kids) < 2 and time.monotonic() - t0 < 300 and p.poll() is None:
-        time.sleep(0.2)
-        kids = _children(p.pid)
-    assert len(kids) >= 2, p.communicate()
-    time.sleep(1.0)
+    p, kids = _bench_on_two_workers(out)
     os.kill(min(kids), signal.SIGKILL)
     _, err = p.communicate(timeout=60)
     said = [ln for ln in err.splitlines() if ln and not ln.startswith("bench: ")]  # (progress lines aside)

@@ -85,12 +85,12 @@ def tip_distance_behind(d, h, d_s, d_b, d_i):
     ``d`` sensed at the tip along the away-direction ``u``, ``h = (goal - p_e) . u + d`` the goal's
     height over the plane through the sensed point normal to ``u``.  A goal in front (``h >= 0``):
     ``d`` (the damper comes to rest at ``d_s``).  A goal behind (``h < 0``: approaching that surface
-    brings the tip no nearer its goal): from ``d_i`` the damper brings the tip to rest at
-    ``min(d_b, d_s - h)`` (the stop moves out with the goal's depth, continuously from ``d_s`` at
-    ``h = 0``; written ``d_b`` below)
-    instead, ``-xi (d - d_b)/(d_i - d_b)``, as ``d`` mapped linearly from ``[d_b, d_i]`` onto
-    ``[d_s, d_i]``; below ``d_b`` no approach, ``min(d, d_s)`` (below ``d_s`` the damper's own
-    push away).  ``d_b <= d_s``: ``d`` always; ``d_b >= d_i``: no approach inside ``d_i``."""
+    brings the tip no nearer its goal): the damper brings the tip to rest at
+    ``d_b' = min(d_b, d_s - h)`` instead (the stop moves out with the goal's depth, continuously
+    from ``d_s`` at ``h = 0``), allowing ``-xi (d - d_b')/(d_i - d_b')``: ``d`` mapped linearly
+    from ``[d_b', d_i]`` onto ``[d_s, d_i]``; below ``d_b'`` no approach, ``min(d, d_s)`` (below
+    ``d_s`` the damper's own push away).  ``d_b <= d_s``: ``d`` always; ``d_b' >= d_i``: no
+    approach inside ``d_i``."""
     if h >= 0.0 or d_b <= d_s or d >= d_i:
         return d
     d_b = min(d_b, d_s - h)

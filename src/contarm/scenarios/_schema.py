@@ -356,7 +356,7 @@ def tip_damper_stop(c: dict) -> float:
 
 def tip_stop_behind(c: dict) -> float:
     """``controller.tip_stop_behind``, by default ``critical_distance``: where the tip's velocity
-    damper brings the tip to rest from a surface its target lies behind (the target on the far side
+    damper brings the tip to rest from a surface its goal lies behind (the goal on the far side
     of the plane through the sensed surface point, normal to the sensed direction); never below
     :func:`tip_damper_stop` (a value at or below it: the same stop for every surface)."""
     d_b = float(c["critical_distance"]) if c.get("tip_stop_behind") is None else float(c["tip_stop_behind"])
