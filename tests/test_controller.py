@@ -4,6 +4,7 @@ ticks; run --log / replay."""
 
 from __future__ import annotations
 
+import json
 import os
 
 import numpy as np
@@ -235,7 +236,8 @@ def test_log_and_replay(tmp_path, tube, capsys):
     f.write_text(yaml.safe_dump(sc))
     assert main(["run", str(f), "--backend", "numpy", "--log", str(log), "--quiet"]) == 0
     assert main(["replay", str(log), "--backend", "numpy", "--json"]) == 0
-    capsys.readouterr()
+    report = json.loads(capsys.readouterr().out)  # the recorded commands back: no tick, no joint
+    assert report["max_abs_diff"] == 0.0 and report["tick"] is None and report["joint"] is None
     # the same backend gives the recorded commands back exactly: said so (not "0 at tick 0"); another
     # setting differs somewhere, and the place is named
     assert main(["replay", str(log), "--backend", "numpy"]) == 0
@@ -277,6 +279,25 @@ def test_set_on_run_is_validated(tmp_path, capsys):
     assert main(["run", "paper-tube", "--backend", "numpy", "--set", "controller.tip_stop_behind=0.05"]) == 2
     err = capsys.readouterr().err
     assert "tip_stop_behind=0.05: expected damper_start (0.05" in err and "> tip_stop_behind (0.05" in err, err
+    # in a file the same: the stop set (not damper_start, which was not) is the field named
+    import yaml
+
+    from contarm.scenarios import example_dict
+
+    d = example_dict("paper-tube")
+    d["controller"] = {**d.get("controller", {}), "tip_stop_behind": 0.05}
+    f = tmp_path / "behind.yaml"
+    f.write_text(yaml.safe_dump(d))
+    assert main(["run", str(f), "--backend", "numpy", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(
+        f"contarm: error: {f}: controller.tip_stop_behind: expected damper_start (0.05, the default"
+    ), err
+    d["controller"]["damper_start"] = 0.05  # both given: damper_start named, neither called a default
+    f.write_text(yaml.safe_dump(d))
+    assert main(["run", str(f), "--backend", "numpy", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert ": controller.damper_start: expected damper_start (0.05) > tip_stop_behind (0.05)" in err, err
 
 
 def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, capsys):
@@ -309,6 +330,7 @@ def test_corrupt_logs_and_a_log_over_the_scenario_are_refused(tmp_path, tube, ca
 
     cases = [
         (corrupt("q.csv", "l1_3", "nan"), "l1_3: expected a finite number"),
+        (corrupt("text.csv", "l1_3", "abc"), "line 9: l1_3: expected a number, got 'abc'"),
         (corrupt("t.csv", "t", "1e400"), "t: expected a finite number"),
         (corrupt("back.csv", "t", "0"), "t: expected more than"),
         (corrupt("tick.csv", "tick", "4"), "tick: expected 5"),

@@ -749,8 +749,8 @@ def _replay(args) -> int:
         "log": str(args.log),
         "ticks": len(data),
         "max_abs_diff": worst,
-        "tick": at_tick,
-        "joint": arm.joint_names[at_joint],
+        "tick": at_tick if worst > 0 else None,  # (no difference: no tick, no joint)
+        "joint": arm.joint_names[at_joint] if worst > 0 else None,
         "backend": ctl.backend,
         "set": [f"{a}.{b}={v!r}" for a, b, v in args.set],
     }

@@ -562,8 +562,9 @@ def read_control_log(path):
         parts = ln.split(",")
         if len(parts) != len(cols):
             raise InputError(f"{path}: line {i + 4}: expected {len(cols)} values, got {len(parts)}")
-        try:
-            data[i] = [float(x) for x in parts]
-        except ValueError:
-            raise InputError(f"{path}: line {i + 4}: expected numbers, got {ln[:60]!r}") from None
+        for j, x in enumerate(parts):
+            try:
+                data[i, j] = float(x)
+            except ValueError:
+                raise InputError(f"{path}: line {i + 4}: {cols[j]}: expected a number, got {x[:40]!r}") from None
     return settings, cols, data

@@ -336,10 +336,12 @@ class Scenario:
         ):
             d_s = default if controller[key] is None else controller[key]
             if d_i <= d_s:
-                raise ScenarioError(
-                    f"expected damper_start ({d_i}; default: the sensing range) > {key} ({d_s}; default: {what})",
-                    "controller.damper_start",
-                )
+                # the field given is blamed: the stop when only it was set, else damper_start
+                start_given = controller["damper_start"] is not None
+                field = "damper_start" if start_given or controller[key] is None else key
+                start = f"{d_i}" if start_given else f"{d_i}, the default: the sensing range"
+                stop = f"{d_s}, the default: {what}" if controller[key] is None else f"{d_s}"
+                raise ScenarioError(f"expected damper_start ({start}) > {key} ({stop})", f"controller.{field}")
         mjs = controller["max_joint_speed"]
         if isinstance(mjs, list) and len(mjs) != arm.dof:
             raise ScenarioError(f"expected {arm.dof} max_joint_speed values (the arm's dof) or one number, got {len(mjs)}",
