@@ -1087,7 +1087,9 @@ def run_inner(
     the new time (standing still would be safer), is not taken (code 5; its row is written at
     ``R[0] + 1`` but ``R[0]``, ``q``, ``t`` and ``steps_k`` stay those before it); ``-inf`` for none.
     Returns ``(code, q, t, has_detour, steps_k)``: 1 reached, 2 stalled (no detour: Python
-    decides restart or failure), 3 step limit, 4 out of rows / chunk done, 5 guard.
+    decides restart or failure), 3 step limit, 4 out of rows / chunk done, 5 guard, 6 the detour
+    reached (its stall buffer emptied: Python sets the next leg of the detour or none, and calls again
+    without ``resume``).
     """
     tol, window, progress, max_steps = C.tolerance, hist.shape[0], C.stall_progress, C.max_steps
     Kq, Kt, Ktip, Kc, Ka, Ks = K
@@ -1114,11 +1116,11 @@ def run_inner(
                 return 1, q.copy(), t, has_detour, steps_k
             if has_detour:
                 gdist = math.sqrt((p0 - detour[0]) ** 2 + (p1 - detour[1]) ** 2 + (p2 - detour[2]) ** 2)
-                if gdist <= tol:
-                    has_detour = False
+                if gdist <= tol:  # Python takes the next leg, or the target (code 6)
                     hs[0] = 0
                     hs[1] = 0
-                    gdist = dist
+                    R[0] = row
+                    return 6, q.copy(), t, False, steps_k
             else:
                 gdist = dist
             # append to the ring buffer

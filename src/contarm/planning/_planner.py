@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from ..scenarios._schema import tip_damper_stop, tip_stop_behind
+from ._detour import sideways, visible_legs
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
@@ -273,6 +274,8 @@ class Planner:
         self.global_plans = self.global_attempts = 0
         self.planning_time = 0.0
         self._globals_k = 0
+        self._used: list[np.ndarray] = []  # this target's detours: their first legs' directions
+        self._legs: list[np.ndarray] = []  # the current detour's points still ahead
         self._tracked: list[int] = []
         self._jsp = None
         if self.mode == "reactive":
@@ -635,24 +638,59 @@ class Planner:
 
     # ------------------------------------------------------------------- run
     def _detour(self, q, t, target, restart: int):
+        """The first point of restart ``restart``'s detour (:mod:`._detour`); its further points wait in
+        ``self._legs``, taken as each is reached (:meth:`_next_leg`)."""
         arm = self.arm
         p_e = arm.position(q, float(arm.n_sections))
-        g = target - p_e
-        g = g / max(np.linalg.norm(g), 1e-12)
-        side = None
+        away = None
         if self.obstacles:
             det = IdealSensing(max(self.r0, 0.15), max_neighbours=0).sense(arm, q, t, self.obstacles)
             if len(det):
                 k = int(np.argmax(det.s - 1e-3 * det.distance))  # the detection nearest the tip
-                side = det.direction[k] - np.dot(det.direction[k], g) * g
-        if side is None or np.linalg.norm(side) < 1e-6:
-            side = np.cross(g, [0.0, 0.0, 1.0])
-            if np.linalg.norm(side) < 1e-6:
-                side = np.cross(g, [1.0, 0.0, 0.0])
-        side = side / np.linalg.norm(side)
-        ang = 0.5 * np.pi * (restart - 1)
-        side = np.cos(ang) * side + np.sin(ang) * np.cross(g, side)
-        return p_e + self.c["detour_distance"] * (1 + 0.5 * (restart - 1)) * side
+                away = det.direction[k]
+        legs = None
+        if self.c["detour"] == "visible" and self.obstacles:
+            legs = self._visible_detour(p_e, t, target)
+        if legs is None:
+            legs = [sideways(p_e, target, away, restart, self.c["detour_distance"])]
+        else:
+            first = legs[0] - p_e
+            self._used.append(first / max(np.linalg.norm(first), 1e-12))
+        self._legs = [np.asarray(p, dtype=float) for p in legs[1:]]
+        return np.asarray(legs[0], dtype=float)
+
+    def _next_leg(self):
+        """The detour's next point once one is reached, or None (the target again)."""
+        return self._legs.pop(0) if self._legs else None
+
+    def _point_clearance(self, t: float):
+        obstacles, r = self.obstacles, self.arm.body_radius
+
+        def clear(x):
+            out = np.full(len(x), np.inf)
+            for o in obstacles:
+                out = np.minimum(out, o.distance(x, t)[0])
+            return out - r
+
+        return clear
+
+    def _visible_detour(self, p_e, t, target):
+        c, arm = self.c, self.arm
+        clear = self._point_clearance(t)
+        c_tip = float(clear(p_e[None])[0])
+        r_s, r_c = float(c["collision_distance"]), float(c["critical_distance"])
+        margin = max(r_s, min(self.d_s_tip, 0.9 * c_tip))
+        sight = max(r_s, min(r_c, 0.9 * float(clear(np.asarray(target, dtype=float)[None])[0])))
+        reach = None
+        if not arm.base_joints:
+            base = arm.position(arm.start, 0.0)
+            longest = float(np.sum(arm.rest_length + arm.extension[:, 1]))
+
+            def reach(x):
+                return np.linalg.norm(x - base, axis=1) <= 0.95 * longest
+
+        return visible_legs(p_e, target, clear, c["detour_distance"], margin, sight, self._used, reach,
+                            point_margin=max(margin, r_c))  # fmt: skip
 
     def run(self, progress=None, timing: bool = False, record=None) -> PlanResult:
         """Plan; ``progress(step, target, n_targets)`` is called after every step (numpy) or every
@@ -708,6 +746,7 @@ class Planner:
             steps_k = 0
             restarts_k = 0
             self._globals_k = 0
+            self._used, self._legs = [], []
             detour = None
             hist: deque[float] = deque(maxlen=c["stall_window"])
             best = (np.inf, len(rows_q) - 1)
@@ -730,9 +769,10 @@ class Planner:
                     goal = target if detour is None else detour
                     gdist = float(np.linalg.norm(p_e - goal))
                     if detour is not None and gdist <= tol:
-                        detour, goal = None, target
+                        detour = self._next_leg()
+                        goal = target if detour is None else detour
                         hist.clear()
-                        gdist = dist
+                        gdist = float(np.linalg.norm(p_e - goal))
                     hist.append(gdist)
                     stalled = len(hist) == hist.maxlen and hist[0] - gdist < c["stall_progress"]
                 if stalled and detour is not None:  # the detour itself is blocked: resume the target
@@ -917,6 +957,7 @@ class Planner:
             first_row = int(R[0])
             steps_k = restarts_k = 0
             self._globals_k = 0
+            self._used, self._legs = [], []
             detour = None
             hist = np.zeros(c["stall_window"])
             hs = np.zeros(2, dtype=np.int64)
@@ -944,6 +985,9 @@ class Planner:
                 resume = False
                 if progress is not None and R[0] > row0:
                     progress(int(R[0]), k, len(targets))
+                if code == 6:  # the detour's point reached: its next point, or the target
+                    detour = self._next_leg()
+                    continue
                 if code == 4:
                     if R[0] + 1 >= len(K[0]):  # grow the rows
                         K = tuple(np.concatenate([a, np.empty_like(a)]) for a in K)

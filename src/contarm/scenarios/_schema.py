@@ -111,6 +111,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "recovery": True,
     "max_restarts": 3,
     "detour_distance": 0.08,  # m: first restart's detour, grows with each restart
+    "detour": "visible",  # where a restart's detour goes: visible (a point that sees the target) | sideways
     "clearance_samples": 64,  # per section
     "damper_gain": 0.1,  # xi, m/s: the approach speed a velocity damper allows at damper_start
     "damper_start": None,  # d_i, m: where a damper starts acting (default: the sensing range r_0)
@@ -219,6 +220,7 @@ CONTROLLER_SCHEMA = {
         },
         "max_point_speed": {"oneOf": [{"type": "null"}, SPEED]},
         "critical_rows": {"enum": ["promote", "project", "tip-first"]},
+        "detour": {"enum": ["visible", "sideways"]},
     },
 }
 
