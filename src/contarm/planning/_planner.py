@@ -61,7 +61,7 @@ from typing import Any
 import numpy as np
 
 from ..scenarios._schema import tip_damper_stop, tip_stop_behind
-from ._detour import sideways, visible_legs
+from ._detour import segment_clearance, sideways, visible_legs
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
@@ -681,6 +681,8 @@ class Planner:
         r_s, r_c = float(c["collision_distance"]), float(c["critical_distance"])
         margin = max(r_s, min(self.d_s_tip, 0.9 * c_tip))
         sight = max(r_s, min(r_c, 0.9 * float(clear(np.asarray(target, dtype=float)[None])[0])))
+        if segment_clearance(p_e, np.asarray(target, dtype=float)[None], clear)[0] >= margin:
+            return None  # the tip sees its target: the stall is the body's, the sideways detour's case
         reach = None
         if not arm.base_joints:
             base = arm.position(arm.start, 0.0)

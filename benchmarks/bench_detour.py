@@ -1,0 +1,71 @@
+"""The recovery's visible detour (session 17): the time to choose one, per kind of obstacle.
+
+Run:  python benchmarks/bench_detour.py [--repeat 7]
+
+Prints Markdown for BENCHMARKS.md: min / median / max of ``--repeat`` calls of the planner's
+``_detour`` (the first restart of the first target, from the start pose), after one call first.
+The scenes are bench scenes (``contarm.evaluation._families.generate``) and the mesh-airway
+example; ``legs`` says what the search returned (1 or 2 points: the visible detour; ``sideways``:
+the tip sees its target, or no candidate does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+
+from contarm.evaluation._bench import scenario_for
+from contarm.evaluation._families import generate
+from contarm.planning._planner import Planner
+from contarm.scenarios import example
+
+CASES = [
+    ("traps", 6, "trap: dome, 676 points"),
+    ("traps", 21, "trap: cup"),
+    ("traps", 3, "trap: wall"),
+    ("traps", 0, "trap: first scene"),
+    ("cloud", 0, "cloud: 10^4 points"),
+    ("near", 1, "near: first wall"),
+]
+
+
+def timed(planner, target, repeat):
+    q = planner.arm.start.copy()
+    planner._used, planner._legs = [], []
+    p = planner._detour(q, 0.0, target, 1)
+    legs = "sideways" if not planner._used else str(1 + len(planner._legs))
+    ts = []
+    for _ in range(repeat):
+        planner._used, planner._legs = [], []
+        t0 = time.perf_counter()
+        planner._detour(q, 0.0, target, 1)
+        ts.append(time.perf_counter() - t0)
+    return ts, legs, p
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=7)
+    a = ap.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}\n")  # fmt: skip
+    print("| scene | obstacles | detour | time per detour, ms (min / median / max) |")
+    print("|---|---|---|---|")
+    rows = [(f, s, note, scenario_for(f, s, "ideal", generate(f, s))) for f, s, note in CASES]
+    rows.append(("example", 0, "mesh-airway", example("mesh-airway")))
+    for family, seed, note, sc in rows:
+        planner = Planner(sc, backend="numpy")
+        ts, legs, _ = timed(planner, np.asarray(sc.targets[0], dtype=float), a.repeat)
+        kinds = ", ".join(sorted({o.kind for o in planner.obstacles}))
+        name = note if family == "example" else f"{family} {seed} ({note})"
+        print(f"| {name} | {kinds} | {legs} | {1e3 * min(ts):.1f} / {1e3 * statistics.median(ts):.1f} / "
+              f"{1e3 * max(ts):.1f} |")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,132 @@
+"""The recovery's detour points (contarm.planning._detour), checked with separate geometry: a
+k-d tree of the obstacle's points and segments sampled 1 mm apart."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import contarm
+from contarm.evaluation._families import disk_points, dome_points
+from contarm.planning._detour import sideways, visible_legs
+from contarm.scenarios import Scenario, example_dict
+
+MARGIN, SIGHT = 0.007, 0.012
+
+
+def clear_of(points):
+    tree = cKDTree(points)
+    return lambda x: tree.query(np.atleast_2d(x))[0]
+
+
+def least_along(a, b, points, h=0.001) -> float:
+    """The least distance to ``points`` along the segment ``a -> b``, sampled ``h`` apart."""
+    n = max(int(np.ceil(np.linalg.norm(np.subtract(b, a)) / h)), 1)
+    s = np.linspace(0.0, 1.0, n + 1)[:, None]
+    return float(cKDTree(points).query(np.asarray(a) + s * (np.asarray(b) - np.asarray(a)))[0].min())
+
+
+def check_path(tip, legs, target, points):
+    """Every leg keeps the margin (less the 1 cm sampling's half, the bound the search checks to),
+    and the last point sees the target."""
+    path = [np.asarray(tip), *legs]
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        assert least_along(a, b, points) >= MARGIN - 0.005
+    assert least_along(path[-1], target, points) >= SIGHT - 0.005
+
+
+def test_under_a_plate_one_leg_past_its_edge():
+    plate = disk_points([0.0, 0.0, 0.5], 0.06, [0.0, 0.0, 1.0])
+    tip, target = np.array([0.0, 0.0, 0.475]), np.array([0.0, 0.0, 0.52])
+    legs = visible_legs(tip, target, clear_of(plate), 0.08, MARGIN, SIGHT)
+    assert legs is not None and len(legs) == 1
+    check_path(tip, legs, target, plate)
+    assert np.hypot(*legs[0][:2]) > 0.06  # beyond the plate's rim
+
+
+def test_inside_a_dome_two_legs_out_under_the_rim():
+    dome = dome_points([0.0, 0.0, 0.45], 0.07, [0.0, 0.0, 1.0])
+    tip, target = np.array([0.0, 0.0, 0.495]), np.array([0.0, 0.0, 0.54])
+    clear = clear_of(dome)
+    # no straight leg from under the apex sees the target
+    legs = visible_legs(tip, target, clear, 0.08, MARGIN, SIGHT)
+    assert legs is not None and len(legs) == 2
+    check_path(tip, legs, target, dome)
+    first, second = legs
+    assert first[2] < 0.45  # out through the open side, under the rim
+    assert np.hypot(*second[:2]) > 0.07  # then beside the shell
+
+
+def test_restarts_spread_their_first_legs():
+    plate = disk_points([0.0, 0.0, 0.5], 0.06, [0.0, 0.0, 1.0])
+    tip, target = np.array([0.0, 0.0, 0.475]), np.array([0.0, 0.0, 0.52])
+    clear = clear_of(plate)
+    used = []
+    for _ in range(3):
+        legs = visible_legs(tip, target, clear, 0.08, MARGIN, SIGHT, used)
+        u = (legs[0] - tip) / np.linalg.norm(legs[0] - tip)
+        assert all(np.dot(u, w) < np.cos(np.radians(45.0)) + 1e-12 for w in used)
+        used.append(u)
+
+
+def test_enclosed_tip_has_no_visible_detour():
+    shell = 0.45 + 0.06 * contarm.world._obstacles.fibonacci_sphere(2000)  # a closed sphere of points
+    tip, target = np.array([0.45, 0.45, 0.45]), np.array([0.45, 0.45, 0.53])
+    assert visible_legs(tip, target, clear_of(shell), 0.08, MARGIN, SIGHT) is None
+
+
+def test_reach_limits_the_candidates():
+    plate = disk_points([0.0, 0.0, 0.5], 0.06, [0.0, 0.0, 1.0])
+    tip, target = np.array([0.0, 0.0, 0.475]), np.array([0.0, 0.0, 0.52])
+    legs = visible_legs(tip, target, clear_of(plate), 0.08, MARGIN, SIGHT,
+                        reach=lambda x: x[:, 0] <= 0.0)  # fmt: skip
+    assert legs is not None and all(p[0] <= 0.0 for p in legs)
+    assert visible_legs(tip, target, clear_of(plate), 0.08, MARGIN, SIGHT, reach=lambda x: x[:, 0] > 9) is None
+
+
+def test_sideways_is_the_rule_of_before():
+    tip, target = np.array([0.0, 0.0, 0.4]), np.array([0.0, 0.1, 0.4])
+    away = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    p1 = sideways(tip, target, away, 1, 0.08)
+    assert p1 == pytest.approx([0.08, 0.0, 0.4])  # away from the obstacle, normal to the target
+    p2 = sideways(tip, target, away, 2, 0.08)  # turned 90 degrees about the target direction, 12 cm
+    assert np.linalg.norm(p2 - tip) == pytest.approx(0.12)
+    assert np.dot(p2 - tip, p1 - tip) == pytest.approx(0.0, abs=1e-12)
+    assert np.dot(p2 - tip, target - tip) == pytest.approx(0.0, abs=1e-12)
+    # no obstacle direction (or one along the target): a fixed perpendicular
+    p0 = sideways(tip, np.array([0.0, 0.0, 0.5]), None, 1, 0.08)
+    assert np.dot(p0 - tip, [0.0, 0.0, 1.0]) == pytest.approx(0.0) and np.linalg.norm(p0 - tip) == pytest.approx(0.08)
+
+
+def dome_scene(detour: str) -> dict:
+    d = example_dict("paper-tube")
+    d.pop("description", None)
+    d["name"] = "dome-trap"
+    d["obstacles"] = [{"type": "points", "points": np.round(dome_points([0.0, 0.0, 0.45], 0.065,
+                                                                        [0.0, 0.0, 1.0]), 6).tolist()}]  # fmt: skip
+    d["targets"] = [[0.0, 0.0, 0.54]]
+    d["sensing"] = {"mode": "ideal"}
+    d["controller"] = {**d.get("controller", {}), "clearance_samples": 16, "detour": detour}
+    d["planning"] = {"mode": "reactive"}
+    return d
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_the_reactive_loop_leaves_a_dome(backend):
+    """The arm's tip starts at the centre of a dome whose target is above it: with ideal sensing the
+    tip rises under the apex and stalls; the sideways detour stays under the shell (the target is
+    given up), the visible detour goes out under the rim and up beside it."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    dome = dome_points([0.0, 0.0, 0.45], 0.065, [0.0, 0.0, 1.0])
+    sc = Scenario.from_dict(dome_scene("visible"))
+    res = contarm.plan(sc, backend=backend)
+    assert res.success, res.message
+    assert res.restarts >= 1
+    s = np.linspace(0.0, sc.arm.n_sections, 601)
+    clearance = min(float(cKDTree(dome).query(sc.arm.position(q, s))[0].min()) for q in res.q)
+    assert clearance - sc.arm.body_radius >= sc.controller["collision_distance"]
+    if backend == "numba":
+        old = contarm.plan(Scenario.from_dict(dome_scene("sideways")), backend=backend)
+        assert not old.success and old.reached == 0
