@@ -76,13 +76,13 @@ def test_enclosed_tip_has_no_visible_detour():
     assert visible_legs(tip, target, clear_of(shell), 0.08, MARGIN, SIGHT) is None
 
 
-def test_reach_limits_the_candidates():
+def test_allowed_limits_the_candidates():
     plate = disk_points([0.0, 0.0, 0.5], 0.06, [0.0, 0.0, 1.0])
     tip, target = np.array([0.0, 0.0, 0.475]), np.array([0.0, 0.0, 0.52])
     legs = visible_legs(tip, target, clear_of(plate), 0.08, MARGIN, SIGHT,
-                        reach=lambda x: x[:, 0] <= 0.0)  # fmt: skip
+                        allowed=lambda x: x[:, 0] <= 0.0)  # fmt: skip
     assert legs is not None and all(p[0] <= 0.0 for p in legs)
-    assert visible_legs(tip, target, clear_of(plate), 0.08, MARGIN, SIGHT, reach=lambda x: x[:, 0] > 9) is None
+    assert visible_legs(tip, target, clear_of(plate), 0.08, MARGIN, SIGHT, allowed=lambda x: x[:, 0] > 9) is None
 
 
 def test_sideways_is_the_rule_of_before():
@@ -112,21 +112,23 @@ def dome_scene(detour: str) -> dict:
     return d
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
-def test_the_reactive_loop_leaves_a_dome(backend):
+def test_the_reactive_loop_leaves_a_dome():
     """The arm's tip starts at the centre of a dome whose target is above it: with ideal sensing the
     tip rises under the apex and stalls; the sideways detour stays under the shell (the target is
-    given up), the visible detour goes out under the rim and up beside it."""
-    if backend == "numba":
-        pytest.importorskip("numba")
+    given up), the visible detour goes out under the rim and up beside it (two points), on both
+    backends alike (the compiled loop hands each reached point back to Python)."""
+    pytest.importorskip("numba")
     dome = dome_points([0.0, 0.0, 0.45], 0.065, [0.0, 0.0, 1.0])
     sc = Scenario.from_dict(dome_scene("visible"))
-    res = contarm.plan(sc, backend=backend)
+    res = contarm.plan(sc, backend="numba")
     assert res.success, res.message
-    assert res.restarts >= 1
+    restarts = [e for e in res.events if e["kind"] == "restart"]
+    assert restarts and any(len(e["detour"]) == 2 for e in restarts)
     s = np.linspace(0.0, sc.arm.n_sections, 601)
     clearance = min(float(cKDTree(dome).query(sc.arm.position(q, s))[0].min()) for q in res.q)
     assert clearance - sc.arm.body_radius >= sc.controller["collision_distance"]
-    if backend == "numba":
-        old = contarm.plan(Scenario.from_dict(dome_scene("sideways")), backend=backend)
-        assert not old.success and old.reached == 0
+    twin = contarm.plan(sc, backend="numpy")
+    assert [e["kind"] for e in twin.events] == [e["kind"] for e in res.events]
+    assert twin.q.shape == res.q.shape and np.allclose(twin.q, res.q, atol=1e-9)
+    old = contarm.plan(Scenario.from_dict(dome_scene("sideways")), backend="numba")
+    assert not old.success and old.reached == 0

@@ -76,23 +76,42 @@ def test_motion_bound_is_tight_for_the_base_translation():
     assert MotionBound(arm)(dq) == pytest.approx(0.01)
 
 
+def _sideways(d: dict) -> dict:
+    """``d`` with the sideways detour (``detour: sideways``, as before session 17)."""
+    d["controller"] = {**d["controller"], "detour": "sideways"}
+    return d
+
+
 def _one_stop(d: dict) -> dict:
     """``d`` with the tip's one stop for every surface (``tip_stop_behind: 0``, as before session
-    16): the scenes below were built as traps of that reactive law."""
+    16) and the sideways detour (as before session 17): the scenes below were built as traps of
+    that reactive law (the visible detour gets the reactive law out of several of them)."""
     d["controller"] = {**d["controller"], "tip_stop_behind": 0.0}
-    return d
+    return _sideways(d)
 
 
 @needs_ompl
 def test_the_farther_stop_gets_the_reactive_law_round_the_wall():
     """With the default stop from a surface the goal lies behind (r_c), the reactive law alone goes
-    round this wall without coming near it; with the one stop for every surface it collides."""
-    sc = Scenario.from_dict(wall_scene("reactive"))
+    round this wall without coming near it; with the one stop for every surface it collides (both
+    with the sideways detour, the rule this test was made with)."""
+    sc = Scenario.from_dict(_sideways(wall_scene("reactive")))
     res = contarm.plan(sc)
     assert res.success, res.message
     assert independent_clearance(sc.arm, res.q, WALL) >= 0.5 * sc.controller["critical_distance"]
     one = Scenario.from_dict(_one_stop(wall_scene("reactive")))
     assert independent_clearance(one.arm, contarm.plan(one).q, WALL) < one.controller["collision_distance"]
+
+
+@needs_ompl
+def test_the_visible_detour_gets_the_reactive_law_round_the_wall():
+    """The defaults (the farther stop, the visible detour): round the wall with no plan, after a
+    restart, the whole trajectory clear of r_s by an independent distance."""
+    sc = Scenario.from_dict(wall_scene("reactive"))
+    res = contarm.plan(sc)
+    assert res.success and res.restarts >= 1 and res.global_plans == 0, res.message
+    assert independent_clearance(sc.arm, res.q, WALL) >= sc.controller["collision_distance"]
+    assert np.linalg.norm(res.tip[-1] - WALL_TARGET) <= sc.controller["tolerance"]
 
 
 @needs_ompl

@@ -25,7 +25,8 @@ import numpy as np
 DIRECTIONS = 128  # candidate directions around the tip (a Fibonacci sphere)
 LENGTHS = (0.5, 1.0, 1.5, 2.0)  # candidate distances, in detour_distance
 SAMPLE = 0.01  # m between the checked points of a segment (half of it below every margin used)
-PAIRS = 4096  # two-leg detours checked at most (the cheapest)
+PAIRS = 32768  # two-leg detours checked at most (the cheapest first)
+BLOCK = 1024  # two-leg detours checked at once
 SPREAD = np.radians(45.0)  # a restart's first leg at least this far from the earlier ones
 
 
@@ -77,13 +78,14 @@ def visible_legs(
     margin: float,
     sight_margin: float,
     used: list[np.ndarray] | tuple = (),
-    reach: Callable[[np.ndarray], np.ndarray] | None = None,
+    allowed: Callable[[np.ndarray], np.ndarray] | None = None,
     point_margin: float | None = None,
 ) -> list[np.ndarray] | None:
     """The ``visible`` detour: its points in order (one or two), or None when no candidate sees the
     target.  ``clear(points (m, 3)) -> (m,)``: the clearance of points; ``used``: the unit first-leg
-    directions of the target's earlier restarts; ``reach(points) -> bool (m,)``: the points the arm
-    can put its tip at (all, when None); ``point_margin``: the clearance a candidate point keeps
+    directions of the target's earlier restarts; ``allowed(points) -> bool (m,)``: the points a
+    detour may use (all, when None: the planner excludes those out of the arm's reach and those
+    near its own body); ``point_margin``: the clearance a candidate point keeps
     (default ``margin``)."""
     tip = np.asarray(tip, dtype=float)
     target = np.asarray(target, dtype=float)
@@ -91,8 +93,8 @@ def visible_legs(
     dirs = np.repeat(_DIRS, len(lengths), axis=0)
     cand = tip + dirs * np.tile(lengths, DIRECTIONS)[:, None]
     ok = clear(cand) >= (margin if point_margin is None else point_margin)
-    if reach is not None:
-        ok &= reach(cand)
+    if allowed is not None:
+        ok &= allowed(cand)
     idx = np.flatnonzero(ok)
     cand, dirs = cand[idx], dirs[idx]
     if len(cand) == 0:
@@ -117,8 +119,8 @@ def visible_legs(
         cost = leg1[A] + np.linalg.norm(cand[A] - cand[B], axis=1) + to_goal[B]
         order = np.argsort(cost)
         # check the pairs' middle legs cheapest first, a block at a time
-        for lo in range(0, min(len(order), PAIRS), 256):
-            blk = order[lo : lo + 256]
+        for lo in range(0, min(len(order), PAIRS), BLOCK):
+            blk = order[lo : lo + BLOCK]
             mid = segment_clearance(cand[A[blk]], cand[B[blk]], clear) >= margin
             if np.any(mid):
                 j = blk[np.flatnonzero(mid)[0]]

@@ -59,6 +59,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..scenarios._schema import tip_damper_stop, tip_stop_behind
 from ._detour import segment_clearance, sideways, visible_legs
@@ -128,7 +129,8 @@ class PlanResult:
         Steps made while following a global path (hybrid / global planning).
     events : list of dict
         ``{"step", "t", "kind": "reached" | "restart" | "guard" | "rewind" | "global-plan" |
-        "global-handback" | "failed", "target", ...}`` (``global-plan``: ``found``, ``time``,
+        "global-handback" | "failed", "target", ...}`` (``restart``: the ``distance`` to the target
+        and the ``detour``'s points, one or two; ``global-plan``: ``found``, ``time``,
         ``length`` (m, bound metric), ``goals``, ``checks``; ``guard``: the refused step's
         ``clearance``; ``rewind``: the ``steps`` retraced before a plan for a target under way).
     global_plans, planning_time
@@ -650,7 +652,7 @@ class Planner:
                 away = det.direction[k]
         legs = None
         if self.c["detour"] == "visible" and self.obstacles:
-            legs = self._visible_detour(p_e, t, target)
+            legs = self._visible_detour(q, p_e, t, target)
         if legs is None:
             legs = [sideways(p_e, target, away, restart, self.c["detour_distance"])]
         else:
@@ -658,6 +660,10 @@ class Planner:
             self._used.append(first / max(np.linalg.norm(first), 1e-12))
         self._legs = [np.asarray(p, dtype=float) for p in legs[1:]]
         return np.asarray(legs[0], dtype=float)
+
+    def _detour_points(self, first) -> list[list[float]]:
+        """The current detour's points (the first and those waiting), for the restart's event."""
+        return [np.asarray(p, dtype=float).tolist() for p in (first, *self._legs)]
 
     def _next_leg(self):
         """The detour's next point once one is reached, or None (the target again)."""
@@ -674,7 +680,7 @@ class Planner:
 
         return clear
 
-    def _visible_detour(self, p_e, t, target):
+    def _visible_detour(self, q, p_e, t, target):
         c, arm = self.c, self.arm
         clear = self._point_clearance(t)
         c_tip = float(clear(p_e[None])[0])
@@ -683,15 +689,17 @@ class Planner:
         sight = max(r_s, min(r_c, 0.9 * float(clear(np.asarray(target, dtype=float)[None])[0])))
         if segment_clearance(p_e, np.asarray(target, dtype=float)[None], clear)[0] >= margin:
             return None  # the tip sees its target: the stall is the body's, the sideways detour's case
-        reach = None
-        if not arm.base_joints:
-            base = arm.position(arm.start, 0.0)
-            longest = float(np.sum(arm.rest_length + arm.extension[:, 1]))
+        # not near the arm's own body (but its distal section, which the tip takes along), and for
+        # a fixed base within reach
+        body = arm.position(q, np.linspace(0.0, arm.n_sections - 1.0, 16 * (arm.n_sections - 1) + 1))
+        base, longest = body[0], float(np.sum(arm.rest_length + arm.extension[:, 1]))
+        fixed = not arm.base_joints
 
-            def reach(x):
-                return np.linalg.norm(x - base, axis=1) <= 0.95 * longest
+        def allowed(x):
+            ok = cKDTree(body).query(x)[0] >= r_c
+            return ok & (np.linalg.norm(x - base, axis=1) <= 0.95 * longest) if fixed else ok
 
-        return visible_legs(p_e, target, clear, c["detour_distance"], margin, sight, self._used, reach,
+        return visible_legs(p_e, target, clear, c["detour_distance"], margin, sight, self._used, allowed,
                             point_margin=max(margin, r_c))  # fmt: skip
 
     def run(self, progress=None, timing: bool = False, record=None) -> PlanResult:
@@ -789,7 +797,8 @@ class Planner:
                         goal = detour
                         hist.clear()
                         events.append(
-                            {"step": len(rows_q) - 1, "t": t, "kind": "restart", "target": k, "distance": dist}
+                            {"step": len(rows_q) - 1, "t": t, "kind": "restart", "target": k, "distance": dist,
+                             "detour": self._detour_points(detour)}
                         )
                     else:
                         failed = True
@@ -1032,7 +1041,8 @@ class Planner:
                     restarts_total += 1
                     detour = self._detour(q, t, target, restarts_k)
                     hs[:] = 0
-                    events.append({"step": row, "t": t, "kind": "restart", "target": k, "distance": dist})
+                    events.append({"step": row, "t": t, "kind": "restart", "target": k, "distance": dist,
+                                   "detour": self._detour_points(detour)})  # fmt: skip
                     resume = True
                     continue
                 global_message = ""
