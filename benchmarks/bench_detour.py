@@ -3,7 +3,7 @@
 Run:  python benchmarks/bench_detour.py [--repeat 7]
 
 Prints Markdown for BENCHMARKS.md: min / median / max of ``--repeat`` calls of the planner's
-``_detour`` (the first restart of the first target, from the start pose), after one call first.
+``_detour`` (a first restart, from the start pose, toward a scene's first or last target), after one call first.
 The scenes are bench scenes (``contarm.evaluation._families.generate``) and the mesh-airway
 example; ``legs`` says what the search returned (1 or 2 points: the visible detour; ``sideways``:
 the tip sees its target, or no candidate does).
@@ -24,13 +24,13 @@ from contarm.evaluation._families import generate
 from contarm.planning._planner import Planner
 from contarm.scenarios import example
 
-CASES = [
-    ("traps", 6, "trap: dome, 676 points"),
-    ("traps", 21, "trap: cup"),
-    ("traps", 3, "trap: wall"),
-    ("traps", 0, "trap: first scene"),
-    ("cloud", 0, "cloud: 10^4 points"),
-    ("near", 1, "near: first wall"),
+CASES = [  # (family, seed, note, target: its first or its last)
+    ("traps", 6, "trap: dome, 676 points", 0),
+    ("traps", 21, "trap: cup", 0),
+    ("traps", 3, "trap: wall", 0),
+    ("traps", 0, "trap: tube, last target", -1),
+    ("cloud", 0, "10^4 points, last target", -1),
+    ("near", 1, "near: wall, last target", -1),
 ]
 
 
@@ -56,11 +56,11 @@ def main() -> None:
           f"python {platform.python_version()}\n")  # fmt: skip
     print("| scene | obstacles | detour | time per detour, ms (min / median / max) |")
     print("|---|---|---|---|")
-    rows = [(f, s, note, scenario_for(f, s, "ideal", generate(f, s))) for f, s, note in CASES]
-    rows.append(("example", 0, "mesh-airway", example("mesh-airway")))
-    for family, seed, note, sc in rows:
+    rows = [(f, s, note, k, scenario_for(f, s, "ideal", generate(f, s))) for f, s, note, k in CASES]
+    rows.append(("example", 0, "mesh-airway, last target", -1, example("mesh-airway")))
+    for family, seed, note, k, sc in rows:
         planner = Planner(sc, backend="numpy")
-        ts, legs, _ = timed(planner, np.asarray(sc.targets[0], dtype=float), a.repeat)
+        ts, legs, _ = timed(planner, np.asarray(sc.targets[k], dtype=float), a.repeat)
         kinds = ", ".join(sorted({o.kind for o in planner.obstacles}))
         name = note if family == "example" else f"{family} {seed} ({note})"
         print(f"| {name} | {kinds} | {legs} | {1e3 * min(ts):.1f} / {1e3 * statistics.median(ts):.1f} / "

@@ -62,10 +62,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..scenarios._schema import tip_damper_stop, tip_stop_behind
-from ._detour import segment_clearance, sideways, visible_legs
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
+from ._detour import segment_clearance, sideways, visible_legs
 from ._laws import saturate_limits, solve_promoting
 from ._qp import QP_OK, build_qp, solve_qp
 
@@ -797,8 +797,14 @@ class Planner:
                         goal = detour
                         hist.clear()
                         events.append(
-                            {"step": len(rows_q) - 1, "t": t, "kind": "restart", "target": k, "distance": dist,
-                             "detour": self._detour_points(detour)}
+                            {
+                                "step": len(rows_q) - 1,
+                                "t": t,
+                                "kind": "restart",
+                                "target": k,
+                                "distance": dist,
+                                "detour": self._detour_points(detour),
+                            }
                         )
                     else:
                         failed = True
