@@ -132,3 +132,46 @@ def test_the_reactive_loop_leaves_a_dome():
     assert twin.q.shape == res.q.shape and np.allclose(twin.q, res.q, atol=1e-9)
     old = contarm.plan(Scenario.from_dict(dome_scene("sideways")), backend="numba")
     assert not old.success and old.reached == 0
+
+
+def test_the_planners_detour_keeps_off_the_arm_and_within_reach():
+    """The planner's own candidates (``Planner._detour``) from the dome scene's start: every point
+    r_c from the obstacle and from the arm's backbone (its distal section excepted), within reach,
+    and the legs free; a second restart's first leg 45 degrees from the first's."""
+    from contarm.planning._planner import Planner
+
+    sc = Scenario.from_dict(dome_scene("visible"))
+    p = Planner(sc, backend="numpy")
+    q, target = sc.arm.start.copy(), np.asarray(sc.targets[0], dtype=float)
+    tip = sc.arm.position(q, 3.0)
+    dome = dome_points([0.0, 0.0, 0.45], 0.065, [0.0, 0.0, 1.0])
+    first = p._detour(q, 0.0, target, 1)
+    legs = [first, *p._legs]
+    body = sc.arm.position(q, np.linspace(0.0, 2.0, 401))
+    reach = float(np.sum(sc.arm.rest_length + sc.arm.extension[:, 1]))
+    rc = sc.controller["critical_distance"]
+    for x in legs:
+        assert float(cKDTree(dome).query(x)[0]) - sc.arm.body_radius >= rc - 1e-9
+        assert float(np.min(np.linalg.norm(body - x, axis=1))) >= rc - 1e-3
+        assert np.linalg.norm(x - body[0]) <= 0.95 * reach
+    for a, b in zip([tip, *legs[:-1]], legs, strict=True):
+        assert least_along(a, b, dome) - sc.arm.body_radius >= 0.002  # margin 7 mm less the 5 mm sampling bound
+    second = p._detour(q, 0.0, target, 2)
+    u1, u2 = (first - tip) / np.linalg.norm(first - tip), (second - tip) / np.linalg.norm(second - tip)
+    assert np.dot(u1, u2) < np.cos(np.radians(45.0)) + 1e-12
+
+
+def test_sideways_setting_gives_the_detour_of_before():
+    """``detour: sideways`` is the rule of sessions 1-16: the planner's point is :func:`sideways` of
+    the stalled tip with the nearest detection's away-direction."""
+    from contarm.planning._planner import Planner
+    from contarm.sensing import IdealSensing
+
+    sc = Scenario.from_dict(dome_scene("sideways"))
+    p = Planner(sc, backend="numpy")
+    q, target = sc.arm.start.copy(), np.asarray(sc.targets[0], dtype=float)
+    det = IdealSensing(0.15, max_neighbours=0).sense(sc.arm, q, 0.0, p.obstacles)
+    k = int(np.argmax(det.s - 1e-3 * det.distance))
+    for r in (1, 2, 3):
+        want = sideways(sc.arm.position(q, 3.0), target, det.direction[k], r, sc.controller["detour_distance"])
+        assert p._detour(q, 0.0, target, r) == pytest.approx(want) and p._legs == []

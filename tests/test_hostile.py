@@ -642,6 +642,7 @@ def test_fast_point_rows_agree_with_the_published_schema():
         ("max_joint_speed", "fast", "controller.max_joint_speed: expected null or a number or a list, got 'fast'"),
         ("max_joint_speed", [0.1, -2], "controller.max_joint_speed[1]: expected > 0, got -2"),
         ("critical_rows", "sideways", "controller.critical_rows: expected ['promote', 'project', 'tip-first']"),
+        ("detour", "up", "controller.detour: expected ['visible', 'sideways'], got 'up'"),
         ("max_point_speed", 0, "controller.max_point_speed: expected > 0, got 0"),
         ("max_point_speed", "x", "controller.max_point_speed: expected null or a number, got 'x'"),
     ],

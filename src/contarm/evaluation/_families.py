@@ -83,6 +83,7 @@ SCENE_RUNS = {
     "tip_damper_stop": 0.005,  # (then collision_distance, R_S)
     "tip_stop_behind": 0.0,  # (0: tip_damper_stop for every surface, as before session 16)
     "max_steps_per_target": 500,  # (the default until session 15: it decides which scenes are kept)
+    "detour": "sideways",  # (the recovery's detour before session 17)
 }
 
 

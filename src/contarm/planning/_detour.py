@@ -24,7 +24,7 @@ import numpy as np
 
 DIRECTIONS = 128  # candidate directions around the tip (a Fibonacci sphere)
 LENGTHS = (0.5, 1.0, 1.5, 2.0)  # candidate distances, in detour_distance
-SAMPLE = 0.01  # m between the checked points of a segment (half of it below every margin used)
+SAMPLE = 0.01  # m between the checked points of a segment: a segment kept margin m at them keeps m - 5 mm
 PAIRS = 32768  # two-leg detours checked at most (the cheapest first)
 BLOCK = 1024  # two-leg detours checked at once
 SPREAD = np.radians(45.0)  # a restart's first leg at least this far from the earlier ones
@@ -101,12 +101,13 @@ def visible_legs(
         return None
     free = segment_clearance(tip, cand, clear) >= margin
     sees = segment_clearance(cand, np.broadcast_to(target, cand.shape).copy(), clear) >= sight_margin
-    allowed = np.ones(len(cand), dtype=bool)
+    spread = np.ones(len(cand), dtype=bool)
     for u in used:
-        allowed &= dirs @ u < np.cos(SPREAD)
+        spread &= dirs @ u < np.cos(SPREAD)
     leg1 = np.linalg.norm(cand - tip, axis=1)
     to_goal = np.linalg.norm(cand - target, axis=1)
-    for first_ok in (free & allowed, free):  # the spread first; without it when nothing is left
+    # the spread first; without it when it left nothing (not twice when it excluded nothing)
+    for first_ok in (free & spread, free) if not spread.all() else (free,):
         one = np.flatnonzero(first_ok & sees)
         if len(one):
             k = one[np.argmin(leg1[one] + to_goal[one])]

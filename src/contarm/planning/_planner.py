@@ -778,7 +778,7 @@ class Planner:
                         break
                     goal = target if detour is None else detour
                     gdist = float(np.linalg.norm(p_e - goal))
-                    if detour is not None and gdist <= tol:
+                    while detour is not None and gdist <= tol:  # (as the compiled loop: every point reached)
                         detour = self._next_leg()
                         goal = target if detour is None else detour
                         hist.clear()

@@ -110,7 +110,7 @@ CONTROLLER_DEFAULTS: dict[str, Any] = {
     "stall_progress": 0.002,  # m of progress expected over the window
     "recovery": True,
     "max_restarts": 3,
-    "detour_distance": 0.08,  # m: first restart's detour, grows with each restart
+    "detour_distance": 0.08,  # m: the detours' scale (sideways: the first restart's, growing with each)
     "detour": "visible",  # where a restart's detour goes: visible (a point that sees the target) | sideways
     "clearance_samples": 64,  # per section
     "damper_gain": 0.1,  # xi, m/s: the approach speed a velocity damper allows at damper_start
