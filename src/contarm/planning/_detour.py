@@ -22,6 +22,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..world._obstacles import fibonacci_sphere
+
 DIRECTIONS = 128  # candidate directions around the tip (a Fibonacci sphere)
 LENGTHS = (0.5, 1.0, 1.5, 2.0)  # candidate distances, in detour_distance
 SAMPLE = 0.01  # m between the checked points of a segment: a segment kept margin m at them keeps m - 5 mm
@@ -30,15 +32,7 @@ BLOCK = 1024  # two-leg detours checked at once
 SPREAD = np.radians(45.0)  # a restart's first leg at least this far from the earlier ones
 
 
-def _sphere(n: int) -> np.ndarray:
-    k = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * k / n
-    rho = np.sqrt(1.0 - z * z)
-    ang = np.pi * (3.0 - np.sqrt(5.0)) * k
-    return np.stack([rho * np.cos(ang), rho * np.sin(ang), z], axis=1)
-
-
-_DIRS = _sphere(DIRECTIONS)
+_DIRS = fibonacci_sphere(DIRECTIONS)
 
 
 def segment_clearance(a: np.ndarray, b: np.ndarray, clear: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
