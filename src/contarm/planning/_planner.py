@@ -644,16 +644,16 @@ class Planner:
         ``self._legs``, taken as each is reached (:meth:`_next_leg`)."""
         arm = self.arm
         p_e = arm.position(q, float(arm.n_sections))
-        away = None
-        if self.obstacles:
-            det = IdealSensing(max(self.r0, 0.15), max_neighbours=0).sense(arm, q, t, self.obstacles)
-            if len(det):
-                k = int(np.argmax(det.s - 1e-3 * det.distance))  # the detection nearest the tip
-                away = det.direction[k]
         legs = None
         if self.c["detour"] == "visible" and self.obstacles:
             legs = self._visible_detour(q, p_e, t, target)
         if legs is None:
+            away = None
+            if self.obstacles:
+                det = IdealSensing(max(self.r0, 0.15), max_neighbours=0).sense(arm, q, t, self.obstacles)
+                if len(det):
+                    k = int(np.argmax(det.s - 1e-3 * det.distance))  # the detection nearest the tip
+                    away = det.direction[k]
             legs = [sideways(p_e, target, away, restart, self.c["detour_distance"])]
         else:
             first = legs[0] - p_e
