@@ -1,12 +1,12 @@
-"""The recovery's visible detour (session 17): the time to choose one, per kind of obstacle.
+"""The recovery's visible detour (sessions 17-18): the time to choose one, per kind of obstacle.
 
 Run:  python benchmarks/bench_detour.py [--repeat 7]
 
 Prints Markdown for BENCHMARKS.md: min / median / max of ``--repeat`` calls of the planner's
 ``_detour`` (a first restart, from the start pose, toward a scene's first or last target), after one call first.
 The scenes are bench scenes (``contarm.evaluation._families.generate``) and the mesh-airway
-example; ``legs`` says what the search returned (1 or 2 points: the visible detour; ``sideways``:
-the tip sees its target, or no candidate does).
+example; ``detour`` says what the search returned (1 or 2 points: the visible detour, ``+ approach``
+when it ends at an approach point; ``sideways``: the tip sees its target, or no candidate does).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import numpy as np
 
 from contarm.evaluation._bench import scenario_for
 from contarm.evaluation._families import generate
+from contarm.planning._detour import APPROACH
 from contarm.planning._planner import Planner
 from contarm.scenarios import example
 
@@ -38,7 +39,9 @@ def timed(planner, target, repeat):
     q = planner.arm.start.copy()
     planner._used, planner._legs = [], []
     p = planner._detour(q, 0.0, target, 1)
-    legs = "sideways" if not planner._used else str(1 + len(planner._legs))
+    pts = [p, *planner._legs]
+    near = np.linalg.norm(pts[-1] - target) <= max(APPROACH) * planner.c["tolerance"] + 1e-9  # the approach point
+    legs = "sideways" if not planner._used else f"{len(pts) - near}{' + approach' if near else ''}"
     ts = []
     for _ in range(repeat):
         planner._used, planner._legs = [], []

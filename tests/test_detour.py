@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 import contarm
 from contarm.evaluation._families import disk_points, dome_points
-from contarm.planning._detour import sideways, visible_legs
+from contarm.planning._detour import approach_point, sideways, visible_legs
 from contarm.scenarios import Scenario, example_dict
 
 MARGIN, SIGHT = 0.007, 0.012
@@ -123,7 +123,8 @@ def test_the_reactive_loop_leaves_a_dome():
     res = contarm.plan(sc, backend="numba")
     assert res.success, res.message
     restarts = [e for e in res.events if e["kind"] == "restart"]
-    assert restarts and any(len(e["detour"]) == 2 for e in restarts)
+    # out under the rim, up beside the shell, then the approach point above the target
+    assert restarts and any(len(e["detour"]) == 3 for e in restarts)
     s = np.linspace(0.0, sc.arm.n_sections, 601)
     clearance = min(float(cKDTree(dome).query(sc.arm.position(q, s))[0].min()) for q in res.q)
     assert clearance - sc.arm.body_radius >= sc.controller["collision_distance"]
@@ -146,7 +147,11 @@ def test_the_planners_detour_keeps_off_the_arm_and_within_reach():
     tip = sc.arm.position(q, 3.0)
     dome = dome_points([0.0, 0.0, 0.45], 0.065, [0.0, 0.0, 1.0])
     first = p._detour(q, 0.0, target, 1)
-    legs = [first, *p._legs]
+    *legs, approach = [first, *p._legs]
+    # the last point is the approach point: 2 tolerances from the target, on its open side
+    tol = sc.controller["tolerance"]
+    assert np.linalg.norm(approach - target) == pytest.approx(2 * tol)
+    assert float(cKDTree(dome).query(approach)[0]) >= float(cKDTree(dome).query(target)[0]) + tol
     body = sc.arm.position(q, np.linspace(0.0, 2.0, 401))
     reach = float(np.sum(sc.arm.rest_length + sc.arm.extension[:, 1]))
     rc = sc.controller["critical_distance"]
@@ -154,7 +159,7 @@ def test_the_planners_detour_keeps_off_the_arm_and_within_reach():
         assert float(cKDTree(dome).query(x)[0]) - sc.arm.body_radius >= rc - 1e-9
         assert float(np.min(np.linalg.norm(body - x, axis=1))) >= rc - 1e-3
         assert np.linalg.norm(x - body[0]) <= 0.95 * reach
-    for a, b in zip([tip, *legs[:-1]], legs, strict=True):
+    for a, b in zip([tip, *legs[:-1]], legs, strict=True):  # (the approach point's leg: its own test)
         assert least_along(a, b, dome) - sc.arm.body_radius >= 0.002  # margin 7 mm less the 5 mm sampling bound
     second = p._detour(q, 0.0, target, 2)
     u1, u2 = (first - tip) / np.linalg.norm(first - tip), (second - tip) / np.linalg.norm(second - tip)
@@ -175,3 +180,55 @@ def test_sideways_setting_gives_the_detour_of_before():
     for r in (1, 2, 3):
         want = sideways(sc.arm.position(q, 3.0), target, det.direction[k], r, sc.controller["detour_distance"])
         assert p._detour(q, 0.0, target, r) == pytest.approx(want) and p._legs == []
+
+
+def test_approach_point_is_on_the_open_side():
+    """Above a plate the approach point lies along the plate's normal from the target; on a
+    tube's centreline (every direction as near a wall) there is none; nothing allowed, none."""
+    plate = disk_points([0.0, 0.0, 0.5], 0.06, [0.0, 0.0, 1.0])
+    target = np.array([0.01, 0.0, 0.52])
+    a = approach_point(target, clear_of(plate), 0.02)
+    assert np.linalg.norm(a - target) == pytest.approx(0.02)
+    assert (a - target)[2] / 0.02 > np.cos(np.radians(15.0))  # up, within the directions' spacing
+    assert float(clear_of(plate)(a)[0]) >= float(clear_of(plate)(target)[0]) + 0.01
+    assert approach_point(target, clear_of(plate), 0.02, allowed=lambda x: np.zeros(len(x), dtype=bool)) is None
+    ang, z = np.meshgrid(np.linspace(0.0, 2 * np.pi, 96, endpoint=False), np.arange(0.3, 0.7, 0.002))
+    tube = np.column_stack([0.03 * np.cos(ang).ravel(), 0.03 * np.sin(ang).ravel(), z.ravel()])
+    assert approach_point(np.array([0.0, 0.0, 0.5]), clear_of(tube), 0.02) is None
+
+
+def plate_scene() -> tuple[dict, np.ndarray]:
+    plate = disk_points([0.0, 0.0, 0.505], 0.06, [0.0, 0.0, 1.0])
+    d = dome_scene("visible")
+    d["name"] = "plate-trap"
+    d["obstacles"] = [{"type": "points", "points": np.round(plate, 6).tolist()}]
+    d["targets"] = [[0.0, 0.0, 0.53]]
+    return d, plate
+
+
+def test_the_detour_comes_to_the_target_from_its_open_side(monkeypatch):
+    """Ideal sensing stalls under a plate whose target lies 2.5 cm above its centre.  The visible
+    detour goes past the rim, and its approach point above the target brings the tip down onto it:
+    the whole backbone keeps 0.9 of the target's clearance (a k-d tree, 601 points along the arm).
+    Without the approach point the tip comes in over the rim near its reach and keeps less than
+    0.7 of it (measured: 25.3 against 15.1 mm)."""
+    pytest.importorskip("numba")
+    import contarm.planning._planner as planner
+
+    d, plate = plate_scene()
+    sc = Scenario.from_dict(d)
+    s = np.linspace(0.0, sc.arm.n_sections, 601)
+    r_b = sc.arm.body_radius
+    target_clear = float(cKDTree(plate).query(np.asarray(sc.targets[0]))[0]) - r_b
+
+    def least(res):
+        return min(float(cKDTree(plate).query(sc.arm.position(q, s))[0].min()) for q in res.q) - r_b
+
+    res = contarm.plan(sc, backend="numba")
+    assert res.success, res.message
+    restarts = [e for e in res.events if e["kind"] == "restart"]
+    assert restarts and np.linalg.norm(np.subtract(restarts[-1]["detour"][-1], sc.targets[0])) == pytest.approx(0.02)
+    assert least(res) >= 0.9 * target_clear
+    monkeypatch.setattr(planner, "APPROACH", ())
+    old = contarm.plan(sc, backend="numba")
+    assert old.success and least(old) < 0.7 * target_clear

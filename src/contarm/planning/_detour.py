@@ -13,7 +13,9 @@ one free leg to a point that sees the target, or, when there is none, of two str
 (a free leg, then a free leg between candidates, to a point that sees the target: out of a cup
 under its rim first, then up beside it).  Restart ``r`` takes the shortest whose first leg leaves
 the tip at least ``SPREAD`` away from the first legs of the target's earlier restarts; when no
-candidate sees the target the ``sideways`` point is used.  The maths only: no I/O.
+candidate sees the target the ``sideways`` point is used.  The planner ends a visible detour at
+:func:`approach_point`, on the target's open side (``APPROACH`` tolerances from it), when the
+segment to it from the detour's last point keeps ``sight_margin``.  The maths only: no I/O.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ SAMPLE = 0.01  # m between the checked points of a segment: a segment kept margi
 PAIRS = 32768  # two-leg detours checked at most (the cheapest first)
 BLOCK = 1024  # two-leg detours checked at once
 SPREAD = np.radians(45.0)  # a restart's first leg at least this far from the earlier ones
+APPROACH = (2.0, 1.0)  # the approach point's distance from the target, in tolerances (the first that works)
 
 
 _DIRS = fibonacci_sphere(DIRECTIONS)
@@ -46,6 +49,22 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, clear: Callable[[np.ndarray]
     s = np.linspace(0.0, 1.0, n + 1)
     pts = a[:, None, :] + s[None, :, None] * (b - a)[:, None, :]
     return clear(pts.reshape(-1, 3)).reshape(len(b), n + 1).min(axis=1)
+
+
+def approach_point(
+    target, clear: Callable[[np.ndarray], np.ndarray], distance: float, allowed: Callable | None = None
+) -> np.ndarray | None:
+    """The target's open side: of the points ``distance`` from ``target`` (``DIRECTIONS`` of them,
+    those ``allowed`` when given), the one with the most clearance, when it keeps at least
+    ``distance / 2`` more than the target; else None (a target with no open side, as on a tube's
+    centreline, or none allowed)."""
+    target = np.asarray(target, dtype=float)
+    pts = target + distance * _DIRS
+    c = clear(pts)
+    if allowed is not None:
+        c = np.where(allowed(pts), c, -np.inf)
+    k = int(np.argmax(c))
+    return pts[k] if c[k] >= float(clear(target[None])[0]) + 0.5 * distance else None
 
 
 def sideways(tip, target, away, restart: int, distance: float) -> np.ndarray:

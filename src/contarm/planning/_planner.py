@@ -65,7 +65,7 @@ from ..scenarios._schema import tip_damper_stop, tip_stop_behind
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
-from ._detour import segment_clearance, sideways, visible_legs
+from ._detour import APPROACH, approach_point, segment_clearance, sideways, visible_legs
 from ._laws import saturate_limits, solve_promoting
 from ._qp import QP_OK, build_qp, solve_qp
 
@@ -695,12 +695,21 @@ class Planner:
         base, longest = body[0], float(np.sum(arm.rest_length + arm.extension[:, 1]))
         fixed = not arm.base_joints
 
-        def allowed(x):
-            ok = cKDTree(body).query(x)[0] >= r_c
-            return ok & (np.linalg.norm(x - base, axis=1) <= 0.95 * longest) if fixed else ok
+        def reach(x):
+            return np.linalg.norm(x - base, axis=1) <= 0.95 * longest if fixed else np.ones(len(x), dtype=bool)
 
-        return visible_legs(p_e, target, clear, c["detour_distance"], margin, sight, self._used, allowed,
+        def allowed(x):
+            return (cKDTree(body).query(x)[0] >= r_c) & reach(x)
+
+        legs = visible_legs(p_e, target, clear, c["detour_distance"], margin, sight, self._used, allowed,
                             point_margin=max(margin, r_c))  # fmt: skip
+        if legs is not None:  # the last leg ends on the target's open side (_detour.approach_point)
+            tol = float(c["tolerance"])
+            for a in (approach_point(target, clear, f * tol, allowed=reach) for f in APPROACH):
+                if a is not None and segment_clearance(legs[-1], a[None], clear)[0] >= sight:
+                    legs = [*legs, a]
+                    break
+        return legs
 
     def run(self, progress=None, timing: bool = False, record=None) -> PlanResult:
         """Plan; ``progress(step, target, n_targets)`` is called after every step (numpy) or every
