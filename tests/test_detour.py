@@ -9,7 +9,7 @@ from scipy.spatial import cKDTree
 
 import contarm
 from contarm.evaluation._families import disk_points, dome_points
-from contarm.planning._detour import approach_point, sideways, visible_legs
+from contarm.planning._detour import approach, approach_points, segment_clearance, sideways, visible_legs
 from contarm.scenarios import Scenario, example_dict
 
 MARGIN, SIGHT = 0.007, 0.012
@@ -158,12 +158,41 @@ def test_the_planners_detour_keeps_off_the_arm_and_within_reach():
     for x in legs:
         assert float(cKDTree(dome).query(x)[0]) - sc.arm.body_radius >= rc - 1e-9
         assert float(np.min(np.linalg.norm(body - x, axis=1))) >= rc - 1e-3
-        assert np.linalg.norm(x - body[0]) <= 0.95 * reach
-    for a, b in zip([tip, *legs[:-1]], legs, strict=True):  # (the approach point's leg: its own test)
+        assert _from_base(sc.arm, x) <= 0.95 * reach
+    for a, b in zip([tip, *legs[:-1]], legs, strict=True):  # (the approach point's legs: test_approach_*)
         assert least_along(a, b, dome) - sc.arm.body_radius >= 0.002  # margin 7 mm less the 5 mm sampling bound
     second = p._detour(q, 0.0, target, 2)
     u1, u2 = (first - tip) / np.linalg.norm(first - tip), (second - tip) / np.linalg.norm(second - tip)
     assert np.dot(u1, u2) < np.cos(np.radians(45.0)) + 1e-12
+
+
+def _from_base(arm, x) -> float:
+    """The distance of ``x`` from the arm's base: its z joint's range (the segment of the z axis
+    from the lower to the upper limit) for the paper's floating base, whose s = 0 is the origin."""
+    lo, hi = arm.base_limits.get("z", (0.0, 0.0))
+    z = float(np.clip(x[2], lo, hi))
+    return float(np.linalg.norm(np.asarray(x) - [0.0, 0.0, z]))
+
+
+def test_a_long_detour_distance_keeps_the_points_within_reach():
+    """The floating base's reach (0.95 of the arm's length from its z range) bounds the candidates:
+    with ``detour_distance`` 1 m (candidates 0.5-2 m from the tip) the detour is within it; with
+    2 m (1-4 m) no candidate is, and the sideways point is taken."""
+    from contarm.planning._planner import Planner
+
+    for distance, visible in ((1.0, True), (2.0, False)):
+        d = dome_scene("visible")
+        d["controller"]["detour_distance"] = distance
+        sc = Scenario.from_dict(d)
+        p = Planner(sc, backend="numpy")
+        q, target = sc.arm.start.copy(), np.asarray(sc.targets[0], dtype=float)
+        reach = float(np.sum(sc.arm.rest_length + sc.arm.extension[:, 1]))
+        first = p._detour(q, 0.0, target, 1)
+        assert bool(p._used) == visible
+        if visible:
+            assert all(_from_base(sc.arm, x) <= 0.95 * reach + 1e-9 for x in [first, *p._legs])
+        else:
+            assert np.linalg.norm(first - sc.arm.position(q, 3.0)) == pytest.approx(distance)
 
 
 def test_sideways_setting_gives_the_detour_of_before():
@@ -183,18 +212,60 @@ def test_sideways_setting_gives_the_detour_of_before():
 
 
 def test_approach_point_is_on_the_open_side():
-    """Above a plate the approach point lies along the plate's normal from the target; on a
-    tube's centreline (every direction as near a wall) there is none; nothing allowed, none."""
+    """Above a plate the clearest approach point lies along the plate's normal from the target;
+    with that side excluded the clearest allowed one comes first; on a tube's centreline (every
+    direction as near a wall) there is none; nothing allowed, none."""
     plate = disk_points([0.0, 0.0, 0.5], 0.06, [0.0, 0.0, 1.0])
+    clear = clear_of(plate)
     target = np.array([0.01, 0.0, 0.52])
-    a = approach_point(target, clear_of(plate), 0.02)
-    assert np.linalg.norm(a - target) == pytest.approx(0.02)
-    assert (a - target)[2] / 0.02 > np.cos(np.radians(15.0))  # up, within the directions' spacing
-    assert float(clear_of(plate)(a)[0]) >= float(clear_of(plate)(target)[0]) + 0.01
-    assert approach_point(target, clear_of(plate), 0.02, allowed=lambda x: np.zeros(len(x), dtype=bool)) is None
+    a = approach_points(target, clear, 0.02)
+    assert len(a) and np.allclose(np.linalg.norm(a - target, axis=1), 0.02)
+    assert (a[0] - target)[2] / 0.02 > np.cos(np.radians(15.0))  # up, within the directions' spacing
+    # every one gains half its distance (the plate's points: a separate k-d tree), clearest first
+    d = cKDTree(plate).query(a)[0]
+    assert np.all(d >= cKDTree(plate).query(target)[0] + 0.01 - 1e-12) and np.all(np.diff(d) <= 1e-12)
+    side = approach_points(target, clear, 0.02, allowed=lambda x: x[:, 0] > target[0] + 0.01)
+    assert len(side) and np.all(side[:, 0] > target[0] + 0.01) and np.all(side[:, 2] > target[2])
+    assert len(approach_points(target, clear, 0.02, allowed=lambda x: np.zeros(len(x), dtype=bool))) == 0
     ang, z = np.meshgrid(np.linspace(0.0, 2 * np.pi, 96, endpoint=False), np.arange(0.3, 0.7, 0.002))
     tube = np.column_stack([0.03 * np.cos(ang).ravel(), 0.03 * np.sin(ang).ravel(), z.ravel()])
-    assert approach_point(np.array([0.0, 0.0, 0.5]), clear_of(tube), 0.02) is None
+    assert len(approach_points(np.array([0.0, 0.0, 0.5]), clear_of(tube), 0.02)) == 0
+
+
+def test_approach_falls_back_to_one_tolerance_under_a_low_ceiling():
+    """A target 1 cm above a floor under a ceiling 2.5 cm above it: no point 2 cm away gains 1 cm
+    (up there the ceiling is 5 mm off), one 1 cm up gains 5 mm: the approach point is that one."""
+    floor = disk_points([0.0, 0.0, 0.49], 0.1, [0.0, 0.0, 1.0], h=0.002)
+    ceiling = disk_points([0.0, 0.0, 0.525], 0.1, [0.0, 0.0, 1.0], h=0.002)
+    both = np.vstack([floor, ceiling])
+    target = np.array([0.0, 0.0, 0.5])
+    assert len(approach_points(target, clear_of(both), 0.02)) == 0
+    a = approach(np.array([0.05, 0.0, 0.5]), target, clear_of(both), 0.01, 0.005)
+    assert a is not None and np.linalg.norm(a - target) == pytest.approx(0.01)
+    assert cKDTree(both).query(a)[0] >= 0.0145  # 5 mm more than the target's 1 cm (the grid's 2 mm)
+    # out of reach: none
+    assert approach(np.array([0.05, 0.0, 0.5]), target, clear_of(both), 0.01, 0.005,
+                    allowed=lambda x: np.zeros(len(x), dtype=bool)) is None  # fmt: skip
+
+
+def test_approach_keeps_the_sight_margin_both_ways():
+    """In a slot (a 3 cm plate under an 8 cm one, the target 7 mm above the small one) with a
+    tolerance of 2 cm, the clearest points 4 cm from the target lie below the small plate: the way
+    from there up to the target passes 2.5 mm from its points.  The approach point taken keeps the
+    sight margin on both of its segments (a separate k-d tree, 1 mm sampling, less the 1 cm
+    sampling's 5 mm), or there is none (as here at 6 mm)."""
+    lo = disk_points([0.0, 0.0, 0.5], 0.03, [0.0, 0.0, 1.0])
+    hi = disk_points([0.0, 0.0, 0.525], 0.08, [0.0, 0.0, 1.0])
+    both = np.vstack([lo, hi])
+    target, last = np.array([0.0, 0.0, 0.507]), np.array([-0.099, 0.0, 0.518])
+    below = approach_points(target, clear_of(both), 0.04)
+    assert len(below) and np.all(below[:, 2] < 0.5) and least_along(below[0], target, both) < 0.005
+    # the way there from the slot is clear: a check of that segment alone would take it
+    assert segment_clearance(last, below[:1], clear_of(both))[0] >= 0.006
+    assert approach(last, target, clear_of(both), 0.02, 0.006) is None
+    # with a margin of 4 mm the clearest is still refused (2.6 mm on its way up), the next is taken
+    a = approach(last, target, clear_of(both), 0.02, 0.004)
+    assert a is not None and not np.allclose(a, below[0]) and np.any(np.all(np.isclose(below, a), axis=1))
 
 
 def plate_scene() -> tuple[dict, np.ndarray]:
@@ -213,7 +284,7 @@ def test_the_detour_comes_to_the_target_from_its_open_side(monkeypatch):
     Without the approach point the tip comes in over the rim near its reach and keeps less than
     0.7 of it (measured: 25.3 against 15.1 mm)."""
     pytest.importorskip("numba")
-    import contarm.planning._planner as planner
+    import contarm.planning._detour as detour
 
     d, plate = plate_scene()
     sc = Scenario.from_dict(d)
@@ -229,6 +300,6 @@ def test_the_detour_comes_to_the_target_from_its_open_side(monkeypatch):
     restarts = [e for e in res.events if e["kind"] == "restart"]
     assert restarts and np.linalg.norm(np.subtract(restarts[-1]["detour"][-1], sc.targets[0])) == pytest.approx(0.02)
     assert least(res) >= 0.9 * target_clear
-    monkeypatch.setattr(planner, "APPROACH", ())
+    monkeypatch.setattr(detour, "APPROACH", ())
     old = contarm.plan(sc, backend="numba")
     assert old.success and least(old) < 0.7 * target_clear

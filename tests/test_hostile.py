@@ -457,6 +457,23 @@ def test_a_scenario_named_off_loads_and_written_names_read_back(tmp_path, capsys
         assert load_yaml(dump_yaml({"name": name}))["name"] == name
 
 
+def test_values_are_echoed_as_yaml_spells_them(tmp_path, capsys):
+    """A message quotes a value as the file or ``--set`` wrote it: ``null``, ``true``, not
+    Python's ``None``, ``True`` (also inside a list)."""
+    f = tmp_path / "s.yaml"
+    f.write_text(_y(_scene()))
+    code, _, err = _cli(["run", f, "--set", "controller.tolerance=null"], capsys)
+    assert code == 2 and "--set controller.tolerance=null: expected number, got null" in err, err
+    code, _, err = _cli(["run", f, "--set", "sensing.mode=true"], capsys)
+    assert code == 2 and "--set sensing.mode=true: expected ['bands', 'ideal'], got true" in err, err
+    assert "None" not in err and "True" not in err
+    d = _scene()
+    d["targets"] = [[0.0, None, 0.5]]
+    f.write_text(_y(d))
+    code, _, err = _cli(["run", f], capsys)
+    assert code == 2 and "targets[0][1]: expected number, got null" in err, err
+
+
 def test_offsets_that_are_not_rigid_are_named_with_their_index():
     from contarm.kinematics import Arm
 

@@ -87,8 +87,10 @@ def _set_error(sets, e) -> str:
     path = getattr(e, "path", "")
     reason = str(getattr(e, "reason", e))
 
-    def blame(section, name, v):
-        return f"--set {section}.{name}={v!r}: {reason}"
+    from .scenarios._scenario import _short
+
+    def blame(section, name, v):  # (the value as YAML spells it: null, true; not Python's None, True)
+        return f"--set {section}.{name}={_short(v)}: {reason}"
 
     # the last --set of a key is the one applied: the key itself, or a value below it
     for section, name, v in reversed(sets):

@@ -14,8 +14,8 @@ one free leg to a point that sees the target, or, when there is none, of two str
 under its rim first, then up beside it).  Restart ``r`` takes the shortest whose first leg leaves
 the tip at least ``SPREAD`` away from the first legs of the target's earlier restarts; when no
 candidate sees the target the ``sideways`` point is used.  The planner ends a visible detour at
-:func:`approach_point`, on the target's open side (``APPROACH`` tolerances from it), when the
-segment to it from the detour's last point keeps ``sight_margin``.  The maths only: no I/O.
+:func:`approach`, a point on the target's open side (``APPROACH`` tolerances from it) whose
+segments from the detour's last point and to the target keep ``sight_margin``.  The maths only: no I/O.
 """
 
 from __future__ import annotations
@@ -51,20 +51,45 @@ def segment_clearance(a: np.ndarray, b: np.ndarray, clear: Callable[[np.ndarray]
     return clear(pts.reshape(-1, 3)).reshape(len(b), n + 1).min(axis=1)
 
 
-def approach_point(
+def approach_points(
     target, clear: Callable[[np.ndarray], np.ndarray], distance: float, allowed: Callable | None = None
-) -> np.ndarray | None:
+) -> np.ndarray:
     """The target's open side: of the points ``distance`` from ``target`` (``DIRECTIONS`` of them,
-    those ``allowed`` when given), the one with the most clearance, when it keeps at least
-    ``distance / 2`` more than the target; else None (a target with no open side, as on a tube's
-    centreline, or none allowed)."""
+    those ``allowed`` when given), those that keep at least ``distance / 2`` more clearance than
+    the target, the clearest first ``(m, 3)``; none for a target with no open side (as on a
+    tube's centreline)."""
     target = np.asarray(target, dtype=float)
     pts = target + distance * _DIRS
     c = clear(pts)
     if allowed is not None:
         c = np.where(allowed(pts), c, -np.inf)
-    k = int(np.argmax(c))
-    return pts[k] if c[k] >= float(clear(target[None])[0]) + 0.5 * distance else None
+    order = np.argsort(-c, kind="stable")
+    return pts[order[c[order] >= float(clear(target[None])[0]) + 0.5 * distance]]
+
+
+def approach(
+    last,
+    target,
+    clear: Callable[[np.ndarray], np.ndarray],
+    tolerance: float,
+    sight_margin: float,
+    allowed: Callable | None = None,
+) -> np.ndarray | None:
+    """The approach point a visible detour ends at, after its last point ``last``: the clearest of
+    :func:`approach_points` at ``APPROACH[0] * tolerance`` (else at the next distance) whose
+    segments from ``last`` and to the target both keep ``sight_margin``; None when there is none."""
+    target = np.asarray(target, dtype=float)
+    for f in APPROACH:
+        a = approach_points(target, clear, f * tolerance, allowed)
+        if len(a) == 0:
+            continue
+        ok = segment_clearance(last, a, clear) >= sight_margin
+        if ok.any():
+            k = np.flatnonzero(ok)
+            ok[k] = segment_clearance(target, a[k], clear) >= sight_margin
+        if ok.any():
+            return a[int(np.argmax(ok))]
+    return None
 
 
 def sideways(tip, target, away, restart: int, distance: float) -> np.ndarray:

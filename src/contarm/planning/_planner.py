@@ -65,7 +65,7 @@ from ..scenarios._schema import tip_damper_stop, tip_stop_behind
 from ..sensing import BandSensing, Detections, IdealSensing, SimulatedSensors, alpha_n, alpha_o
 from ..world import clearance
 from ..world._clearance import grid_refine
-from ._detour import APPROACH, approach_point, segment_clearance, sideways, visible_legs
+from ._detour import approach, segment_clearance, sideways, visible_legs
 from ._laws import saturate_limits, solve_promoting
 from ._qp import QP_OK, build_qp, solve_qp
 
@@ -689,26 +689,34 @@ class Planner:
         sight = max(r_s, min(r_c, 0.9 * float(clear(np.asarray(target, dtype=float)[None])[0])))
         if segment_clearance(p_e, np.asarray(target, dtype=float)[None], clear)[0] >= margin:
             return None  # the tip sees its target: the stall is the body's, the sideways detour's case
-        # not near the arm's own body (but its distal section, which the tip takes along), and for
-        # a fixed base within reach
+        # not near the arm's own body (but its distal section, which the tip takes along), and
+        # within reach
         body = arm.position(q, np.linspace(0.0, arm.n_sections - 1.0, 16 * (arm.n_sections - 1) + 1))
-        base, longest = body[0], float(np.sum(arm.rest_length + arm.extension[:, 1]))
-        fixed = not arm.base_joints
+        longest = float(np.sum(arm.rest_length + arm.extension[:, 1]))
+        # the base's point: fixed, or (a floating base) anywhere on its z joint's range; its
+        # rotations turn the arm about it, so the reach is within ``longest`` of that segment
+        ends = []
+        for z in arm.base_limits.get("z", (None,)):
+            qz = q.copy()
+            if z is not None:
+                qz[3 * arm.n_sections + arm.base_joints.index("z")] = z
+            ends.append(arm.position(qz, 0.0))
+        b0, b1 = ends[0], ends[-1]
 
         def reach(x):
-            return np.linalg.norm(x - base, axis=1) <= 0.95 * longest if fixed else np.ones(len(x), dtype=bool)
+            e = b1 - b0
+            f = np.clip((x - b0) @ e / max(float(e @ e), 1e-300), 0.0, 1.0)
+            return np.linalg.norm(x - (b0 + f[:, None] * e), axis=1) <= 0.95 * longest
 
         def allowed(x):
             return (cKDTree(body).query(x)[0] >= r_c) & reach(x)
 
         legs = visible_legs(p_e, target, clear, c["detour_distance"], margin, sight, self._used, allowed,
                             point_margin=max(margin, r_c))  # fmt: skip
-        if legs is not None:  # the last leg ends on the target's open side (_detour.approach_point)
-            tol = float(c["tolerance"])
-            for a in (approach_point(target, clear, f * tol, allowed=reach) for f in APPROACH):
-                if a is not None and segment_clearance(legs[-1], a[None], clear)[0] >= sight:
-                    legs = [*legs, a]
-                    break
+        if legs is not None:  # the last leg ends on the target's open side (_detour.approach)
+            a = approach(legs[-1], target, clear, float(c["tolerance"]), sight, allowed=reach)
+            if a is not None:
+                legs = [*legs, a]
         return legs
 
     def run(self, progress=None, timing: bool = False, record=None) -> PlanResult:

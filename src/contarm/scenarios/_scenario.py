@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,12 +63,21 @@ MAX_NESTING = 64
 
 
 def _short(value) -> str:
-    """``repr`` cut to a readable length (a message quotes what came, not all of it)."""
-    import reprlib
+    """``repr`` cut to a readable length (a message quotes what came, not all of it), with YAML's
+    spellings of null and booleans (``null``, ``true``: what the file says, not Python's ``None``)."""
+    return _YamlRepr().repr(value)
 
-    r = reprlib.Repr()
-    r.maxstring, r.maxother, r.maxlist, r.maxdict, r.maxlevel = 60, 60, 6, 6, 3
-    return r.repr(value)
+
+class _YamlRepr(reprlib.Repr):
+    def __init__(self):
+        super().__init__()
+        self.maxstring, self.maxother, self.maxlist, self.maxdict, self.maxlevel = 60, 60, 6, 6, 3
+
+    def repr_NoneType(self, x, level):  # noqa: N802 (reprlib's name for the type's method)
+        return "null"
+
+    def repr_bool(self, x, level):
+        return "true" if x else "false"
 
 
 #: Most points that all the obstacles of a scenario may hold together (the sensors' point sets).
