@@ -66,7 +66,7 @@ BAD = {
     ),
     "unknown mode": (
         lambda d: d["sensing"].__setitem__("mode", "sonar"),
-        "sensing.mode: expected ['bands', 'ideal'], got 'sonar'",
+        "sensing.mode: expected 'bands' or 'ideal', got 'sonar'",
     ),
     "unknown obstacle": (lambda d: d["obstacles"].append({"type": "cube"}), "obstacles[1].type: expected"),
     "sphere without centre": (

@@ -465,7 +465,7 @@ def test_values_are_echoed_as_yaml_spells_them(tmp_path, capsys):
     code, _, err = _cli(["run", f, "--set", "controller.tolerance=null"], capsys)
     assert code == 2 and "--set controller.tolerance=null: expected number, got null" in err, err
     code, _, err = _cli(["run", f, "--set", "sensing.mode=true"], capsys)
-    assert code == 2 and "--set sensing.mode=true: expected ['bands', 'ideal'], got true" in err, err
+    assert code == 2 and "--set sensing.mode=true: expected 'bands' or 'ideal', got true" in err, err
     assert "None" not in err and "True" not in err
     d = _scene()
     d["targets"] = [[0.0, None, 0.5]]
@@ -658,8 +658,8 @@ def test_fast_point_rows_agree_with_the_published_schema():
         ("damper_start", "x", "controller.damper_start: expected null or a number, got 'x'"),
         ("max_joint_speed", "fast", "controller.max_joint_speed: expected null or a number or a list, got 'fast'"),
         ("max_joint_speed", [0.1, -2], "controller.max_joint_speed[1]: expected > 0, got -2"),
-        ("critical_rows", "sideways", "controller.critical_rows: expected ['promote', 'project', 'tip-first']"),
-        ("detour", "up", "controller.detour: expected ['visible', 'sideways'], got 'up'"),
+        ("critical_rows", "sideways", "controller.critical_rows: expected one of 'promote', 'project' or 'tip-first'"),
+        ("detour", "up", "controller.detour: expected 'visible' or 'sideways', got 'up'"),
         ("max_point_speed", 0, "controller.max_point_speed: expected > 0, got 0"),
         ("max_point_speed", "x", "controller.max_point_speed: expected null or a number, got 'x'"),
     ],

@@ -233,6 +233,9 @@ def validate_dict(d: Any) -> None:
         raise ScenarioError(err.message, path)
     if err.validator in ("type", "enum", "const"):
         want = err.schema.get("type") or err.schema.get("enum") or err.schema.get("const")
+        if err.validator == "enum":  # the choices as the file spells them: 'bands' or 'ideal'
+            words = [_short(w) for w in want]
+            want = " or ".join(words) if len(words) <= 2 else f"one of {', '.join(words[:-1])} or {words[-1]}"
         hint = ""
         if want == "string" and (inst is None or isinstance(inst, (bool, int, float))):
             hint = " (YAML reads it as a number, true/false or null: text that looks like one goes in quotes, '010')"
