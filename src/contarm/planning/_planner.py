@@ -130,7 +130,8 @@ class PlanResult:
     events : list of dict
         ``{"step", "t", "kind": "reached" | "restart" | "guard" | "rewind" | "global-plan" |
         "global-handback" | "failed", "target", ...}`` (``restart``: the ``distance`` to the target
-        and the ``detour``'s points, one or two; ``global-plan``: ``found``, ``time``,
+        and the ``detour``'s points, one to three: a visible detour's one or two and its approach point;
+        ``global-plan``: ``found``, ``time``,
         ``length`` (m, bound metric), ``goals``, ``checks``; ``guard``: the refused step's
         ``clearance``; ``rewind``: the ``steps`` retraced before a plan for a target under way).
     global_plans, planning_time
@@ -701,10 +702,9 @@ class Planner:
             if z is not None:
                 qz[3 * arm.n_sections + arm.base_joints.index("z")] = z
             ends.append(arm.position(qz, 0.0))
-        b0, b1 = ends[0], ends[-1]
+        b0, e = ends[0], ends[-1] - ends[0]
 
         def reach(x):
-            e = b1 - b0
             f = np.clip((x - b0) @ e / max(float(e @ e), 1e-300), 0.0, 1.0)
             return np.linalg.norm(x - (b0 + f[:, None] * e), axis=1) <= 0.95 * longest
 
