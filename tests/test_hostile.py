@@ -467,11 +467,32 @@ def test_values_are_echoed_as_yaml_spells_them(tmp_path, capsys):
     code, _, err = _cli(["run", f, "--set", "sensing.mode=true"], capsys)
     assert code == 2 and "--set sensing.mode=true: expected 'bands' or 'ideal', got true" in err, err
     assert "None" not in err and "True" not in err
+    code, _, err = _cli(["run", f, "--set", "sensing.nosuch=1"], capsys)  # a section's keys, as choices
+    assert code == 2 and "unknown key 'nosuch' (expected one of 'bands', 'estimate_velocity', " in err, err
+    assert "'sensors_per_band' or 'tip_band')" in err and "[" not in err, err
     d = _scene()
     d["targets"] = [[0.0, None, 0.5]]
     f.write_text(_y(d))
     code, _, err = _cli(["run", f], capsys)
     assert code == 2 and "targets[0][1]: expected number, got null" in err, err
+
+
+def test_a_new_collision_distance_moves_the_default_planning_margin(tmp_path, capsys):
+    """``--set controller.collision_distance`` (``with_settings``) worked out the planning margin's
+    default again only when the file gave none: the old default (r_s + 3 mm) was carried over, so
+    0.01 was refused against a margin of 0.008 the user never set, and 0.03 blamed that margin, not
+    critical_distance.  A margin the user set is kept."""
+    sc = contarm.example("paper-tube")
+    assert sc.planning["margin"] == pytest.approx(0.008)
+    assert sc.with_settings(controller={"collision_distance": 0.01}).planning["margin"] == pytest.approx(0.013)
+    kept = sc.with_settings(planning={"margin": 0.02}).with_settings(controller={"collision_distance": 0.01})
+    assert kept.planning["margin"] == pytest.approx(0.02)
+    with pytest.raises(contarm.scenarios.ScenarioError, match="planning.margin"):
+        sc.with_settings(planning={"margin": 0.009}).with_settings(controller={"collision_distance": 0.01})
+    code, _, err = _cli(["run", "paper-tube", "--out", tmp_path / "o", "--set", "controller.collision_distance=0.03"],
+                        capsys)  # fmt: skip
+    assert code == 2 and "collision_distance (r_s) < critical_distance (r_c, 0.025), got 0.03" in err, err
+    assert not (tmp_path / "o").exists()
 
 
 def test_offsets_that_are_not_rigid_are_named_with_their_index():

@@ -102,7 +102,7 @@ def _set_error(sets, e) -> str:
         if unknown and path == section and name == unknown.group(1):
             return blame(section, name, v)
     for section, name, v in reversed(sets):  # a check across fields (d_i > d_s) names both
-        if re.search(rf"\b{re.escape(name)}\b", reason.split("(expected one of")[0]):
+        if re.search(rf"\b{re.escape(name)}\b", reason.split(" (expected ")[0]):
             return blame(section, name, v)
     for section, name, v in reversed(sets):
         if path == section:

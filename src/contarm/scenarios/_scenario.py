@@ -68,6 +68,12 @@ def _short(value) -> str:
     return _YamlRepr().repr(value)
 
 
+def _choices(values) -> str:
+    """Choices as the file spells them: ``'bands' or 'ideal'``, ``one of 'a', 'b' or 'c'``."""
+    words = [_short(w) for w in values]
+    return " or ".join(words) if len(words) <= 2 else f"one of {', '.join(words[:-1])} or {words[-1]}"
+
+
 class _YamlRepr(reprlib.Repr):
     def __init__(self):
         super().__init__()
@@ -228,14 +234,13 @@ def validate_dict(d: Any) -> None:
         raise ScenarioError(f"expected exactly one of {' or '.join(keys)}, got {' and '.join(given) or 'none'}", path)
     if err.validator == "additionalProperties":
         extra = sorted(set(inst) - set(err.schema.get("properties", {})))
-        raise ScenarioError(f"unknown key {extra[0]!r} (expected one of {sorted(err.schema['properties'])})", path)
+        raise ScenarioError(f"unknown key {extra[0]!r} (expected {_choices(sorted(err.schema['properties']))})", path)
     if err.validator == "required":
         raise ScenarioError(err.message, path)
     if err.validator in ("type", "enum", "const"):
         want = err.schema.get("type") or err.schema.get("enum") or err.schema.get("const")
-        if err.validator == "enum":  # the choices as the file spells them: 'bands' or 'ideal'
-            words = [_short(w) for w in want]
-            want = " or ".join(words) if len(words) <= 2 else f"one of {', '.join(words[:-1])} or {words[-1]}"
+        if err.validator == "enum":
+            want = _choices(want)
         hint = ""
         if want == "string" and (inst is None or isinstance(inst, (bool, int, float))):
             hint = " (YAML reads it as a number, true/false or null: text that looks like one goes in quotes, '010')"
@@ -438,8 +443,13 @@ class Scenario:
     def with_settings(
         self, sensing: dict | None = None, controller: dict | None = None, planning: dict | None = None
     ) -> Scenario:
-        """A copy with some sensing, controller or planning settings changed (validated)."""
+        """A copy with some sensing, controller or planning settings changed (validated).  A
+        planning margin that is the default of the old ``collision_distance`` (r_s + 3 mm) is worked
+        out again from a new one, unless ``planning`` sets it."""
         d = self.to_dict()
+        rs = self.controller["collision_distance"]
+        if "margin" not in (planning or {}) and self.planning.get("margin") == round(rs + MARGIN_OVER_RS, 12):
+            d["planning"]["margin"] = None
         d["sensing"].update(sensing or {})
         d["controller"].update(controller or {})
         d["planning"].update(planning or {})
