@@ -470,6 +470,9 @@ def test_values_are_echoed_as_yaml_spells_them(tmp_path, capsys):
     code, _, err = _cli(["run", f, "--set", "sensing.nosuch=1"], capsys)  # a section's keys, as choices
     assert code == 2 and "unknown key 'nosuch' (expected one of 'bands', 'estimate_velocity', " in err, err
     assert "'sensors_per_band' or 'tip_band')" in err and "[" not in err, err
+    # a bad item of a list given by --set: which item
+    code, _, err = _cli(["run", f, "--set", "controller.weights=[1,1,1,1,1,1,1,1,1,1,1,true]"], capsys)
+    assert code == 2 and ": controller.weights[11]: expected number, got true" in err, err
     d = _scene()
     d["targets"] = [[0.0, None, 0.5]]
     f.write_text(_y(d))

@@ -95,8 +95,10 @@ def _set_error(sets, e) -> str:
     # the last --set of a key is the one applied: the key itself, or a value below it
     for section, name, v in reversed(sets):
         key = f"{section}.{name}"
-        if path == key or path.startswith((f"{key}.", f"{key}[")):
+        if path == key:
             return blame(section, name, v)
+        if path.startswith((f"{key}.", f"{key}[")):  # a value below it: which one
+            return f"--set {key}={_short(v)}: {path}: {reason}"
     unknown = re.match(r"unknown key '([^']*)'", reason)  # (its path is the section's)
     for section, name, v in reversed(sets):
         if unknown and path == section and name == unknown.group(1):
